@@ -1,0 +1,61 @@
+"""What every task suite provides: a schema, a seeded environment, and a scripted expert."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mmhub.schema import SuiteSchema
+
+
+@dataclass
+class Episode:
+    """One recorded demonstration: its frames (schema features + `task`) and per-episode metadata."""
+
+    frames: list[dict[str, Any]]
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class StepResult:
+    observation: dict[str, np.ndarray]
+    reward: float
+    done: bool
+    info: dict[str, Any]
+
+
+class SuiteEnv(ABC):
+    """A suite's environment as policies see it: observations are schema features."""
+
+    @abstractmethod
+    def reset(self, seed: int) -> dict[str, np.ndarray]: ...
+
+    @abstractmethod
+    def step(self, action: np.ndarray) -> StepResult: ...
+
+    @abstractmethod
+    def success(self) -> bool: ...
+
+    def close(self) -> None:  # noqa: B027 - most suites hold nothing to release
+        pass
+
+
+class Suite(ABC):
+    """A task suite: registered by name in `mmhub.registry.SUITES`."""
+
+    name: str
+    schema: SuiteSchema
+
+    @abstractmethod
+    def make_env(self, render: bool = False, **options: Any) -> SuiteEnv: ...
+
+    @abstractmethod
+    def record_episode(self, seed: int, **options: Any) -> Episode:
+        """Run the scripted expert from `seed` and return the episode it produced."""
+
+    def collect_options(self) -> dict[str, Any]:
+        """Options `mmhub collect` accepts for this suite, with their defaults."""
+        return {}
