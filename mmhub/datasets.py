@@ -1,0 +1,261 @@
+"""Opening mmhub datasets, deterministic episode splits, and the fast windowed training path.
+
+Stock `LeRobotDataset` with `delta_timestamps` queries parquet per sample and decodes video per
+sample, which is slow on small machines. `FrameTable` instead loads every low-dimensional column
+once into tensors and decodes each episode's video once; `WindowedDataset` then cuts windows of
+past and future frames by pure indexing. Stock LeRobot access keeps working on the same folder.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from mmhub.recorder import JOURNAL, read_episode_info, read_suite_info
+
+VIDEO_BACKEND = "pyav"  # decodes without system FFmpeg libraries (torchcodec needs them)
+SPLITS = ("train", "val", "test")
+
+
+class DatasetError(RuntimeError):
+    pass
+
+
+def resolve_dataset(source: str | Path, endpoint: str | None = None) -> Path:
+    """A local dataset folder for `source`: a path as it is, or a Hub repo id pulled to the cache."""
+    path = Path(source).expanduser()
+    if path.exists():
+        if not (path / "meta" / "info.json").exists():
+            raise DatasetError(f"{path} is not a LeRobot dataset: meta/info.json is missing")
+        if (path / JOURNAL).exists():
+            raise DatasetError(
+                f"{path}: an episode was being written when the recording stopped; "
+                "run `mmhub validate --repair` or `mmhub collect ... --resume` on it first"
+            )
+        return path
+    if "/" in str(source) and not str(source).startswith((".", "/", "~")) and str(source).count("/") == 1:
+        from mmhub.hub import pull_dataset
+
+        return pull_dataset(str(source), endpoint=endpoint)
+    raise DatasetError(f"dataset {source!r} not found: no such folder, and not an ORG/NAME repo id")
+
+
+def open_lerobot(root: str | Path, **kwargs: Any):
+    """Stock `LeRobotDataset` on a local mmhub dataset (PyAV video decoding by default)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root = resolve_dataset(root)
+    kwargs.setdefault("video_backend", VIDEO_BACKEND)
+    return LeRobotDataset(f"local/{root.name}", root=root, **kwargs)
+
+
+def split_episodes(
+    num_episodes: int, fractions: Sequence[float] = (0.8, 0.1, 0.1), seed: int = 0
+) -> dict[str, list[int]]:
+    """Deterministic episode-level train/val/test split; val and test get one episode when they can."""
+    if num_episodes < 1:
+        raise DatasetError("cannot split a dataset with no episodes")
+    order = np.random.default_rng(seed).permutation(num_episodes)
+    n_val = max(1, round(fractions[1] * num_episodes)) if num_episodes >= 3 and fractions[1] > 0 else 0
+    n_test = max(1, round(fractions[2] * num_episodes)) if num_episodes >= 3 and fractions[2] > 0 else 0
+    n_train = num_episodes - n_val - n_test
+    return {
+        "train": sorted(order[:n_train].tolist()),
+        "val": sorted(order[n_train : n_train + n_val].tolist()),
+        "test": sorted(order[n_train + n_val :].tolist()),
+    }
+
+
+def select_episodes(root: Path, where: dict[str, str] | None) -> list[int]:
+    """Episodes whose per-episode metadata matches every `key=value` in `where`."""
+    info = read_episode_info(root)
+    if not where:
+        return [e["episode_index"] for e in info]
+    for key in where:
+        if info and key not in info[0]:
+            raise DatasetError(f"episode metadata has no key {key!r}; it has {sorted(info[0])}")
+    return [e["episode_index"] for e in info if all(str(e.get(k)) == v for k, v in where.items())]
+
+
+def _column_to_numpy(column, shape: tuple[int, ...]) -> np.ndarray:
+    import pyarrow as pa
+
+    column = column.combine_chunks()
+    values = column
+    while pa.types.is_list(values.type) or pa.types.is_fixed_size_list(values.type):
+        values = values.flatten()  # list<...> -> its values; the shape is fixed, so reshape after
+    return values.to_numpy(zero_copy_only=False).reshape(len(column), *shape)
+
+
+@dataclass
+class EpisodeBounds:
+    start: np.ndarray  # first global frame index of each episode
+    end: np.ndarray  # one past its last frame
+
+
+class FrameTable:
+    """Every frame of a dataset in memory: low-dimensional features as tensors, videos decoded
+    once per episode (lazily, then cached), tasks as strings."""
+
+    def __init__(self, root: str | Path, keys: Sequence[str] | None = None) -> None:
+        from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+        self.root = resolve_dataset(root)
+        self.meta = LeRobotDatasetMetadata(f"local/{self.root.name}", root=self.root)
+        self.suite = read_suite_info(self.root)["suite"]
+        self.episode_info = read_episode_info(self.root)
+        self.fps = self.meta.fps
+        self.features = self.meta.features
+        self.video_keys = list(self.meta.video_keys)
+        wanted = list(keys) if keys is not None else list(self.features)
+        unknown = [k for k in wanted if k not in self.features]
+        if unknown:
+            raise DatasetError(f"{self.root}: no features {unknown}; it has {sorted(self.features)}")
+        self._load_columns([k for k in wanted if k not in self.video_keys])
+        episodes = self.meta.episodes
+        self.bounds = EpisodeBounds(
+            np.asarray(episodes["dataset_from_index"]), np.asarray(episodes["dataset_to_index"])
+        )
+        self._episodes = episodes
+        self._video_cache: dict[tuple[str, int], torch.Tensor] = {}
+        tasks = self.meta.tasks
+        self.tasks = {int(i): str(t) for t, i in zip(tasks.index, tasks["task_index"], strict=True)}
+
+    def _load_columns(self, keys: list[str]) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        files = sorted((self.root / "data").rglob("*.parquet"))
+        if not files:
+            raise DatasetError(f"{self.root}: no data files under data/")
+        base = ["index", "episode_index", "frame_index", "task_index"]
+        columns = list(dict.fromkeys(base + keys))
+        table = pa.concat_tables([pq.read_table(f, columns=columns) for f in files])
+        table = table.sort_by("index")
+        self.columns: dict[str, torch.Tensor] = {}
+        for key in columns:
+            shape = tuple(self.features[key]["shape"]) if key in self.features else (1,)
+            array = _column_to_numpy(table.column(key), shape)
+            self.columns[key] = torch.from_numpy(np.array(array))  # owned and writable
+        self.num_frames = table.num_rows
+        if not torch.equal(self.columns["index"].reshape(-1), torch.arange(self.num_frames)):
+            raise DatasetError(f"{self.root}: frame indices are not contiguous; the dataset is damaged")
+
+    @property
+    def num_episodes(self) -> int:
+        return len(self.bounds.start)
+
+    def episode_frames(self, episode: int) -> range:
+        return range(int(self.bounds.start[episode]), int(self.bounds.end[episode]))
+
+    def task(self, frame: int) -> str:
+        return self.tasks[int(self.columns["task_index"][frame])]
+
+    def video(self, key: str, episode: int) -> torch.Tensor:
+        """All frames of one episode's video as uint8 (T, 3, H, W), decoded once and cached."""
+        cached = self._video_cache.get((key, episode))
+        if cached is None:
+            from lerobot.datasets.video_utils import decode_video_frames
+
+            ep = self._episodes[episode]
+            path = self.root / self.meta.video_path.format(
+                video_key=key,
+                chunk_index=ep[f"videos/{key}/chunk_index"],
+                file_index=ep[f"videos/{key}/file_index"],
+            )
+            start = ep[f"videos/{key}/from_timestamp"]
+            length = int(self.bounds.end[episode] - self.bounds.start[episode])
+            timestamps = [start + i / self.fps for i in range(length)]
+            frames = decode_video_frames(path, timestamps, 1e-4, backend=VIDEO_BACKEND)
+            cached = (frames * 255).round().to(torch.uint8)  # keep the cache 4x smaller than float
+            self._video_cache[(key, episode)] = cached
+        return cached
+
+
+class WindowedDataset(Dataset):
+    """Training samples with windows of past and future frames per feature.
+
+    `windows` maps a feature to frame offsets (e.g. `{"observation.tactile": range(-5, 1),
+    "annotation.object_angle": range(0, 21)}`). Offsets that leave the episode are clamped to its
+    edge and flagged in `<key>_is_pad`, as LeRobot does; with `pad=False` such samples are dropped
+    instead, so no window crosses an episode boundary.
+    """
+
+    def __init__(
+        self,
+        table: FrameTable,
+        windows: dict[str, Sequence[int]],
+        episodes: Sequence[int] | None = None,
+        pad: bool = True,
+    ) -> None:
+        self.table = table
+        self.windows = {k: torch.as_tensor(list(v), dtype=torch.long) for k, v in windows.items()}
+        for key in self.windows:
+            if key not in table.columns and key not in table.video_keys:
+                raise DatasetError(f"window on {key!r}, which the table did not load")
+        episodes = list(range(table.num_episodes)) if episodes is None else list(episodes)
+        starts, ends, frames = [], [], []
+        lo = min(int(v.min()) for v in self.windows.values())
+        hi = max(int(v.max()) for v in self.windows.values())
+        for ep in episodes:
+            s, e = int(table.bounds.start[ep]), int(table.bounds.end[ep])
+            first, last = (s, e) if pad else (s - min(lo, 0), e - max(hi, 0))
+            for f in range(first, last):
+                frames.append(f)
+                starts.append(s)
+                ends.append(e)
+        self.frames = torch.as_tensor(frames, dtype=torch.long)
+        self._start = torch.as_tensor(starts, dtype=torch.long)
+        self._end = torch.as_tensor(ends, dtype=torch.long)
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        return self.get_batch(torch.as_tensor([i]), squeeze=True)
+
+    def get_batch(self, rows: torch.Tensor, squeeze: bool = False) -> dict[str, Any]:
+        """A whole batch by tensor indexing: the fast path the training loop uses."""
+        frame = self.frames[rows]
+        start, end = self._start[rows], self._end[rows]
+        batch: dict[str, Any] = {"index": frame}
+        for key, offsets in self.windows.items():
+            wanted = frame[:, None] + offsets[None, :]
+            clamped = torch.maximum(torch.minimum(wanted, end[:, None] - 1), start[:, None])
+            if key in self.table.video_keys:
+                values = torch.stack([self._video_frames(key, c) for c in clamped])
+                values = values.float() / 255
+            else:
+                values = self.table.columns[key][clamped]
+            if len(offsets) == 1 and int(offsets[0]) == 0:
+                values = values[:, 0]
+            batch[key] = values
+            batch[f"{key}_is_pad"] = wanted != clamped
+        batch["task"] = [self.table.task(int(f)) for f in frame]
+        if squeeze:
+            batch = {k: v[0] for k, v in batch.items()}
+        return batch
+
+    def _video_frames(self, key: str, frames: torch.Tensor) -> torch.Tensor:
+        episode = int(self.table.columns["episode_index"][int(frames[0])])
+        first = int(self.table.bounds.start[episode])
+        return self.table.video(key, episode)[frames - first]
+
+
+def iterate_batches(dataset: WindowedDataset, batch_size: int, shuffle: bool, seed: int):
+    """Batches by tensor indexing (no per-sample Python), reshuffled per call from `seed`."""
+    n = len(dataset)
+    order = torch.randperm(n, generator=torch.Generator().manual_seed(seed)) if shuffle else torch.arange(n)
+    for i in range(0, n, batch_size):
+        yield dataset.get_batch(order[i : i + batch_size])
+
+
+def default_num_workers() -> int:
+    return min(4, max(0, len(os.sched_getaffinity(0)) - 1))

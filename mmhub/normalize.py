@@ -1,0 +1,45 @@
+"""Normalization from a dataset's own statistics, stored as buffers so it saves with the model."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+EPS = 1e-6
+
+
+class Normalizer(nn.Module):
+    """Mean/std normalization for a fixed set of features."""
+
+    def __init__(self, shapes: dict[str, list[int]], stats: dict[str, dict] | None = None) -> None:
+        super().__init__()
+        self.keys = sorted(shapes)
+        for key in self.keys:
+            mean = torch.zeros(shapes[key])
+            std = torch.ones(shapes[key])
+            if stats is not None:
+                if key not in stats:
+                    raise KeyError(f"dataset stats have no entry for {key!r}")
+                mean = torch.as_tensor(np.asarray(stats[key]["mean"]), dtype=torch.float32).reshape(mean.shape)
+                std = torch.as_tensor(np.asarray(stats[key]["std"]), dtype=torch.float32).reshape(std.shape)
+            self.register_buffer(self._name(key, "mean"), mean)
+            self.register_buffer(self._name(key, "std"), std.clamp_min(EPS))
+
+    @staticmethod
+    def _name(key: str, stat: str) -> str:
+        return f"{key.replace('.', '__')}__{stat}"
+
+    def _stats(self, key: str) -> tuple[torch.Tensor, torch.Tensor]:
+        return getattr(self, self._name(key, "mean")), getattr(self, self._name(key, "std"))
+
+    def normalize(self, key: str, value: torch.Tensor) -> torch.Tensor:
+        mean, std = self._stats(key)
+        return (value - mean) / std
+
+    def unnormalize(self, key: str, value: torch.Tensor) -> torch.Tensor:
+        mean, std = self._stats(key)
+        return value * std + mean
+
+    def unnormalize_scale(self, key: str, spread: torch.Tensor) -> torch.Tensor:
+        return spread * self._stats(key)[1]

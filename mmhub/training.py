@@ -1,0 +1,210 @@
+"""`mmhub train`: one loop for every gradient family, `fit` for the closed-form ones.
+
+Seeded; progress bar; metrics as JSON lines; checkpoints written to a fresh folder and then
+pointed to by an atomically replaced `latest` file; resume from `latest`; the policy with the best
+validation loss is exported to the run folder itself (`config.json` + `model.safetensors`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from tqdm import tqdm
+
+from mmhub.datasets import FrameTable, WindowedDataset, iterate_batches, resolve_dataset, select_episodes, split_episodes
+from mmhub.policy import CONFIG_NAME, Policy, PolicyConfig, load_config
+from mmhub.registry import POLICIES
+
+METRICS = "metrics.jsonl"
+RUN_INFO = "run.json"
+KEEP_CHECKPOINTS = 2
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def _log(run: Path, record: dict[str, Any]) -> None:
+    with open(run / METRICS, "a") as f:
+        f.write(json.dumps(record) + "\n")
+
+
+def read_metrics(run: str | Path) -> list[dict[str, Any]]:
+    path = Path(run) / METRICS
+    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+
+
+# --- optimiser state in safetensors (no pickle) ----------------------------------------------
+def _save_optimizer(optimizer: torch.optim.Optimizer, directory: Path) -> None:
+    state = optimizer.state_dict()
+    tensors, scalars = {}, {}
+    for pid, entries in state["state"].items():
+        for name, value in entries.items():
+            if torch.is_tensor(value):
+                tensors[f"{pid}.{name}"] = value.contiguous()
+            else:
+                scalars[f"{pid}.{name}"] = value
+    save_file(tensors, str(directory / "optimizer.safetensors"))
+    (directory / "optimizer.json").write_text(json.dumps({"param_groups": state["param_groups"], "scalars": scalars}))
+
+
+def _load_optimizer(optimizer: torch.optim.Optimizer, directory: Path) -> None:
+    tensors = load_file(str(directory / "optimizer.safetensors"))
+    payload = json.loads((directory / "optimizer.json").read_text())
+    state: dict[int, dict[str, Any]] = {}
+    for key, value in list(tensors.items()) + list(payload["scalars"].items()):
+        pid, name = key.split(".", 1)
+        state.setdefault(int(pid), {})[name] = value
+    optimizer.load_state_dict({"state": state, "param_groups": payload["param_groups"]})
+
+
+def _save_checkpoint(run: Path, policy: Policy, optimizer, step: int, best: float) -> None:
+    checkpoints = run / "checkpoints"
+    target = checkpoints / f"step-{step:08d}"
+    tmp = checkpoints / f".tmp-{step:08d}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    policy.save_pretrained(tmp)
+    _save_optimizer(optimizer, tmp)
+    rng = {"torch": torch.get_rng_state().tolist(), "numpy_seed": int(np.random.randint(2**31))}
+    (tmp / "training_state.json").write_text(json.dumps({"step": step, "best_val_loss": best, "rng": rng}))
+    shutil.rmtree(target, ignore_errors=True)
+    os.rename(tmp, target)
+    pointer = checkpoints / "latest.tmp"
+    pointer.write_text(target.name)
+    os.replace(pointer, checkpoints / "latest")  # the commit point of this checkpoint
+    for old in sorted(checkpoints.glob("step-*"))[:-KEEP_CHECKPOINTS]:
+        shutil.rmtree(old)
+
+
+def latest_checkpoint(run: Path) -> Path | None:
+    pointer = run / "checkpoints" / "latest"
+    return run / "checkpoints" / pointer.read_text().strip() if pointer.exists() else None
+
+
+def feature_shapes(table: FrameTable, keys: list[str]) -> dict[str, list[int]]:
+    shapes = {}
+    for key in keys:
+        if key not in table.features:
+            raise ValueError(f"dataset {table.root} has no feature {key!r}; it has {sorted(table.features)}")
+        shape = list(table.features[key]["shape"])
+        if table.features[key]["dtype"] in ("video", "image"):
+            shape = [shape[2], shape[0], shape[1]]  # decoded frames are channel-first
+        shapes[key] = shape
+    return shapes
+
+
+def _stats(table: FrameTable) -> dict[str, dict[str, np.ndarray]]:
+    return {k: {s: np.asarray(v) for s, v in d.items()} for k, d in (table.meta.stats or {}).items()}
+
+
+@torch.no_grad()
+def evaluate_loss(policy: Policy, dataset: WindowedDataset, batch_size: int) -> dict[str, float]:
+    """Frame-weighted mean of every loss term over a split, in eval mode."""
+    policy.eval()
+    totals: dict[str, float] = {}
+    count = 0
+    for batch in iterate_batches(dataset, batch_size, shuffle=False, seed=0):
+        n = len(batch["index"])
+        for key, value in policy(batch).items():
+            totals[key] = totals.get(key, 0.0) + float(value) * n
+        count += n
+    return {k: v / max(count, 1) for k, v in totals.items()}
+
+
+def train(
+    family: str,
+    dataset: str | Path,
+    out: str | Path,
+    overrides: dict[str, str] | None = None,
+    resume: bool = False,
+    where: dict[str, str] | None = None,
+    endpoint: str | None = None,
+    progress: bool = True,
+) -> Path:
+    """Train `family` on `dataset` into the run folder `out`; return `out`."""
+    run = Path(out)
+    policy_cls = POLICIES.get(family)
+    root = resolve_dataset(dataset, endpoint=endpoint)
+    if resume:
+        checkpoint = latest_checkpoint(run)
+        if checkpoint is None:
+            raise FileNotFoundError(f"{run} has no checkpoint to resume from")
+        config = load_config(checkpoint)
+        info = json.loads((run / RUN_INFO).read_text())
+        where = info.get("where")
+    else:
+        if (run / CONFIG_NAME).exists() or latest_checkpoint(run) is not None:
+            raise FileExistsError(f"{run} already holds a run; pass --resume or choose another --out")
+        config: PolicyConfig = policy_cls.config_class().with_overrides(overrides or {})
+        checkpoint = None
+    seed_everything(config.seed)
+    keys = list(config.windows())
+    table = FrameTable(root, keys=[k for k in keys if k not in ("task",)])
+    config.feature_shapes = {**feature_shapes(table, keys), **config.feature_shapes}
+    chosen = select_episodes(root, where)
+    if not chosen:
+        raise ValueError(f"no episode of {root} matches {where}")
+    positions = split_episodes(len(chosen), seed=config.seed)
+    splits = {name: [chosen[i] for i in idx] for name, idx in positions.items()}
+    run.mkdir(parents=True, exist_ok=True)
+    if not resume:
+        (run / RUN_INFO).write_text(json.dumps(
+            {"family": family, "dataset": str(root), "suite": table.suite, "where": where, "splits": splits,
+             "started": time.strftime("%Y-%m-%dT%H:%M:%S")}, indent=2))
+    policy = policy_cls(config, stats=_stats(table))
+    data = {name: WindowedDataset(table, config.windows(), eps) for name, eps in splits.items()}
+
+    if config.closed_form:
+        metrics = policy.fit(data["train"])
+        _log(run, {"step": 0, "split": "train", **metrics})
+        policy.save_pretrained(run)
+        return run
+
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    step, best = 0, float("inf")
+    if checkpoint is not None:
+        from mmhub.policy import load_policy
+
+        policy.load_state_dict(load_policy(checkpoint).state_dict())
+        _load_optimizer(optimizer, checkpoint)
+        state = json.loads((checkpoint / "training_state.json").read_text())
+        step, best = state["step"], state["best_val_loss"]
+        torch.set_rng_state(torch.tensor(state["rng"]["torch"], dtype=torch.uint8))
+        np.random.seed(state["rng"]["numpy_seed"])
+    validation = data["val"] if len(data["val"]) else data["train"]
+    bar = tqdm(total=config.steps, initial=step, desc=f"train {family}", unit="step", disable=not progress)
+    epoch = step // max(1, -(-len(data["train"]) // config.batch_size))
+    while step < config.steps:
+        for batch in iterate_batches(data["train"], config.batch_size, shuffle=True, seed=config.seed + epoch):
+            policy.train()
+            losses = policy(batch)
+            optimizer.zero_grad()
+            losses["loss"].backward()
+            optimizer.step()
+            step += 1
+            bar.update(1)
+            bar.set_postfix(loss=f"{float(losses['loss'].detach()):.4f}", refresh=False)
+            if step % config.eval_every == 0 or step == config.steps:
+                _log(run, {"step": step, "split": "train", **{k: float(v) for k, v in losses.items()}})
+                val = evaluate_loss(policy, validation, config.batch_size)
+                _log(run, {"step": step, "split": "val", **val})
+                if val["loss"] < best:
+                    best = val["loss"]
+                    policy.save_pretrained(run)  # best on validation is the run's policy
+                _save_checkpoint(run, policy, optimizer, step, best)
+            if step >= config.steps:
+                break
+        epoch += 1
+    bar.close()
+    return run
