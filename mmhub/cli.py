@@ -1,0 +1,173 @@
+"""The `mmhub` command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("SVT_LOG", "1")  # the AV1 encoder prints its whole config per episode otherwise
+
+
+def _pairs(values: list[str] | None, flag: str) -> dict[str, str]:
+    pairs = {}
+    for item in values or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"mmhub: {flag} expects KEY=VALUE, got {item!r}")
+        pairs[key] = value
+    return pairs
+
+
+def cmd_collect(args) -> str:
+    from mmhub.collect import collect
+
+    root = collect(args.suite, args.episodes, args.root, seed=args.seed, workers=args.workers,
+                   resume=args.resume, options=_pairs(args.option, "--option"))
+    return f"dataset written to {root}"
+
+
+def cmd_train(args) -> str:
+    from mmhub.training import train
+
+    run = train(args.family, args.dataset, args.out, overrides=_pairs(args.set, "--set"), resume=args.resume,
+                where=_pairs(args.where, "--where"), endpoint=args.endpoint)
+    return f"policy written to {run}"
+
+
+def cmd_eval(args) -> str:
+    from mmhub.evaluation import evaluate
+
+    report = evaluate(args.run, args.out, dataset=args.dataset, env=args.env, episodes=args.episodes,
+                      endpoint=args.endpoint)
+    return f"report written to {report}"
+
+
+def cmd_info(args) -> str:
+    from mmhub.inspect import dataset_info, format_info
+
+    info = dataset_info(args.dataset)
+    return json.dumps(info, indent=2) if args.json else format_info(info)
+
+
+def cmd_validate(args) -> str:
+    from mmhub.inspect import validate_dataset
+    from mmhub.recorder import recover
+
+    if args.repair and recover(Path(args.dataset)):
+        print(f"rolled back the unfinished episode in {args.dataset}")
+    problems = validate_dataset(args.dataset)
+    if problems:
+        raise SystemExit("mmhub: dataset is damaged:\n  " + "\n  ".join(problems))
+    return f"{args.dataset} is a valid mmhub dataset"
+
+
+def cmd_publish(args) -> str:
+    from mmhub.hub import publish_dataset
+
+    url = publish_dataset(args.dataset, args.repo_id, endpoint=args.endpoint, token=args.token,
+                          private=args.private)
+    return f"dataset published to {url}"
+
+
+def cmd_suites(args) -> str:
+    from mmhub.registry import SUITES
+
+    return "\n".join(f"{name}: {SUITES.get(name).schema.description}" for name in SUITES.names())
+
+
+def cmd_policies(args) -> str:
+    from mmhub.registry import POLICIES
+
+    return "\n".join(f"{name}: {(POLICIES.get(name).__doc__ or '').strip().splitlines()[0]}"
+                     for name in POLICIES.names())
+
+
+def cmd_demo(args) -> str:
+    from mmhub.demo import run_demo
+
+    return f"report written to {run_demo(Path(args.out), episodes=args.episodes)}"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mmhub", description="Multimodal robot-learning data and training hub")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("collect", help="record expert demonstrations of a suite as a LeRobot dataset")
+    p.add_argument("suite")
+    p.add_argument("--episodes", type=int, required=True, help="total episodes the dataset should hold")
+    p.add_argument("--root", required=True, help="dataset folder to create (or continue with --resume)")
+    p.add_argument("--workers", type=int, default=None, help="simulation processes (default: one per core)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--resume", action="store_true", help="continue after the last finished episode")
+    p.add_argument("--option", action="append", metavar="KEY=VALUE", help="suite-specific option")
+    p.set_defaults(handler=cmd_collect)
+
+    p = sub.add_parser("train", help="train a policy family on a dataset")
+    p.add_argument("family")
+    p.add_argument("--dataset", required=True, help="local folder or Hub repo id")
+    p.add_argument("--out", required=True, help="run folder")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config field")
+    p.add_argument("--where", action="append", metavar="KEY=VALUE", help="train on episodes whose metadata match")
+    p.add_argument("--resume", action="store_true")
+    p.add_argument("--endpoint", default=None, help="Hub endpoint for repo ids")
+    p.set_defaults(handler=cmd_train)
+
+    p = sub.add_parser("eval", help="evaluate a trained policy offline and/or closed-loop")
+    p.add_argument("run")
+    p.add_argument("--dataset", default=None)
+    p.add_argument("--env", default=None, help="suite to roll out in")
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--out", required=True)
+    p.add_argument("--endpoint", default=None)
+    p.set_defaults(handler=cmd_eval)
+
+    p = sub.add_parser("info", help="fps, episodes, frames and features of a dataset")
+    p.add_argument("dataset")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=cmd_info)
+
+    p = sub.add_parser("validate", help="check a dataset is intact (non-zero exit if not)")
+    p.add_argument("dataset")
+    p.add_argument("--repair", action="store_true", help="roll back an episode a crash left half-written")
+    p.set_defaults(handler=cmd_validate)
+
+    p = sub.add_parser("publish", help="push a dataset and its card to a Hugging Face Hub")
+    p.add_argument("dataset")
+    p.add_argument("--repo-id", required=True)
+    p.add_argument("--endpoint", default=None, help="Hub endpoint (default: huggingface_hub's)")
+    p.add_argument("--token", default=None)
+    p.add_argument("--private", action="store_true")
+    p.set_defaults(handler=cmd_publish)
+
+    sub.add_parser("suites", help="list task suites").set_defaults(handler=cmd_suites)
+    sub.add_parser("policies", help="list policy families").set_defaults(handler=cmd_policies)
+
+    p = sub.add_parser("demo", help="collect, train, evaluate and report on a small local default")
+    p.add_argument("--out", default="outputs/demo")
+    p.add_argument("--episodes", type=int, default=30)
+    p.set_defaults(handler=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from mmhub.datasets import DatasetError
+    from mmhub.policy import CheckpointError
+    from mmhub.recorder import DatasetExistsError
+    from mmhub.registry import UnknownNameError
+    from mmhub.schema import FrameError
+
+    try:
+        print(args.handler(args))
+    except (DatasetError, CheckpointError, DatasetExistsError, UnknownNameError, FrameError,
+            FileNotFoundError, FileExistsError, ValueError) as error:
+        print(f"mmhub {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
