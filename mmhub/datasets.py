@@ -94,6 +94,16 @@ def _column_to_numpy(column, shape: tuple[int, ...]) -> np.ndarray:
     return values.to_numpy(zero_copy_only=False).reshape(len(column), *shape)
 
 
+def _decode_images(column) -> torch.Tensor:
+    """PNG images stored in parquet, decoded once: uint8 (N, 3, H, W)."""
+    import io
+
+    from PIL import Image
+
+    images = [np.asarray(Image.open(io.BytesIO(cell["bytes"])).convert("RGB")) for cell in column.to_pylist()]
+    return torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2).contiguous()
+
+
 @dataclass
 class EpisodeBounds:
     start: np.ndarray  # first global frame index of each episode
@@ -142,6 +152,9 @@ class FrameTable:
         self.columns: dict[str, torch.Tensor] = {}
         for key in columns:
             shape = tuple(self.features[key]["shape"]) if key in self.features else (1,)
+            if self.features.get(key, {}).get("dtype") == "image":
+                self.columns[key] = _decode_images(table.column(key))
+                continue
             array = _column_to_numpy(table.column(key), shape)
             self.columns[key] = torch.from_numpy(np.array(array))  # owned and writable
         self.num_frames = table.num_rows
@@ -234,6 +247,8 @@ class WindowedDataset(Dataset):
                 values = values.float() / 255
             else:
                 values = self.table.columns[key][clamped]
+                if values.dtype == torch.uint8:  # decoded images: float in [0, 1] as LeRobot returns
+                    values = values.float() / 255
             if len(offsets) == 1 and int(offsets[0]) == 0:
                 values = values[:, 0]
             batch[key] = values

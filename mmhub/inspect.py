@@ -85,13 +85,10 @@ def validate_dataset(root: str | Path) -> list[str]:
                 problems.append(f"{path}: missing video of episode {ep['episode_index']} ({key})")
     from mmhub.registry import SUITES
 
-    try:
+    if suite["suite"] in SUITES.names():  # a suite this installation lacks is checked as plain LeRobot
         schema = SUITES.get(suite["suite"])().schema
-        declared = schema.lerobot_features()
-        for key, feature in declared.items():
+        for key, feature in schema.lerobot_features().items():
             stored = meta.features.get(key)
             if stored is None or stored["dtype"] != feature["dtype"] or tuple(stored["shape"]) != feature["shape"]:
                 problems.append(f"{root}: feature {key} is {stored}, the {schema.suite} schema says {feature}")
-    except KeyError as error:
-        problems.append(f"{root}: {error}")
     return problems

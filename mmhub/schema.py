@@ -51,7 +51,7 @@ class Feature:
 
     def validate(self, value, where: str) -> np.ndarray:
         """Return `value` as the exact array LeRobot expects, or raise FrameError naming `where`."""
-        expected = np.uint8 if self.is_visual else np.dtype(self.dtype)
+        expected = np.dtype(np.uint8) if self.is_visual else np.dtype(self.dtype)
         if not isinstance(value, np.ndarray):
             raise FrameError(f"{where}: {self.name} must be a numpy array, got {type(value).__name__}")
         if value.dtype != expected:

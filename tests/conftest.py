@@ -1,0 +1,54 @@
+import os
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")  # a stray Hub lookup fails at once instead of retrying
+os.environ.setdefault("SVT_LOG", "1")
+os.environ.setdefault("WANDB_MODE", "disabled")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from mmhub.schema import Feature, SuiteSchema  # noqa: E402
+
+# Every modality of the schema, small: what a dual-UR5e suite records per frame.
+ALL_MODALITIES = SuiteSchema(
+    suite="all_modalities",
+    fps=20,
+    features=(
+        Feature("observation.state", "float32", (14,), tuple(f"q{i}" for i in range(14))),
+        Feature("observation.joints", "float32", (14,), tuple(f"j{i}" for i in range(14))),
+        Feature("observation.tcp", "float32", (14,), tuple(f"tcp{i}" for i in range(14))),
+        Feature("observation.wrench", "float32", (12,), tuple(f"w{i}" for i in range(12))),
+        Feature("observation.tactile", "float32", (58,), tuple(f"t{i}" for i in range(58))),
+        Feature("observation.environment_state", "float32", (7,), tuple(f"o{i}" for i in range(7))),
+        Feature("observation.images.agentview", "video", (32, 48, 3)),
+        Feature("observation.images.wrist_left", "image", (16, 16, 3)),
+        Feature("action", "float32", (14,), tuple(f"a{i}" for i in range(14))),
+        Feature("annotation.phase", "float32", (1,), ("phase",)),
+        Feature("annotation.target_index", "int64", (1,), ("target",)),
+    ),
+)
+
+
+def make_frame(schema: SuiteSchema, rng: np.random.Generator, task: str = "insert the bracket") -> dict:
+    frame = {"task": task}
+    for feature in schema.features:
+        if feature.is_visual:
+            frame[feature.name] = rng.integers(0, 256, feature.shape, dtype=np.uint8)
+        elif feature.dtype == "int64":
+            frame[feature.name] = rng.integers(0, 5, feature.shape).astype(np.int64)
+        else:
+            frame[feature.name] = rng.standard_normal(feature.shape).astype(np.float32)
+    return frame
+
+
+@pytest.fixture
+def frame_factory():
+    return make_frame
+
+
+@pytest.fixture(scope="session")
+def mountaincar_dataset(tmp_path_factory):
+    """Four recorded mountaincar episodes (one of each class, and one more)."""
+    from mmhub.collect import collect
+
+    return collect("mountaincar", 4, tmp_path_factory.mktemp("mc") / "ds", workers=1, progress=False)
