@@ -26,6 +26,7 @@ from mmhub.schema import Feature, SuiteSchema
 from mmhub.suite import Episode, StepResult, Suite, SuiteEnv
 
 BEHAVIOURS = ("bottom", "middle", "top")
+ACTIONS = ("push_left", "no_push", "push_right")  # MountainCar-v0's discrete actions 0, 1, 2
 VALLEY = -np.pi / 6  # position of the valley floor
 GOAL = 0.5  # MountainCar-v0's goal position
 BOTTOM_AMPLITUDE = 0.25  # below this swing amplitude (from the valley) the car "stayed at the bottom"
@@ -68,7 +69,9 @@ SCHEMA = SuiteSchema(
                 "car position (m) and velocity"),
         Feature("observation.images.overview", "video", IMAGE_SHAPE, None,
                 "gymnasium's rendering of the scene"),
-        Feature("action", "float32", (1,), ("force",), "-1 push left, 0 no push, 1 push right"),
+        # one-hot, not a scalar: LeRobot 0.4.4 stores shape-(1,) features as scalars, which its
+        # ACT policy cannot consume as an action
+        Feature("action", "float32", (3,), ACTIONS, "one-hot push: left, none, right"),
         Feature("annotation.behaviour", "int64", (1,), ("behaviour",),
                 "0 bottom, 1 middle, 2 top: the episode's class by its thresholds"),
         Feature("annotation.progress", "float32", (1,), ("progress",),
@@ -149,7 +152,7 @@ class MountainCarEnv(SuiteEnv):
         return self._observation(state)
 
     def step(self, action: np.ndarray) -> StepResult:
-        discrete = int(np.clip(np.rint(np.asarray(action).reshape(-1)[0]), -1, 1)) + 1
+        discrete = int(np.argmax(np.asarray(action).reshape(-1)))  # a one-hot, or a policy's scores
         state, reward, terminated, truncated, info = self.env.step(discrete)
         return StepResult(self._observation(state), float(reward), terminated or truncated, info)
 
@@ -182,7 +185,7 @@ class MountainCarSuite(Suite):
         observations, actions = [], []
         for step in range(MAX_STEPS):
             position, velocity = obs["observation.state"]
-            action = np.array([driver(step, position, velocity)], dtype=np.float32)
+            action = np.eye(3, dtype=np.float32)[int(driver(step, position, velocity)) + 1]
             observations.append(obs)
             actions.append(action)
             result = env.step(action)

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from mmhub.recorder import JOURNAL, read_episode_info, read_suite_info
+from mmhub.recorder import interrupted_write, read_episode_info, read_suite_info
 
 VIDEO_BACKEND = "pyav"  # decodes without system FFmpeg libraries (torchcodec needs them)
 SPLITS = ("train", "val", "test")
@@ -34,9 +34,9 @@ def resolve_dataset(source: str | Path, endpoint: str | None = None) -> Path:
     if path.exists():
         if not (path / "meta" / "info.json").exists():
             raise DatasetError(f"{path} is not a LeRobot dataset: meta/info.json is missing")
-        if (path / JOURNAL).exists():
+        if interrupted_write(path) == "partial":
             raise DatasetError(
-                f"{path}: an episode was being written when the recording stopped; "
+                f"{path}: the recording stopped while committing an episode; "
                 "run `mmhub validate --repair` or `mmhub collect ... --resume` on it first"
             )
         return path
@@ -94,6 +94,13 @@ def _column_to_numpy(column, shape: tuple[int, ...]) -> np.ndarray:
     return values.to_numpy(zero_copy_only=False).reshape(len(column), *shape)
 
 
+def data_files(root: Path, meta) -> list[Path]:
+    """The parquet files the episode index refers to (an unfinished episode's file is not one)."""
+    pairs = sorted({(int(c), int(f)) for c, f in zip(meta.episodes["data/chunk_index"],
+                                                      meta.episodes["data/file_index"], strict=True)})
+    return [root / meta.data_path.format(chunk_index=c, file_index=f) for c, f in pairs]
+
+
 def _decode_images(column) -> torch.Tensor:
     """PNG images stored in parquet, decoded once: uint8 (N, 3, H, W)."""
     import io
@@ -128,8 +135,8 @@ class FrameTable:
         unknown = [k for k in wanted if k not in self.features]
         if unknown:
             raise DatasetError(f"{self.root}: no features {unknown}; it has {sorted(self.features)}")
-        self._load_columns([k for k in wanted if k not in self.video_keys])
         episodes = self.meta.episodes
+        self._load_columns([k for k in wanted if k not in self.video_keys], data_files(self.root, self.meta))
         self.bounds = EpisodeBounds(
             np.asarray(episodes["dataset_from_index"]), np.asarray(episodes["dataset_to_index"])
         )
@@ -138,11 +145,10 @@ class FrameTable:
         tasks = self.meta.tasks
         self.tasks = {int(i): str(t) for t, i in zip(tasks.index, tasks["task_index"], strict=True)}
 
-    def _load_columns(self, keys: list[str]) -> None:
+    def _load_columns(self, keys: list[str], files: list[Path]) -> None:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        files = sorted((self.root / "data").rglob("*.parquet"))
         if not files:
             raise DatasetError(f"{self.root}: no data files under data/")
         base = ["index", "episode_index", "frame_index", "task_index"]

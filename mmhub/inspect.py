@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from mmhub.recorder import JOURNAL, read_episode_info, read_suite_info
+from mmhub.recorder import JOURNAL, interrupted_write, read_episode_info, read_suite_info
 
 
 def dataset_info(root: str | Path) -> dict[str, Any]:
@@ -49,7 +49,7 @@ def validate_dataset(root: str | Path) -> list[str]:
     root = Path(root)
     if not root.exists():
         return [f"{root} does not exist"]
-    if (root / JOURNAL).exists():
+    if interrupted_write(root) == "partial":
         episode = json.loads((root / JOURNAL).read_text()).get("episode_index")
         return [f"{root}: the recording stopped while writing episode {episode}; "
                 "`mmhub validate --repair` rolls it back (earlier episodes are intact)"]
@@ -66,8 +66,10 @@ def validate_dataset(root: str | Path) -> list[str]:
     if meta.total_episodes != len(episodes) or len(recorded) != len(episodes):
         problems.append(f"{root}: info.json says {meta.total_episodes} episodes, meta/episodes has "
                         f"{len(episodes)}, mmhub episode metadata has {len(recorded)}")
+    from mmhub.datasets import data_files
+
     frames = 0
-    for path in sorted((root / "data").rglob("*.parquet")):
+    for path in data_files(root, meta):
         try:
             frames += pq.ParquetFile(path).metadata.num_rows
         except Exception as error:

@@ -64,6 +64,24 @@ def read_episode_info(root: Path) -> list[dict[str, Any]]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
+def _same_tree(a: Path, b: Path) -> bool:
+    files_a = {p.relative_to(a): p for p in a.rglob("*") if p.is_file()}
+    files_b = {p.relative_to(b): p for p in b.rglob("*") if p.is_file()}
+    return files_a.keys() == files_b.keys() and all(
+        files_a[k].read_bytes() == files_b[k].read_bytes() for k in files_a)
+
+
+def interrupted_write(root: Path) -> str | None:
+    """State of an episode whose write did not finish: None if there is none; "leftovers" if the
+    finished dataset is untouched (only unreferenced new files exist, so it reads as before);
+    "partial" if its metadata was being updated (run `recover` before reading)."""
+    root = Path(root)
+    if not (root / JOURNAL).exists():
+        return None
+    backup = root / META_BACKUP
+    return "leftovers" if backup.exists() and _same_tree(root / "meta", backup) else "partial"
+
+
 def recover(root: Path) -> bool:
     """Roll an interrupted episode back; return True if there was one to roll back."""
     root = Path(root)
