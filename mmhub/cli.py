@@ -81,7 +81,7 @@ def cmd_suites(args) -> str:
 def cmd_policies(args) -> str:
     from mmhub.registry import POLICIES
 
-    return "\n".join(f"{name}: {(POLICIES.get(name).__doc__ or '').strip().splitlines()[0]}"
+    return "\n".join(f"{name}: {(POLICIES.get(name).__doc__ or '').strip().partition(chr(10))[0]}"
                      for name in POLICIES.names())
 
 

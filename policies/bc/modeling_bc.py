@@ -25,6 +25,8 @@ def _flat_size(config: BCConfig, keys: list[str]) -> int:
 
 @POLICIES.register("bc")
 class BCPolicy(Policy):
+    """Behaviour-cloning baseline: MLP with dropout, Monte Carlo dropout for uncertainty."""
+
     name = "bc"
     config_class = BCConfig
 

@@ -1,0 +1,48 @@
+import json
+
+import pytest
+
+from mmhub.evaluation import evaluate
+from mmhub.policy import load_policy
+from mmhub.training import latest_checkpoint, read_metrics, train
+
+
+def test_train_resume_and_evaluate(mountaincar_dataset, tmp_path):
+    run = tmp_path / "run"
+    train("bc", mountaincar_dataset, run, overrides={"steps": "40", "eval_every": "20", "batch_size": "64"},
+          progress=False)
+    assert latest_checkpoint(run).name == "step-00000040"
+    splits = json.loads((run / "run.json").read_text())["splits"]
+    assert sorted(sum(splits.values(), [])) == [0, 1, 2, 3]
+    with pytest.raises(FileExistsError, match="already holds a run"):
+        train("bc", mountaincar_dataset, run, progress=False)
+
+    config = json.loads((latest_checkpoint(run) / "config.json").read_text())
+    config["steps"] = 60
+    (latest_checkpoint(run) / "config.json").write_text(json.dumps(config))
+    train("bc", mountaincar_dataset, run, resume=True, progress=False)
+    steps = [r["step"] for r in read_metrics(run) if r["split"] == "val"]
+    assert steps == [20, 40, 60]
+    best = min(r["loss"] for r in read_metrics(run) if r["split"] == "val")
+    assert load_policy(run).config.feature_shapes == {"observation.state": [2], "action": [3]}
+
+    report = evaluate(run, tmp_path / "eval", dataset=mountaincar_dataset, env="mountaincar", episodes=2,
+                      progress=False)
+    metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())
+    assert 0.0 <= metrics["success_rate"] <= 1.0 and len(metrics["rollouts"]) == 2
+    assert metrics["offline"]["episodes"] == splits["test"]
+    assert metrics["offline"]["loss"] >= 0 and best > 0
+    text = report.read_text()
+    assert "<table>" in text and "rollouts.png" in text and (tmp_path / "eval" / "loss_curve.png").exists()
+    assert "success rate" in (tmp_path / "eval" / "report.md").read_text()
+
+
+def test_train_on_a_metadata_subset(mountaincar_dataset, tmp_path):
+    train("bc", mountaincar_dataset, tmp_path / "top", overrides={"steps": "2", "eval_every": "2"},
+          where={"behaviour": "top"}, progress=False)
+    chosen = sum(json.loads((tmp_path / "top" / "run.json").read_text())["splits"].values(), [])
+    from mmhub.recorder import read_episode_info
+
+    assert {read_episode_info(mountaincar_dataset)[i]["behaviour"] for i in chosen} == {"top"}
+    with pytest.raises(ValueError, match="no episode"):
+        train("bc", mountaincar_dataset, tmp_path / "none", where={"behaviour": "flying"}, progress=False)
