@@ -65,17 +65,23 @@ SCHEMA = SuiteSchema(
     description="gymnasium MountainCar-v0 trajectories grouped bottom / middle / top, with "
     "templated descriptions (reward-model data)",
     features=(
-        Feature("observation.state", "float32", (2,), ("position", "velocity"),
-                "car position (m) and velocity"),
-        Feature("observation.images.overview", "video", IMAGE_SHAPE, None,
-                "gymnasium's rendering of the scene"),
+        Feature(
+            "observation.state", "float32", (2,), ("position", "velocity"), "car position (m) and velocity"
+        ),
+        Feature(
+            "observation.images.overview", "video", IMAGE_SHAPE, None, "gymnasium's rendering of the scene"
+        ),
         # one-hot, not a scalar: LeRobot 0.4.4 stores shape-(1,) features as scalars, which its
         # ACT policy cannot consume as an action
         Feature("action", "float32", (3,), ACTIONS, "one-hot push: left, none, right"),
-        Feature("annotation.behaviour", "int64", (1,), ("behaviour",),
-                "0 bottom, 1 middle, 2 top: the episode's class by its thresholds"),
-        Feature("annotation.progress", "float32", (1,), ("progress",),
-                "frame index / (episode length - 1)"),
+        Feature(
+            "annotation.behaviour",
+            "int64",
+            (1,),
+            ("behaviour",),
+            "0 bottom, 1 middle, 2 top: the episode's class by its thresholds",
+        ),
+        Feature("annotation.progress", "float32", (1,), ("progress",), "frame index / (episode length - 1)"),
     ),
     episode_metadata={
         "behaviour": "bottom / middle / top, from the trajectory's amplitude and goal",
@@ -193,7 +199,9 @@ class MountainCarSuite(Suite):
             if result.done:
                 break
         env.close()
-        positions = np.array([o["observation.state"][0] for o in observations] + [obs["observation.state"][0]])
+        positions = np.array(
+            [o["observation.state"][0] for o in observations] + [obs["observation.state"][0]]
+        )
         behaviour = classify(positions)
         task = describe(TEMPLATES[behaviour], rng)
         n = len(observations)

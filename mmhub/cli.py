@@ -24,24 +24,39 @@ def _pairs(values: list[str] | None, flag: str) -> dict[str, str]:
 def cmd_collect(args) -> str:
     from mmhub.collect import collect
 
-    root = collect(args.suite, args.episodes, args.root, seed=args.seed, workers=args.workers,
-                   resume=args.resume, options=_pairs(args.option, "--option"))
+    root = collect(
+        args.suite,
+        args.episodes,
+        args.root,
+        seed=args.seed,
+        workers=args.workers,
+        resume=args.resume,
+        options=_pairs(args.option, "--option"),
+    )
     return f"dataset written to {root}"
 
 
 def cmd_train(args) -> str:
     from mmhub.training import train
 
-    run = train(args.family, args.dataset, args.out, overrides=_pairs(args.set, "--set"), resume=args.resume,
-                where=_pairs(args.where, "--where"), endpoint=args.endpoint)
+    run = train(
+        args.family,
+        args.dataset,
+        args.out,
+        overrides=_pairs(args.set, "--set"),
+        resume=args.resume,
+        where=_pairs(args.where, "--where"),
+        endpoint=args.endpoint,
+    )
     return f"policy written to {run}"
 
 
 def cmd_eval(args) -> str:
     from mmhub.evaluation import evaluate
 
-    report = evaluate(args.run, args.out, dataset=args.dataset, env=args.env, episodes=args.episodes,
-                      endpoint=args.endpoint)
+    report = evaluate(
+        args.run, args.out, dataset=args.dataset, env=args.env, episodes=args.episodes, endpoint=args.endpoint
+    )
     return f"report written to {report}"
 
 
@@ -67,8 +82,9 @@ def cmd_validate(args) -> str:
 def cmd_publish(args) -> str:
     from mmhub.hub import publish_dataset
 
-    url = publish_dataset(args.dataset, args.repo_id, endpoint=args.endpoint, token=args.token,
-                          private=args.private)
+    url = publish_dataset(
+        args.dataset, args.repo_id, endpoint=args.endpoint, token=args.token, private=args.private
+    )
     return f"dataset published to {url}"
 
 
@@ -81,8 +97,10 @@ def cmd_suites(args) -> str:
 def cmd_policies(args) -> str:
     from mmhub.registry import POLICIES
 
-    return "\n".join(f"{name}: {(POLICIES.get(name).__doc__ or '').strip().partition(chr(10))[0]}"
-                     for name in POLICIES.names())
+    return "\n".join(
+        f"{name}: {(POLICIES.get(name).__doc__ or '').strip().partition(chr(10))[0]}"
+        for name in POLICIES.names()
+    )
 
 
 def cmd_demo(args) -> str:
@@ -92,7 +110,9 @@ def cmd_demo(args) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mmhub", description="Multimodal robot-learning data and training hub")
+    parser = argparse.ArgumentParser(
+        prog="mmhub", description="Multimodal robot-learning data and training hub"
+    )
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("collect", help="record expert demonstrations of a suite as a LeRobot dataset")
@@ -110,7 +130,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dataset", required=True, help="local folder or Hub repo id")
     p.add_argument("--out", required=True, help="run folder")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config field")
-    p.add_argument("--where", action="append", metavar="KEY=VALUE", help="train on episodes whose metadata match")
+    p.add_argument(
+        "--where", action="append", metavar="KEY=VALUE", help="train on episodes whose metadata match"
+    )
     p.add_argument("--resume", action="store_true")
     p.add_argument("--endpoint", default=None, help="Hub endpoint for repo ids")
     p.set_defaults(handler=cmd_train)
@@ -162,8 +184,16 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         print(args.handler(args))
-    except (DatasetError, CheckpointError, DatasetExistsError, UnknownNameError, FrameError,
-            FileNotFoundError, FileExistsError, ValueError) as error:
+    except (
+        DatasetError,
+        CheckpointError,
+        DatasetExistsError,
+        UnknownNameError,
+        FrameError,
+        FileNotFoundError,
+        FileExistsError,
+        ValueError,
+    ) as error:
         print(f"mmhub {args.command}: error: {error}", file=sys.stderr)
         return 2
     return 0

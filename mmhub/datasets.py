@@ -96,8 +96,12 @@ def _column_to_numpy(column, shape: tuple[int, ...]) -> np.ndarray:
 
 def data_files(root: Path, meta) -> list[Path]:
     """The parquet files the episode index refers to (an unfinished episode's file is not one)."""
-    pairs = sorted({(int(c), int(f)) for c, f in zip(meta.episodes["data/chunk_index"],
-                                                      meta.episodes["data/file_index"], strict=True)})
+    pairs = sorted(
+        {
+            (int(c), int(f))
+            for c, f in zip(meta.episodes["data/chunk_index"], meta.episodes["data/file_index"], strict=True)
+        }
+    )
     return [root / meta.data_path.format(chunk_index=c, file_index=f) for c, f in pairs]
 
 

@@ -33,12 +33,20 @@ class RolloutResult:
     states: np.ndarray = field(repr=False)
 
 
-def rollout(policy: Policy, suite_name: str, episodes: int, seed: int = EVAL_SEED,
-            max_steps: int = 1000, progress: bool = True, **env_options: Any) -> list[RolloutResult]:
+def rollout(
+    policy: Policy,
+    suite_name: str,
+    episodes: int,
+    seed: int = EVAL_SEED,
+    max_steps: int = 1000,
+    progress: bool = True,
+    **env_options: Any,
+) -> list[RolloutResult]:
     """Run `policy` closed-loop for `episodes` seeded episodes of `suite_name`."""
     suite = SUITES.get(suite_name)()
-    env = suite.make_env(render=any(k.startswith("observation.images") for k in policy.config.input_features),
-                         **env_options)
+    env = suite.make_env(
+        render=any(k.startswith("observation.images") for k in policy.config.input_features), **env_options
+    )
     results = []
     for i in tqdm(range(episodes), desc=f"rollout {suite_name}", unit="ep", disable=not progress):
         observation = env.reset(seed=seed + i)
@@ -86,9 +94,16 @@ def _rollout_plot(report: Report, results: list[RolloutResult], out: Path, names
     report.add_figure(out, "rollouts.png", "Closed-loop rollouts", figure)
 
 
-def evaluate(run: str | Path, out: str | Path, dataset: str | Path | None = None, env: str | None = None,
-             episodes: int = 10, seed: int = EVAL_SEED, endpoint: str | None = None,
-             progress: bool = True) -> Path:
+def evaluate(
+    run: str | Path,
+    out: str | Path,
+    dataset: str | Path | None = None,
+    env: str | None = None,
+    episodes: int = 10,
+    seed: int = EVAL_SEED,
+    endpoint: str | None = None,
+    progress: bool = True,
+) -> Path:
     """Evaluate the policy in `run`; write metrics.json, report.md and report.html to `out`."""
     run, out = Path(run), Path(out)
     if dataset is None and env is None:
@@ -103,30 +118,52 @@ def evaluate(run: str | Path, out: str | Path, dataset: str | Path | None = None
         table = FrameTable(root, keys=list(policy.config.windows()))
         held_out = info.get("splits", {}).get("test") if Path(info.get("dataset", "")) == root else None
         episodes_used = held_out or list(range(table.num_episodes))
-        losses = evaluate_loss(policy, WindowedDataset(table, policy.config.windows(), episodes_used),
-                               policy.config.batch_size)
+        losses = evaluate_loss(
+            policy, WindowedDataset(table, policy.config.windows(), episodes_used), policy.config.batch_size
+        )
         report.metrics["offline"] = {"episodes": episodes_used, **losses}
         split = "held-out test split" if held_out else "all episodes"
-        report.tables.append(Table(f"Offline metrics ({split} of {root.name})", ["metric", "value"],
-                                   [[k, v] for k, v in losses.items()]))
+        report.tables.append(
+            Table(
+                f"Offline metrics ({split} of {root.name})",
+                ["metric", "value"],
+                [[k, v] for k, v in losses.items()],
+            )
+        )
         _loss_curve(report, run, out)
     if env is not None:
         with torch.no_grad():
             results = rollout(policy, env, episodes, seed=seed, progress=progress)
         success_rate = float(np.mean([r.success for r in results]))
-        report.metrics.update({
-            "suite": env,
-            "episodes": episodes,
-            "success_rate": success_rate,
-            "mean_return": float(np.mean([r.episode_return for r in results])),
-            "mean_length": float(np.mean([r.length for r in results])),
-            "rollouts": [{"seed": r.seed, "success": r.success, "return": r.episode_return, "length": r.length}
-                         for r in results],
-        })
-        report.tables.append(Table(f"Closed-loop rollouts in {env}",
-                                   ["model", "suite", "episodes", "success rate", "mean return", "mean length"],
-                                   [[policy.name, env, episodes, f"{100 * success_rate:.1f}%",
-                                     report.metrics["mean_return"], report.metrics["mean_length"]]]))
+        report.metrics.update(
+            {
+                "suite": env,
+                "episodes": episodes,
+                "success_rate": success_rate,
+                "mean_return": float(np.mean([r.episode_return for r in results])),
+                "mean_length": float(np.mean([r.length for r in results])),
+                "rollouts": [
+                    {"seed": r.seed, "success": r.success, "return": r.episode_return, "length": r.length}
+                    for r in results
+                ],
+            }
+        )
+        report.tables.append(
+            Table(
+                f"Closed-loop rollouts in {env}",
+                ["model", "suite", "episodes", "success rate", "mean return", "mean length"],
+                [
+                    [
+                        policy.name,
+                        env,
+                        episodes,
+                        f"{100 * success_rate:.1f}%",
+                        report.metrics["mean_return"],
+                        report.metrics["mean_length"],
+                    ]
+                ],
+            )
+        )
         names = SUITES.get(env)().schema["observation.state"].names or []
         _rollout_plot(report, results, out, list(names))
     return write_report(report, out)

@@ -33,9 +33,11 @@ def dataset_info(root: str | Path) -> dict[str, Any]:
 
 
 def format_info(info: dict[str, Any]) -> str:
-    lines = [f"{info['root']}  (suite {info['suite']}, LeRobot {info['codebase_version']})",
-             f"  fps {info['fps']}, {info['episodes']} episodes, {info['frames']} frames, {info['tasks']} tasks",
-             "  features:"]
+    lines = [
+        f"{info['root']}  (suite {info['suite']}, LeRobot {info['codebase_version']})",
+        f"  fps {info['fps']}, {info['episodes']} episodes, {info['frames']} frames, {info['tasks']} tasks",
+        "  features:",
+    ]
     width = max(len(k) for k in info["features"])
     for key, feature in info["features"].items():
         lines.append(f"    {key:<{width}}  {feature['dtype']:<8} {tuple(feature['shape'])}")
@@ -51,8 +53,10 @@ def validate_dataset(root: str | Path) -> list[str]:
         return [f"{root} does not exist"]
     if interrupted_write(root) == "partial":
         episode = json.loads((root / JOURNAL).read_text()).get("episode_index")
-        return [f"{root}: the recording stopped while writing episode {episode}; "
-                "`mmhub validate --repair` rolls it back (earlier episodes are intact)"]
+        return [
+            f"{root}: the recording stopped while writing episode {episode}; "
+            "`mmhub validate --repair` rolls it back (earlier episodes are intact)"
+        ]
     problems: list[str] = []
     try:
         from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
@@ -64,8 +68,10 @@ def validate_dataset(root: str | Path) -> list[str]:
     episodes = meta.episodes
     recorded = read_episode_info(root)
     if meta.total_episodes != len(episodes) or len(recorded) != len(episodes):
-        problems.append(f"{root}: info.json says {meta.total_episodes} episodes, meta/episodes has "
-                        f"{len(episodes)}, mmhub episode metadata has {len(recorded)}")
+        problems.append(
+            f"{root}: info.json says {meta.total_episodes} episodes, meta/episodes has "
+            f"{len(episodes)}, mmhub episode metadata has {len(recorded)}"
+        )
     from mmhub.datasets import data_files
 
     frames = 0
@@ -79,10 +85,15 @@ def validate_dataset(root: str | Path) -> list[str]:
     for ep in episodes:
         length = ep["dataset_to_index"] - ep["dataset_from_index"]
         if length != ep["length"]:
-            problems.append(f"{root}: episode {ep['episode_index']} spans {length} frames, length says {ep['length']}")
+            problems.append(
+                f"{root}: episode {ep['episode_index']} spans {length} frames, length says {ep['length']}"
+            )
         for key in meta.video_keys:
-            path = root / meta.video_path.format(video_key=key, chunk_index=ep[f"videos/{key}/chunk_index"],
-                                                 file_index=ep[f"videos/{key}/file_index"])
+            path = root / meta.video_path.format(
+                video_key=key,
+                chunk_index=ep[f"videos/{key}/chunk_index"],
+                file_index=ep[f"videos/{key}/file_index"],
+            )
             if not path.exists():
                 problems.append(f"{path}: missing video of episode {ep['episode_index']} ({key})")
     from mmhub.registry import SUITES
@@ -91,6 +102,12 @@ def validate_dataset(root: str | Path) -> list[str]:
         schema = SUITES.get(suite["suite"])().schema
         for key, feature in schema.lerobot_features().items():
             stored = meta.features.get(key)
-            if stored is None or stored["dtype"] != feature["dtype"] or tuple(stored["shape"]) != feature["shape"]:
-                problems.append(f"{root}: feature {key} is {stored}, the {schema.suite} schema says {feature}")
+            if (
+                stored is None
+                or stored["dtype"] != feature["dtype"]
+                or tuple(stored["shape"]) != feature["shape"]
+            ):
+                problems.append(
+                    f"{root}: feature {key} is {stored}, the {schema.suite} schema says {feature}"
+                )
     return problems

@@ -21,7 +21,9 @@ class Normalizer(nn.Module):
             if stats is not None:
                 if key not in stats:
                     raise KeyError(f"dataset stats have no entry for {key!r}")
-                mean = torch.as_tensor(np.asarray(stats[key]["mean"]), dtype=torch.float32).reshape(mean.shape)
+                mean = torch.as_tensor(np.asarray(stats[key]["mean"]), dtype=torch.float32).reshape(
+                    mean.shape
+                )
                 std = torch.as_tensor(np.asarray(stats[key]["std"]), dtype=torch.float32).reshape(std.shape)
             self.register_buffer(self._name(key, "mean"), mean)
             self.register_buffer(self._name(key, "std"), std.clamp_min(EPS))

@@ -80,7 +80,9 @@ class PolicyConfig:
             try:
                 value = json.loads(text) if not isinstance(current, str) else text
             except json.JSONDecodeError as error:
-                raise ValueError(f"{key}={text!r} is not valid JSON for a {type(current).__name__}") from error
+                raise ValueError(
+                    f"{key}={text!r} is not valid JSON for a {type(current).__name__}"
+                ) from error
             parsed[key] = value
         return dataclasses.replace(self, **parsed)
 

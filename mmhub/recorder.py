@@ -68,7 +68,8 @@ def _same_tree(a: Path, b: Path) -> bool:
     files_a = {p.relative_to(a): p for p in a.rglob("*") if p.is_file()}
     files_b = {p.relative_to(b): p for p in b.rglob("*") if p.is_file()}
     return files_a.keys() == files_b.keys() and all(
-        files_a[k].read_bytes() == files_b[k].read_bytes() for k in files_a)
+        files_a[k].read_bytes() == files_b[k].read_bytes() for k in files_a
+    )
 
 
 def interrupted_write(root: Path) -> str | None:
@@ -186,8 +187,10 @@ class DatasetRecorder:
         work.mkdir(exist_ok=True)
         shutil.rmtree(self.root / META_BACKUP, ignore_errors=True)
         shutil.copytree(self.root / "meta", self.root / META_BACKUP)
-        _write_json_atomic(self.root / JOURNAL, {"episode_index": record["episode_index"],
-                                                 "files": _payload_files(self.root)})
+        _write_json_atomic(
+            self.root / JOURNAL,
+            {"episode_index": record["episode_index"], "files": _payload_files(self.root)},
+        )
         dataset = LeRobotDataset(self.repo_id, root=self.root, vcodec=self.vcodec, video_backend="pyav")
         self._add_and_save(dataset, frames)
         with open(self.root / EPISODE_INFO, "a") as f:

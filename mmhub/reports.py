@@ -44,8 +44,12 @@ def _markdown(report: Report) -> str:
     lines = [f"# {report.title}", ""]
     lines += [f"{note}" for note in report.notes] + ([""] if report.notes else [])
     for table in report.tables:
-        lines += [f"## {table.title}", "", "| " + " | ".join(table.columns) + " |",
-                  "|" + "---|" * len(table.columns)]
+        lines += [
+            f"## {table.title}",
+            "",
+            "| " + " | ".join(table.columns) + " |",
+            "|" + "---|" * len(table.columns),
+        ]
         lines += ["| " + " | ".join(_cell(v) for v in row) + " |" for row in table.rows]
         lines.append("")
     for caption, name in report.figures:
@@ -54,10 +58,12 @@ def _markdown(report: Report) -> str:
 
 
 def _html(report: Report) -> str:
-    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(report.title)}</title>",
-             "<style>body{font-family:sans-serif;max-width:60em;margin:2em auto}table{border-collapse:"
-             "collapse}td,th{border:1px solid #ccc;padding:.3em .6em}img{max-width:100%}</style></head><body>",
-             f"<h1>{html.escape(report.title)}</h1>"]
+    parts = [
+        f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(report.title)}</title>",
+        "<style>body{font-family:sans-serif;max-width:60em;margin:2em auto}table{border-collapse:"
+        "collapse}td,th{border:1px solid #ccc;padding:.3em .6em}img{max-width:100%}</style></head><body>",
+        f"<h1>{html.escape(report.title)}</h1>",
+    ]
     parts += [f"<p>{html.escape(note)}</p>" for note in report.notes]
     for table in report.tables:
         parts.append(f"<h2>{html.escape(table.title)}</h2><table><tr>")
@@ -67,7 +73,9 @@ def _html(report: Report) -> str:
             parts.append("<tr>" + "".join(f"<td>{html.escape(_cell(v))}</td>" for v in row) + "</tr>")
         parts.append("</table>")
     for caption, name in report.figures:
-        parts.append(f"<h2>{html.escape(caption)}</h2><img src='{html.escape(name)}' alt='{html.escape(caption)}'>")
+        parts.append(
+            f"<h2>{html.escape(caption)}</h2><img src='{html.escape(name)}' alt='{html.escape(caption)}'>"
+        )
     parts.append("</body></html>")
     return "\n".join(parts)
 

@@ -20,7 +20,14 @@ import torch
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
-from mmhub.datasets import FrameTable, WindowedDataset, iterate_batches, resolve_dataset, select_episodes, split_episodes
+from mmhub.datasets import (
+    FrameTable,
+    WindowedDataset,
+    iterate_batches,
+    resolve_dataset,
+    select_episodes,
+    split_episodes,
+)
 from mmhub.policy import CONFIG_NAME, Policy, PolicyConfig, load_config
 from mmhub.registry import POLICIES
 
@@ -56,7 +63,9 @@ def _save_optimizer(optimizer: torch.optim.Optimizer, directory: Path) -> None:
             else:
                 scalars[f"{pid}.{name}"] = value
     save_file(tensors, str(directory / "optimizer.safetensors"))
-    (directory / "optimizer.json").write_text(json.dumps({"param_groups": state["param_groups"], "scalars": scalars}))
+    (directory / "optimizer.json").write_text(
+        json.dumps({"param_groups": state["param_groups"], "scalars": scalars})
+    )
 
 
 def _load_optimizer(optimizer: torch.optim.Optimizer, directory: Path) -> None:
@@ -159,9 +168,19 @@ def train(
     splits = {name: [chosen[i] for i in idx] for name, idx in positions.items()}
     run.mkdir(parents=True, exist_ok=True)
     if not resume:
-        (run / RUN_INFO).write_text(json.dumps(
-            {"family": family, "dataset": str(root), "suite": table.suite, "where": where, "splits": splits,
-             "started": time.strftime("%Y-%m-%dT%H:%M:%S")}, indent=2))
+        (run / RUN_INFO).write_text(
+            json.dumps(
+                {
+                    "family": family,
+                    "dataset": str(root),
+                    "suite": table.suite,
+                    "where": where,
+                    "splits": splits,
+                    "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+                },
+                indent=2,
+            )
+        )
     policy = policy_cls(config, stats=_stats(table))
     data = {name: WindowedDataset(table, config.windows(), eps) for name, eps in splits.items()}
 
@@ -186,7 +205,9 @@ def train(
     bar = tqdm(total=config.steps, initial=step, desc=f"train {family}", unit="step", disable=not progress)
     epoch = step // max(1, -(-len(data["train"]) // config.batch_size))
     while step < config.steps:
-        for batch in iterate_batches(data["train"], config.batch_size, shuffle=True, seed=config.seed + epoch):
+        for batch in iterate_batches(
+            data["train"], config.batch_size, shuffle=True, seed=config.seed + epoch
+        ):
             policy.train()
             losses = policy(batch)
             optimizer.zero_grad()

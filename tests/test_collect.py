@@ -53,8 +53,19 @@ def _episodes_done(root: Path) -> int:
 
 def test_kill_mid_recording_keeps_finished_episodes_and_resume_completes(tmp_path):
     root = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "mmhub.cli", "collect", "mountaincar", "--episodes", "5",
-           "--root", str(root), "--workers", "1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "mmhub.cli",
+        "collect",
+        "mountaincar",
+        "--episodes",
+        "5",
+        "--root",
+        str(root),
+        "--workers",
+        "1",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 240
     while _episodes_done(root) < 2 and time.time() < deadline and proc.poll() is None:
@@ -79,6 +90,7 @@ def test_kill_mid_recording_keeps_finished_episodes_and_resume_completes(tmp_pat
     assert [e["seed"] for e in read_episode_info(root)][:done] == seeds
     fresh = collect("mountaincar", 5, tmp_path / "fresh", workers=2, progress=False)
     assert [e["seed"] for e in read_episode_info(fresh)] == [e["seed"] for e in read_episode_info(root)]
-    np.testing.assert_array_equal(FrameTable(fresh).columns["observation.state"].numpy(),
-                                  after.columns["observation.state"].numpy())
+    np.testing.assert_array_equal(
+        FrameTable(fresh).columns["observation.state"].numpy(), after.columns["observation.state"].numpy()
+    )
     assert json.loads((root / "meta" / "info.json").read_text())["total_episodes"] == 5

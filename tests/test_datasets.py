@@ -2,8 +2,16 @@ import numpy as np
 import pytest
 import torch
 
-from mmhub.datasets import DatasetError, FrameTable, WindowedDataset, iterate_batches, open_lerobot, \
-    resolve_dataset, select_episodes, split_episodes
+from mmhub.datasets import (
+    DatasetError,
+    FrameTable,
+    WindowedDataset,
+    iterate_batches,
+    open_lerobot,
+    resolve_dataset,
+    select_episodes,
+    split_episodes,
+)
 
 
 def test_splits_are_deterministic_disjoint_and_complete():
@@ -45,8 +53,9 @@ def test_windows_pad_at_episode_edges_or_stay_inside(mountaincar_dataset):
         sample = inside[row]
         assert not sample["observation.state_is_pad"].any() and not sample["action_is_pad"].any()
     start = int(table.bounds.start[1])
-    np.testing.assert_array_equal(inside[0]["observation.state"].numpy(),
-                                  table.columns["observation.state"][start:start + 6].numpy())
+    np.testing.assert_array_equal(
+        inside[0]["observation.state"].numpy(), table.columns["observation.state"][start : start + 6].numpy()
+    )
 
 
 def test_batches_cover_every_sample_once(mountaincar_dataset):

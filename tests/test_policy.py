@@ -3,14 +3,16 @@ import json
 import numpy as np
 import pytest
 import torch
-
 from mmhub.policies.bc import BCConfig, BCPolicy
+
 from mmhub.policy import CheckpointError, load_policy
 from mmhub.registry import POLICIES, UnknownNameError
 
 SHAPES = {"observation.state": [2], "action": [3]}
-STATS = {"observation.state": {"mean": np.array([-0.5, 0.0]), "std": np.array([0.2, 0.01])},
-         "action": {"mean": np.zeros(3), "std": np.ones(3)}}
+STATS = {
+    "observation.state": {"mean": np.array([-0.5, 0.0]), "std": np.array([0.2, 0.01])},
+    "action": {"mean": np.zeros(3), "std": np.ones(3)},
+}
 
 
 def _policy(**overrides) -> BCPolicy:

@@ -14,8 +14,10 @@ from mmhub.suite import Episode
 
 def _episode(seed: int, length: int, task: str) -> Episode:
     rng = np.random.default_rng(seed)
-    return Episode([make_frame(ALL_MODALITIES, rng, task) for _ in range(length)],
-                   {"seed": seed, "teaching_modality": "teleop", "variation": False, "expert_success": True})
+    return Episode(
+        [make_frame(ALL_MODALITIES, rng, task) for _ in range(length)],
+        {"seed": seed, "teaching_modality": "teleop", "variation": False, "expert_success": True},
+    )
 
 
 @pytest.fixture(scope="module")
@@ -33,9 +35,17 @@ def test_every_modality_reads_back_exactly(recorded):
     frames = [f for e in episodes for f in e.frames]
     table = FrameTable(root)
     assert table.num_episodes == 2 and table.num_frames == len(frames)
-    for key in ("observation.state", "observation.joints", "observation.tcp", "observation.wrench",
-                "observation.tactile", "observation.environment_state", "action", "annotation.phase",
-                "annotation.target_index"):
+    for key in (
+        "observation.state",
+        "observation.joints",
+        "observation.tcp",
+        "observation.wrench",
+        "observation.tactile",
+        "observation.environment_state",
+        "action",
+        "annotation.phase",
+        "annotation.target_index",
+    ):
         np.testing.assert_array_equal(table.columns[key].numpy(), np.stack([f[key] for f in frames]))
     assert [table.task(i) for i in range(len(frames))] == [f["task"] for f in frames]
     stock = open_lerobot(root)
@@ -44,9 +54,14 @@ def test_every_modality_reads_back_exactly(recorded):
         np.testing.assert_allclose(stock[i]["observation.images.wrist_left"].numpy(), expected, atol=1e-6)
         video = table.video("observation.images.agentview", 0 if i < 6 else 1)
         assert video.shape[1:] == (3, 32, 48)  # video is lossy: shape and range, not bytes
-    assert read_episode_info(root)[1] == {"episode_index": 1, "suite": "all_modalities", "seed": 1,
-                                          "teaching_modality": "teleop", "variation": False,
-                                          "expert_success": True}
+    assert read_episode_info(root)[1] == {
+        "episode_index": 1,
+        "suite": "all_modalities",
+        "seed": 1,
+        "teaching_modality": "teleop",
+        "variation": False,
+        "expert_success": True,
+    }
     assert validate_dataset(root) == []
 
 

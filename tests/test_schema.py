@@ -53,5 +53,8 @@ def test_schema_declarations_are_checked():
 def test_lerobot_features_carry_dtype_shape_names():
     features = ALL_MODALITIES.lerobot_features()
     assert features["observation.tactile"] == {
-        "dtype": "float32", "shape": (58,), "names": [f"t{i}" for i in range(58)]}
+        "dtype": "float32",
+        "shape": (58,),
+        "names": [f"t{i}" for i in range(58)],
+    }
     assert features["observation.images.agentview"]["names"] == ["height", "width", "channels"]

@@ -9,8 +9,13 @@ from mmhub.training import latest_checkpoint, read_metrics, train
 
 def test_train_resume_and_evaluate(mountaincar_dataset, tmp_path):
     run = tmp_path / "run"
-    train("bc", mountaincar_dataset, run, overrides={"steps": "40", "eval_every": "20", "batch_size": "64"},
-          progress=False)
+    train(
+        "bc",
+        mountaincar_dataset,
+        run,
+        overrides={"steps": "40", "eval_every": "20", "batch_size": "64"},
+        progress=False,
+    )
     assert latest_checkpoint(run).name == "step-00000040"
     splits = json.loads((run / "run.json").read_text())["splits"]
     assert sorted(sum(splits.values(), [])) == [0, 1, 2, 3]
@@ -26,8 +31,9 @@ def test_train_resume_and_evaluate(mountaincar_dataset, tmp_path):
     best = min(r["loss"] for r in read_metrics(run) if r["split"] == "val")
     assert load_policy(run).config.feature_shapes == {"observation.state": [2], "action": [3]}
 
-    report = evaluate(run, tmp_path / "eval", dataset=mountaincar_dataset, env="mountaincar", episodes=2,
-                      progress=False)
+    report = evaluate(
+        run, tmp_path / "eval", dataset=mountaincar_dataset, env="mountaincar", episodes=2, progress=False
+    )
     metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())
     assert 0.0 <= metrics["success_rate"] <= 1.0 and len(metrics["rollouts"]) == 2
     assert metrics["offline"]["episodes"] == splits["test"]
@@ -38,8 +44,14 @@ def test_train_resume_and_evaluate(mountaincar_dataset, tmp_path):
 
 
 def test_train_on_a_metadata_subset(mountaincar_dataset, tmp_path):
-    train("bc", mountaincar_dataset, tmp_path / "top", overrides={"steps": "2", "eval_every": "2"},
-          where={"behaviour": "top"}, progress=False)
+    train(
+        "bc",
+        mountaincar_dataset,
+        tmp_path / "top",
+        overrides={"steps": "2", "eval_every": "2"},
+        where={"behaviour": "top"},
+        progress=False,
+    )
     chosen = sum(json.loads((tmp_path / "top" / "run.json").read_text())["splits"].values(), [])
     from mmhub.recorder import read_episode_info
 

@@ -32,7 +32,9 @@ class BCPolicy(Policy):
 
     def __init__(self, config: BCConfig, stats: dict | None = None) -> None:
         super().__init__(config, stats)
-        missing = [k for k in config.input_features + config.output_features if k not in config.feature_shapes]
+        missing = [
+            k for k in config.input_features + config.output_features if k not in config.feature_shapes
+        ]
         if missing:
             raise ValueError(f"bc config lacks feature_shapes for {missing}; train it on a dataset first")
         self.processor = BCProcessor(config, stats)
@@ -65,5 +67,6 @@ class BCPolicy(Policy):
         self.network.eval()
         key = self.config.output_features[0]
         draws = self.processor.split_outputs(draws)[key]
-        return Prediction(mean=draws.mean(0), std=draws.std(0) if samples > 1 else torch.zeros_like(draws[0]),
-                          samples=draws)
+        return Prediction(
+            mean=draws.mean(0), std=draws.std(0) if samples > 1 else torch.zeros_like(draws[0]), samples=draws
+        )
