@@ -11,7 +11,7 @@ demo: setup
 	.venv/bin/mmhub demo
 
 test: setup
-	.venv/bin/python -m pytest -q
+	.venv/bin/python -m pytest -q -m "slow or not slow"  # slow end-to-end tests fit in CI: run them too
 
 test-slow: setup
 	.venv/bin/python -m pytest -q -m slow

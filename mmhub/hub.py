@@ -14,6 +14,8 @@ import importlib.resources
 import re
 import string
 from collections import Counter
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -67,37 +69,53 @@ def publish_dataset(
         # even when the finished episodes read fine, the unfinished one left files in data/ and
         # videos/ that stock LeRobot would load
         problems.append(
-            f"{root}: an unfinished episode left files behind; run `mmhub validate "
-            "--repair` on it first"
+            f"{root}: an unfinished episode left files behind; run `mmhub validate --repair` on it first"
         )
     if problems:
         raise ValueError(f"refusing to publish {root}, it is damaged:\n  " + "\n  ".join(problems))
     card = render_card(root, repo_id=repo_id)  # before any upload, so a card error sends nothing
     api = HfApi(endpoint=endpoint, token=token)
     try:
-        url = api.create_repo(repo_id, repo_type="dataset", private=private, exist_ok=True)
-        if private and not api.repo_info(repo_id, repo_type="dataset").private:
-            # create_repo(exist_ok=True) keeps an existing repo's visibility
-            raise ValueError(f"{repo_id} already exists and is public; refusing a private publish")
-        api.upload_folder(
-            repo_id=repo_id,
-            repo_type="dataset",
-            folder_path=root,
-            ignore_patterns=IGNORE_PATTERNS,
-            delete_patterns=PAYLOAD_PATTERNS,
-            commit_message=f"Upload {root.name} with mmhub",
-        )
-        commit = api.upload_file(
-            repo_id=repo_id,
-            repo_type="dataset",
-            path_or_fileobj=card.encode(),
-            path_in_repo="README.md",
-            commit_message="Dataset card",
-        )
-        _tag(api, repo_id, commit.oid)
+        with _default_endpoint(endpoint):
+            url = api.create_repo(repo_id, repo_type="dataset", private=private, exist_ok=True)
+            if private and not api.repo_info(repo_id, repo_type="dataset").private:
+                # create_repo(exist_ok=True) keeps an existing repo's visibility
+                raise ValueError(f"{repo_id} exists and is public; refusing a private publish")
+            api.upload_folder(
+                repo_id=repo_id,
+                repo_type="dataset",
+                folder_path=root,
+                ignore_patterns=IGNORE_PATTERNS,
+                delete_patterns=PAYLOAD_PATTERNS,
+                commit_message=f"Upload {root.name} with mmhub",
+            )
+            commit = api.upload_file(
+                repo_id=repo_id,
+                repo_type="dataset",
+                path_or_fileobj=card.encode(),
+                path_in_repo="README.md",
+                commit_message="Dataset card",
+            )
+            _tag(api, repo_id, commit.oid)
     except requests.RequestException as error:  # HfHubHTTPError and connection errors alike
         raise DatasetError(f"cannot publish {repo_id} to {_endpoint(endpoint)}: {error}") from error
     return str(url)
+
+
+@contextmanager
+def _default_endpoint(endpoint: str | None) -> Iterator[None]:
+    """Make `endpoint` huggingface_hub's default while committing to it.
+
+    huggingface_hub 0.35.3 parses every commit URL against its default endpoint only, so a commit
+    to any other Hub raises ValueError after it landed (fixed upstream, huggingface_hub#3679).
+    """
+    saved = hub_constants.ENDPOINT
+    if endpoint:
+        hub_constants.ENDPOINT = endpoint.rstrip("/")
+    try:
+        yield
+    finally:
+        hub_constants.ENDPOINT = saved
 
 
 def _tag(api: HfApi, repo_id: str, revision: str) -> None:
@@ -131,8 +149,7 @@ def pull_dataset(
         raise DatasetError(f"cannot pull {where}: no such dataset (or it is private)") from error
     except RevisionNotFoundError as error:
         raise DatasetError(
-            f"cannot pull {where}: it has no revision {revision!r}; `mmhub publish` tags "
-            f"{CODEBASE_VERSION}"
+            f"cannot pull {where}: it has no revision {revision!r}; `mmhub publish` tags {CODEBASE_VERSION}"
         ) from error
     except requests.RequestException as error:  # unreachable endpoint, offline mode, HTTP errors
         reason = error.__cause__ or error  # snapshot_download wraps the connection error
@@ -149,9 +166,7 @@ def render_card(root: str | Path, repo_id: str | None = None) -> str:
     suite = read_suite_info(root)["suite"]
     template = importlib.resources.files("mmhub.dataset_cards") / f"{suite}.md"
     if not template.is_file():
-        raise FileNotFoundError(
-            f"suite {suite!r} has no dataset card: add dataset_cards/{suite}.md"
-        )
+        raise FileNotFoundError(f"suite {suite!r} has no dataset card: add dataset_cards/{suite}.md")
     info = dataset_info(root)
     meta = LeRobotDatasetMetadata(f"local/{root.name}", root=root)
     values = {
@@ -215,7 +230,5 @@ def _episode_summary(episodes: list[dict[str, Any]]) -> str:
             continue
         counts = Counter(str(v).lower() if isinstance(v, bool) else v for v in values)
         if len(counts) <= SUMMARY_MAX_VALUES:
-            lines.append(
-                f"- **{key}**: " + ", ".join(f"{v}: {n}" for v, n in sorted(counts.items()))
-            )
+            lines.append(f"- **{key}**: " + ", ".join(f"{v}: {n}" for v, n in sorted(counts.items())))
     return "\n".join(lines) if lines else "(no per-episode metadata)"

@@ -1,14 +1,9 @@
 """LeRobot's own `lerobot-train` trains its ACT policy on an mmhub dataset and saves a checkpoint.
 
-Why the ACT options look odd: mountaincar's `action` is a length-1 vector (shape [1]). LeRobot
-0.4.4 writes every shape-(1,) feature as a scalar parquet column (`get_hf_features_from_features`
-in lerobot/datasets/utils.py), so a chunk of actions comes back as (batch, chunk) instead of
-(batch, chunk, 1). ACT's VAE encoder then fails ("mat1 and mat2 shapes cannot be multiplied
-(2x10 and 1x512)", lerobot/policies/act/modeling_act.py:413), and without the VAE its L1 loss
-broadcasts (batch, chunk) against (batch, chunk, 1) and pairs the wrong actions up, with only a
-UserWarning. With use_vae=false, chunk_size=1 and batch_size=1 the two shapes broadcast to the
-same single element, so the loss is right. See huggingface/lerobot PR #3833 ("make scalar and
-vector feature shapes unambiguous").
+ACT runs with its defaults where they matter (VAE on, action chunks, batch > 1) and a small
+transformer. mountaincar's action is a one-hot of 3, not a scalar: LeRobot 0.4.4 writes every
+shape-(1,) feature as a scalar parquet column, and ACT then fails on a 1-D action ("mat1 and mat2
+shapes cannot be multiplied", lerobot/policies/act/modeling_act.py:413).
 """
 
 import os
@@ -31,17 +26,15 @@ def lerobot_train_args(dataset_root, output_dir) -> list[str]:
         "--policy.device=cpu",
         "--policy.push_to_hub=false",
         "--policy.pretrained_backbone_weights=null",  # no ImageNet download
-        # shape-(1,) action: see the module docstring
-        "--policy.use_vae=false",
-        "--policy.chunk_size=1",
-        "--policy.n_action_steps=1",
+        "--policy.chunk_size=10",
+        "--policy.n_action_steps=10",
         # a small transformer: the ResNet18 backbone is still the bulk of the 11M parameters
         "--policy.dim_model=64",
         "--policy.n_heads=2",
         "--policy.dim_feedforward=128",
         "--policy.n_encoder_layers=1",
         f"--steps={STEPS}",
-        "--batch_size=1",
+        "--batch_size=2",
         "--num_workers=0",
         "--log_freq=1",
         "--eval_freq=0",
