@@ -181,7 +181,7 @@ class MountainCarSuite(Suite):
 
     def record_episode(self, seed: int, **options: Any) -> Episode:
         rng = np.random.default_rng(seed)
-        intended = BEHAVIOURS[seed % len(BEHAVIOURS)]  # balanced classes over consecutive seeds
+        intended = BEHAVIOURS[seed % len(BEHAVIOURS)]  # classes balanced in expectation over seeds
         driver = ScriptedDriver(intended, rng)
         env = self.make_env(render=True, **options)
         obs = env.reset(seed=seed)

@@ -40,7 +40,9 @@ def resolve_dataset(source: str | Path, endpoint: str | None = None) -> Path:
                 "run `mmhub validate --repair` or `mmhub collect ... --resume` on it first"
             )
         return path
-    if "/" in str(source) and not str(source).startswith((".", "/", "~")) and str(source).count("/") == 1:
+    parts = str(source).split("/")
+    looks_like_repo_id = len(parts) == 2 and all(parts) and not str(source).startswith((".", "~"))
+    if looks_like_repo_id and not Path(parts[0]).exists():  # `data/ds` with a local data/ is a path
         from mmhub.hub import pull_dataset
 
         return pull_dataset(str(source), endpoint=endpoint)

@@ -74,13 +74,15 @@ def _same_tree(a: Path, b: Path) -> bool:
 
 def interrupted_write(root: Path) -> str | None:
     """State of an episode whose write did not finish: None if there is none; "leftovers" if the
-    finished dataset is untouched (only unreferenced new files exist, so it reads as before);
-    "partial" if its metadata was being updated (run `recover` before reading)."""
+    finished dataset is untouched (metadata as before, no new data or video file; only LeRobot's
+    temporary frame images), so it reads exactly as before; "partial" otherwise (run `recover`)."""
     root = Path(root)
     if not (root / JOURNAL).exists():
         return None
     backup = root / META_BACKUP
-    return "leftovers" if backup.exists() and _same_tree(root / "meta", backup) else "partial"
+    journal = json.loads((root / JOURNAL).read_text())
+    untouched = backup.exists() and _same_tree(root / "meta", backup)
+    return "leftovers" if untouched and _payload_files(root) == journal["files"] else "partial"
 
 
 def recover(root: Path) -> bool:

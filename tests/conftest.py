@@ -48,7 +48,7 @@ def frame_factory():
 
 @pytest.fixture(scope="session")
 def mountaincar_dataset(tmp_path_factory):
-    """Four recorded mountaincar episodes (one of each class, and one more)."""
+    """Four recorded mountaincar episodes (seed 0: intended middle, middle, top, bottom)."""
     from mmhub.collect import collect
 
     return collect("mountaincar", 4, tmp_path_factory.mktemp("mc") / "ds", workers=1, progress=False)

@@ -44,9 +44,7 @@ ROUTES = [  # (method, pattern, handler name); revisions and paths arrive percen
     ("GET", _RESOLVE, "resolve"),
     ("HEAD", _RESOLVE, "resolve"),
 ]
-GITATTRIBUTES = (
-    b"*.parquet filter=lfs diff=lfs merge=lfs -text\n*.mp4 filter=lfs diff=lfs merge=lfs -text\n"
-)
+GITATTRIBUTES = b"*.parquet filter=lfs diff=lfs merge=lfs -text\n*.mp4 filter=lfs diff=lfs merge=lfs -text\n"
 
 
 def git_blob_sha(content: bytes) -> str:
@@ -105,16 +103,12 @@ class Repo:
     def blob(self, sha: str) -> bytes:
         return (self.folder / "blobs" / sha).read_bytes()
 
-    def write_commit(
-        self, branch: str, summary: str, added: dict[str, bytes], deleted: list[str]
-    ) -> str:
+    def write_commit(self, branch: str, summary: str, added: dict[str, bytes], deleted: list[str]) -> str:
         state = self.state
         parent = state["branches"].get(branch)
         files = dict(self.commit(parent)["files"]) if parent else {}
         for path in deleted:  # a trailing "/" deletes a folder
-            for existing in [
-                p for p in files if p == path or (path.endswith("/") and p.startswith(path))
-            ]:
+            for existing in [p for p in files if p == path or (path.endswith("/") and p.startswith(path))]:
                 del files[existing]
         for path, content in added.items():
             sha = git_blob_sha(content)
@@ -147,9 +141,7 @@ class HubServer:
         self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), _handler_for(self))
         self.httpd.daemon_threads = True
         self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}"
-        self._thread = threading.Thread(
-            target=self.httpd.serve_forever, name="hub-server", daemon=True
-        )
+        self._thread = threading.Thread(target=self.httpd.serve_forever, name="hub-server", daemon=True)
 
     def start(self) -> HubServer:
         self._thread.start()
@@ -172,9 +164,7 @@ class HubServer:
             raise HubError(404, "Repository not found", "RepoNotFound")
         return repo
 
-    def files(
-        self, repo_id: str, revision: str = "main", repo_type: str = "dataset"
-    ) -> dict[str, bytes]:
+    def files(self, repo_id: str, revision: str = "main", repo_type: str = "dataset") -> dict[str, bytes]:
         """Every file of a repo at `revision` (for assertions in tests)."""
         repo = self.repo(repo_type, repo_id)
         return {p: repo.blob(s) for p, s in repo.commit(repo.resolve(revision))["files"].items()}
@@ -317,9 +307,7 @@ class _Handler(BaseHTTPRequestHandler):
                 "gated": False,
                 "disabled": False,
                 "createdAt": state["createdAt"],
-                "lastModified": time.strftime(
-                    "%Y-%m-%dT%H:%M:%S.000Z", time.gmtime(commit["time"])
-                ),
+                "lastModified": time.strftime("%Y-%m-%dT%H:%M:%S.000Z", time.gmtime(commit["time"])),
                 "tags": [],
                 "siblings": siblings,
                 "xetEnabled": False,  # so uploads never take the Xet path

@@ -70,7 +70,7 @@ def test_kill_mid_recording_keeps_finished_episodes_and_resume_completes(tmp_pat
     deadline = time.time() + 240
     while _episodes_done(root) < 2 and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
-    time.sleep(0.3)  # well into the next episode's simulation
+    time.sleep(0.1)  # into the next episode's simulation, before its write begins
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     done = _episodes_done(root)

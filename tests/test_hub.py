@@ -66,9 +66,7 @@ def hub(tmp_path_factory):
 def dataset(tmp_path_factory) -> Path:
     from mmhub.collect import collect
 
-    return collect(
-        "mountaincar", 2, tmp_path_factory.mktemp("hub-ds") / "ds", workers=1, progress=False
-    )
+    return collect("mountaincar", 2, tmp_path_factory.mktemp("hub-ds") / "ds", workers=1, progress=False)
 
 
 def payload(root: Path) -> dict[str, bytes]:
@@ -128,10 +126,10 @@ def test_pulled_dataset_opens_with_stock_lerobot(dataset, pulled):
     assert item["observation.images.overview"].shape == (3, 96, 144)
 
 
-def test_resolve_dataset_pulls_a_repo_id_into_the_lerobot_cache(published, hub):
+def test_resolve_dataset_pulls_a_repo_id_into_the_lerobot_cache(dataset, published, hub):
     root = resolve_dataset(REPO, endpoint=hub.url)
     assert root == lerobot_constants.HF_LEROBOT_HOME / REPO
-    assert payload(root) == payload(published[0])
+    assert payload(root) == payload(dataset)
 
 
 def test_a_damaged_dataset_is_refused_before_anything_is_sent(dataset, hub, tmp_path):
@@ -140,7 +138,7 @@ def test_a_damaged_dataset_is_refused_before_anything_is_sent(dataset, hub, tmp_
     for path in (damaged / "data").rglob("*.parquet"):
         path.unlink()
     sent = len(hub.requests)
-    with pytest.raises(ValueError, match="refusing to publish.*parquet"):
+    with pytest.raises(ValueError, match="(?s)refusing to publish.*unreadable parquet"):
         publish_dataset(damaged, "mmhub-test/damaged", endpoint=hub.url)
     assert len(hub.requests) == sent
 
@@ -156,6 +154,17 @@ def test_pull_errors_name_the_repo_and_the_endpoint(hub, tmp_path):
         closed = f"http://127.0.0.1:{s.getsockname()[1]}"
     with pytest.raises(DatasetError, match=f"cannot pull {REPO} from {closed}"):
         pull_dataset(REPO, endpoint=closed, cache_dir=tmp_path / "c")
+
+
+def test_offline_pull_reuses_the_local_copy(pulled, hub, tmp_path, monkeypatch):
+    monkeypatch.setattr(hub_constants, "HF_HUB_OFFLINE", True)
+    configure_http_backend()  # huggingface_hub's own offline sessions
+    try:
+        assert pull_dataset(REPO, endpoint=hub.url, cache_dir=pulled) == pulled
+        with pytest.raises(DatasetError, match=f"cannot pull {REPO} from {hub.url}: .*offline"):
+            pull_dataset(REPO, endpoint=hub.url, cache_dir=tmp_path / "new")
+    finally:
+        configure_http_backend(loopback_session)
 
 
 def test_invalid_repo_ids_are_refused(dataset, hub):
