@@ -8,7 +8,6 @@ past and future frames by pure indexing. Stock LeRobot access keeps working on t
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -282,7 +281,3 @@ def iterate_batches(dataset: WindowedDataset, batch_size: int, shuffle: bool, se
     order = torch.randperm(n, generator=torch.Generator().manual_seed(seed)) if shuffle else torch.arange(n)
     for i in range(0, n, batch_size):
         yield dataset.get_batch(order[i : i + batch_size])
-
-
-def default_num_workers() -> int:
-    return min(4, max(0, len(os.sched_getaffinity(0)) - 1))

@@ -42,6 +42,3 @@ class Normalizer(nn.Module):
     def unnormalize(self, key: str, value: torch.Tensor) -> torch.Tensor:
         mean, std = self._stats(key)
         return value * std + mean
-
-    def unnormalize_scale(self, key: str, spread: torch.Tensor) -> torch.Tensor:
-        return spread * self._stats(key)[1]

@@ -55,7 +55,3 @@ class Suite(ABC):
     @abstractmethod
     def record_episode(self, seed: int, **options: Any) -> Episode:
         """Run the scripted expert from `seed` and return the episode it produced."""
-
-    def collect_options(self) -> dict[str, Any]:
-        """Options `mmhub collect` accepts for this suite, with their defaults."""
-        return {}
