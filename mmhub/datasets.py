@@ -8,6 +8,7 @@ past and future frames by pure indexing. Stock LeRobot access keeps working on t
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +20,7 @@ from torch.utils.data import Dataset
 
 from mmhub.recorder import interrupted_write, read_episode_info, read_suite_info
 
+REPO_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*/[A-Za-z0-9][A-Za-z0-9._-]*")  # ORG/NAME on a Hub
 VIDEO_BACKEND = "pyav"  # decodes without system FFmpeg libraries (torchcodec needs them)
 SPLITS = ("train", "val", "test")
 
@@ -39,9 +41,8 @@ def resolve_dataset(source: str | Path, endpoint: str | None = None) -> Path:
                 "run `mmhub validate --repair` or `mmhub collect ... --resume` on it first"
             )
         return path
-    parts = str(source).split("/")
-    looks_like_repo_id = len(parts) == 2 and all(parts) and not str(source).startswith((".", "~"))
-    if looks_like_repo_id and not Path(parts[0]).exists():  # `data/ds` with a local data/ is a path
+    org = str(source).split("/")[0]
+    if REPO_ID.fullmatch(str(source)) and not Path(org).exists():  # `data/ds` with a local data/ is a path
         from mmhub.hub import pull_dataset
 
         return pull_dataset(str(source), endpoint=endpoint)

@@ -11,7 +11,6 @@ already in that folder if there is one.
 from __future__ import annotations
 
 import importlib.resources
-import re
 import string
 from collections import Counter
 from collections.abc import Iterator
@@ -27,12 +26,11 @@ from huggingface_hub.utils import validate_repo_id
 from lerobot.datasets.lerobot_dataset import CODEBASE_VERSION, LeRobotDatasetMetadata
 from lerobot.utils import constants as lerobot_constants
 
-from mmhub.datasets import DatasetError
+from mmhub.datasets import REPO_ID, DatasetError
 from mmhub.inspect import dataset_info, validate_dataset
-from mmhub.recorder import JOURNAL, WORK_DIR, read_episode_info, read_suite_info
+from mmhub.recorder import WORK_DIR, interrupted_write, read_episode_info, read_suite_info
 from mmhub.schema import LEROBOT_DEFAULT_KEYS, VISUAL_DTYPES
 
-REPO_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*/[A-Za-z0-9][A-Za-z0-9._-]*")
 # the recorder's private state and LeRobot's temporary frames are not part of a dataset
 IGNORE_PATTERNS = [f"{WORK_DIR}/**", "images/**", "*.tmp"]
 # what a dataset owns on the Hub: remote files there that the local dataset lacks are deleted
@@ -65,9 +63,8 @@ def publish_dataset(
     root = Path(root)
     _check_repo_id(repo_id)
     problems = validate_dataset(root)
-    if not problems and (root / JOURNAL).exists():
-        # even when the finished episodes read fine, the unfinished one left files in data/ and
-        # videos/ that stock LeRobot would load
+    if not problems and interrupted_write(root) is not None:
+        # a journal means a recording may be writing to it right now: publish a settled dataset
         problems.append(
             f"{root}: an unfinished episode left files behind; run `mmhub validate --repair` on it first"
         )

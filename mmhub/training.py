@@ -28,7 +28,7 @@ from mmhub.datasets import (
     select_episodes,
     split_episodes,
 )
-from mmhub.policy import CONFIG_NAME, Policy, PolicyConfig, load_config
+from mmhub.policy import CONFIG_NAME, Policy, PolicyConfig, load_config, load_policy
 from mmhub.registry import POLICIES
 
 METRICS = "metrics.jsonl"
@@ -151,21 +151,22 @@ def train(
             raise FileNotFoundError(f"{run} has no checkpoint to resume from")
         config = load_config(checkpoint)
         info = json.loads((run / RUN_INFO).read_text())
-        where = info.get("where")
+        splits = info["splits"]  # the run's own split, even if the dataset grew since
     else:
         if (run / CONFIG_NAME).exists() or latest_checkpoint(run) is not None:
             raise FileExistsError(f"{run} already holds a run; pass --resume or choose another --out")
         config: PolicyConfig = policy_cls.config_class().with_overrides(overrides or {})
-        checkpoint = None
+        checkpoint, splits = None, None
     seed_everything(config.seed)
     keys = list(config.windows())
-    table = FrameTable(root, keys=[k for k in keys if k not in ("task",)])
+    table = FrameTable(root, keys=keys)
     config.feature_shapes = {**feature_shapes(table, keys), **config.feature_shapes}
-    chosen = select_episodes(root, where)
-    if not chosen:
-        raise ValueError(f"no episode of {root} matches {where}")
-    positions = split_episodes(len(chosen), seed=config.seed)
-    splits = {name: [chosen[i] for i in idx] for name, idx in positions.items()}
+    if splits is None:
+        chosen = select_episodes(root, where)
+        if not chosen:
+            raise ValueError(f"no episode of {root} matches {where}")
+        positions = split_episodes(len(chosen), seed=config.seed)
+        splits = {name: [chosen[i] for i in idx] for name, idx in positions.items()}
     run.mkdir(parents=True, exist_ok=True)
     if not resume:
         (run / RUN_INFO).write_text(
@@ -193,8 +194,6 @@ def train(
     optimizer = torch.optim.AdamW(policy.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     step, best = 0, float("inf")
     if checkpoint is not None:
-        from mmhub.policy import load_policy
-
         policy.load_state_dict(load_policy(checkpoint).state_dict())
         _load_optimizer(optimizer, checkpoint)
         state = json.loads((checkpoint / "training_state.json").read_text())
