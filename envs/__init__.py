@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import os
 from typing import Any
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering; before anything imports mujoco
 
 from mmhub.registry import SUITES
 from mmhub.suite import Suite, SuiteEnv
 
-from . import mountaincar  # noqa: F401  (registers the suite)
+from . import insertion, mountaincar  # noqa: F401  (register the suites)
 
 
 def get_suite(name: str) -> Suite:

@@ -24,6 +24,11 @@ def _pairs(values: list[str] | None, flag: str) -> dict[str, str]:
 def cmd_collect(args) -> str:
     from mmhub.collect import collect
 
+    options = _pairs(args.option, "--option")
+    if args.modality is not None:
+        options["modality"] = args.modality
+    if args.variation:
+        options["variation"] = True
     root = collect(
         args.suite,
         args.episodes,
@@ -31,7 +36,7 @@ def cmd_collect(args) -> str:
         seed=args.seed,
         workers=args.workers,
         resume=args.resume,
-        options=_pairs(args.option, "--option"),
+        options=options,
     )
     return f"dataset written to {root}"
 
@@ -122,6 +127,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="simulation processes (default: one per core)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--resume", action="store_true", help="continue after the last finished episode")
+    p.add_argument("--modality", default=None, help="teaching modality, where a suite has several")
+    p.add_argument("--variation", action="store_true", help="vary the start pose, where a suite can")
     p.add_argument("--option", action="append", metavar="KEY=VALUE", help="suite-specific option")
     p.set_defaults(handler=cmd_collect)
 

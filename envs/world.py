@@ -1,0 +1,292 @@
+"""The dual-UR5e world: two UR5e arms with Robotiq 85 grippers facing each other across a table.
+
+Every robot suite builds on `DualArmWorld` and adds its objects. The arms take absolute joint
+position targets through robosuite's JOINT_POSITION controller (a composite config, as robosuite
+1.5 requires); the scripted experts turn Cartesian commands into joint targets with `ArmIK`.
+Joint control, not OSC: `scripts/bench_insertion.py` measures both on this machine.
+
+Readings are those of the real setup: joint positions and gripper openings, TCP poses, wrist
+force/torque from the F/T sensor site of each gripper mount (zeroed with `zero_wrench`, as a real
+sensor is zeroed once the load hangs from it), fingertip tactile arrays and camera images.
+External wrenches (a person's hand, a clamp) are applied to bodies through `push`, and constant
+offsets can be added to the wrench or joint readings, for disturbance tests.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from typing import Callable
+
+import mujoco
+import numpy as np
+import robosuite.utils.transform_utils as T
+from robosuite.controllers import load_part_controller_config
+from robosuite.environments.manipulation.two_arm_env import TwoArmEnv
+from robosuite.models.arenas import TableArena
+from robosuite.models.tasks import ManipulationTask
+
+from .ik import ArmIK
+from .tactile import GripperTactile
+
+ARMS = ("left", "right")  # robot0 stands at -y, robot1 at +y
+TABLE_SIZE = (0.8, 0.8, 0.05)
+TABLE_TOP = np.array([0.0, 0.0, 0.8])
+# the tool pointing straight down, fingers closing along world x
+TOOL_DOWN = {
+    "left": np.array([[-1.0, 0, 0], [0, 1, 0], [0, 0, -1]]),
+    "right": np.array([[1.0, 0, 0], [0, -1, 0], [0, 0, -1]]),
+}
+CAMERAS = {"agentview": "agentview", "wrist_left": "robot0_eye_in_hand", "wrist_right": "robot1_eye_in_hand"}
+OVERVIEW = {"pos": (0.95, 0.0, 1.45), "target": (0.0, 0.0, 0.85)}  # in front of the table, between the arms
+# with collision geoms only, frames render 5x faster; they get the colours of their visual twins
+ROBOT_COLOURS = {"gripper": (0.15, 0.15, 0.17, 1.0), "arm": (0.78, 0.8, 0.82, 1.0)}
+TABLE_COLOUR = (0.72, 0.66, 0.56, 1.0)
+GRIPPER_OPEN, GRIPPER_CLOSED = -1.0, 1.0
+JOINT_KP = 150  # stiffer than robosuite's default 50 so a carried load stays on its path
+
+Wrench = Callable[[mujoco.MjModel, mujoco.MjData], np.ndarray]  # returns (6,) force + torque in the world frame
+
+
+def quat_wxyz(mat: np.ndarray) -> np.ndarray:
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.asarray(mat, dtype=np.float64).reshape(-1))
+    return quat
+
+
+def look_at(pos, target) -> np.ndarray:
+    """A MuJoCo camera quaternion (wxyz) looking from `pos` at `target`, world z up."""
+    back = np.asarray(pos, float) - np.asarray(target, float)
+    back /= np.linalg.norm(back)
+    right = np.cross((0.0, 0.0, 1.0), back)
+    right /= np.linalg.norm(right)
+    return quat_wxyz(np.column_stack([right, np.cross(back, right), back]))
+
+
+def joint_controller_config() -> dict:
+    part = load_part_controller_config(default_controller="JOINT_POSITION")
+    part.update(input_type="absolute", kp=JOINT_KP, gripper={"type": "GRIP"})
+    return {"type": "BASIC", "body_parts": {"right": part}}
+
+
+class DualArmWorld(TwoArmEnv):
+    """The shared scene; subclasses add objects (`_scene_objects`) and place them (`_place_objects`)."""
+
+    def __init__(
+        self,
+        cameras: dict[str, tuple[int, int]] | None = None,
+        control_freq: int = 20,
+        controller_config: dict | None = None,
+        reflections: bool = False,
+        visual_meshes: bool = False,
+    ) -> None:
+        self.camera_sizes = dict(cameras or {})
+        unknown = set(self.camera_sizes) - set(CAMERAS)
+        if unknown:
+            raise ValueError(f"unknown camera(s) {sorted(unknown)}; known: {sorted(CAMERAS)}")
+        self.reflections = reflections
+        self.visual_meshes = visual_meshes
+        self._pushes: dict[str, tuple[int, Wrench]] = {}
+        self.wrench_offset = np.zeros(12)
+        self.joint_offset = np.zeros(14)
+        self._wrench_bias = np.zeros(12)
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        super().__init__(
+            robots=["UR5e", "UR5e"],
+            env_configuration="opposed",
+            controller_configs=controller_config or joint_controller_config(),
+            gripper_types="default",
+            use_camera_obs=False,
+            has_renderer=False,
+            has_offscreen_renderer=False,
+            control_freq=control_freq,
+            horizon=10**9,
+            ignore_done=True,
+            hard_reset=False,
+        )
+
+    # --- robosuite hooks -------------------------------------------------------------------
+    def _scene_objects(self) -> list:
+        return []
+
+    def _place_objects(self, rng: np.random.Generator) -> None:
+        """Set object poses (and arm joints) for a new episode."""
+
+    def _load_model(self) -> None:
+        super()._load_model()
+        for robot, yaw in zip(self.robots, (np.pi / 2, -np.pi / 2), strict=True):
+            rot = np.array((0, 0, yaw))
+            xpos = T.euler2mat(rot) @ np.array(robot.robot_model.base_xpos_offset["table"](TABLE_SIZE[0]))
+            robot.robot_model.set_base_xpos(xpos)
+            robot.robot_model.set_base_ori(rot)
+        arena = TableArena(table_full_size=TABLE_SIZE, table_offset=TABLE_TOP)
+        arena.set_origin([0, 0, 0])
+        arena.set_camera("agentview", OVERVIEW["pos"], look_at(OVERVIEW["pos"], OVERVIEW["target"]))
+        self.model = ManipulationTask(
+            mujoco_arena=arena,
+            mujoco_robots=[r.robot_model for r in self.robots],
+            mujoco_objects=self._scene_objects() or None,
+        )
+
+    def _setup_references(self) -> None:
+        super()._setup_references()
+        m = self.sim.model._model
+        self.mj_model, self.mj_data = m, self.sim.data._data
+        self.arm = dict(zip(ARMS, self.robots, strict=True))
+        self.site_id = {a: r.eef_site_id["right"] for a, r in self.arm.items()}
+        self.ik = {
+            a: ArmIK(m, self.site_id[a], r._ref_joint_pos_indexes, r._ref_joint_vel_indexes)
+            for a, r in self.arm.items()
+        }
+        self.ft_site = {
+            a: m.sensor_objid[m.sensor(r.gripper["right"].important_sensors["force_ee"]).id]
+            for a, r in self.arm.items()
+        }
+        self.pad_geoms = {}
+        for a, r in self.arm.items():
+            g = r.gripper["right"]
+            names = g.important_geoms["left_fingerpad"] + g.important_geoms["right_fingerpad"]
+            self.pad_geoms[a] = tuple(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in names)
+        self.tactile = {a: GripperTactile(m, self.pad_geoms[a], self.control_timestep) for a in ARMS}
+        self._scene_option = mujoco.MjvOption()
+        if not self.visual_meshes:
+            self._scene_option.geomgroup[:] = 0
+            self._scene_option.geomgroup[0] = 1
+            self._colour_collision_geoms()
+
+    def _colour_collision_geoms(self) -> None:
+        """Give collision geoms the colours a viewer expects, so the fast rendering keeps them."""
+        m = self.mj_model
+        names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, i) or "" for i in range(m.ngeom)]
+        index = {n: i for i, n in enumerate(names) if n}
+        for i, name in enumerate(names):
+            if m.geom_group[i] != 0:
+                continue
+            twin = index.get(name + "_visual", index.get(name + "_vis"))
+            if twin is not None:  # robosuite objects: collision geom + a visual duplicate
+                m.geom_rgba[i] = m.geom_rgba[twin]
+            elif name.startswith(("gripper", "robot0_gripper", "robot1_gripper")):
+                m.geom_rgba[i] = ROBOT_COLOURS["gripper"]
+            elif name.startswith(("robot", "mount")):
+                m.geom_rgba[i] = ROBOT_COLOURS["arm"]
+            elif name == "table_collision":
+                m.geom_rgba[i] = TABLE_COLOUR
+
+    def _setup_observables(self) -> OrderedDict:
+        return OrderedDict()  # readings come from `observe`; robosuite's observables would cost time
+
+    def _reset_internal(self) -> None:
+        super()._reset_internal()
+        self._pushes.clear()
+
+    def _pre_action(self, action, policy_step=False) -> None:
+        super()._pre_action(action, policy_step)
+        self.mj_data.xfrc_applied[:] = 0
+        for body_id, wrench in self._pushes.values():
+            self.mj_data.xfrc_applied[body_id] += wrench(self.mj_model, self.mj_data)
+
+    def reward(self, action=None) -> float:
+        return 0.0
+
+    # --- the world's own interface ---------------------------------------------------------
+    def start(self, seed: int) -> np.random.Generator:
+        """A seeded reset: robosuite's reset, then the suite's placement from `seed`."""
+        super().reset()
+        rng = np.random.default_rng(seed)
+        self.wrench_offset[:] = 0
+        self.joint_offset[:] = 0
+        self._wrench_bias[:] = 0
+        self._place_objects(rng)
+        for t in self.tactile.values():
+            t.reset()
+        return rng
+
+    def act(self, joints: np.ndarray, grippers: np.ndarray) -> None:
+        """One control step: 12 absolute arm joint targets (left then right), 2 gripper commands."""
+        joints, grippers = np.asarray(joints, dtype=np.float64), np.asarray(grippers, dtype=np.float64)
+        action = np.concatenate([joints[:6], grippers[:1], joints[6:], grippers[1:]])
+        super().step(action)
+        self._tactile = np.concatenate([self.tactile[a].read(self.mj_model, self.mj_data) for a in ARMS])
+
+    def set_arm_joints(self, arm: str, q: np.ndarray) -> None:
+        """Teleport an arm (reset-time only) and aim its controller at the same joints."""
+        robot = self.arm[arm]
+        self.mj_data.qpos[robot._ref_joint_pos_indexes] = q
+        self.mj_data.qvel[robot._ref_joint_vel_indexes] = 0
+        mujoco.mj_forward(self.mj_model, self.mj_data)
+
+    def push(self, name: str, body_id: int, wrench: Wrench | None) -> None:
+        """Apply (or, with None, remove) an external wrench on a body at every physics step."""
+        if wrench is None:
+            self._pushes.pop(name, None)
+        else:
+            self._pushes[name] = (body_id, wrench)
+
+    def arm_joints(self, arm: str) -> np.ndarray:
+        return self.mj_data.qpos[self.arm[arm]._ref_joint_pos_indexes].copy()
+
+    def tcp_pose(self, arm: str) -> tuple[np.ndarray, np.ndarray]:
+        sid = self.site_id[arm]
+        return self.mj_data.site_xpos[sid].copy(), self.mj_data.site_xmat[sid].reshape(3, 3).copy()
+
+    def gripper_opening(self, arm: str) -> float:
+        """Distance between the two finger pads' contact faces (metres)."""
+        a, b = self.pad_geoms[arm]
+        centre_gap = np.linalg.norm(self.mj_data.geom_xpos[a] - self.mj_data.geom_xpos[b])
+        return float(centre_gap - self.mj_model.geom_size[a].min() - self.mj_model.geom_size[b].min())
+
+    def raw_wrench(self) -> np.ndarray:
+        """Both F/T sensors in their own frames: fx fy fz tx ty tz, left then right."""
+        parts = []
+        for robot in self.robots:
+            parts += [robot.ee_force["right"], robot.ee_torque["right"]]
+        return np.concatenate(parts)
+
+    def wrench_world(self) -> np.ndarray:
+        """The zeroed readings rotated into the world frame (forces, then torques, per arm)."""
+        wrench = self.raw_wrench() - self._wrench_bias + self.wrench_offset
+        parts = []
+        for i, a in enumerate(ARMS):
+            mat = self.mj_data.site_xmat[self.ft_site[a]].reshape(3, 3)
+            parts += [mat @ wrench[6 * i : 6 * i + 3], mat @ wrench[6 * i + 3 : 6 * i + 6]]
+        return np.concatenate(parts)
+
+    def zero_wrench(self) -> None:
+        """Tare the F/T sensors on what they carry now (gripper and held load)."""
+        self._wrench_bias = self.raw_wrench()
+
+    def observe(self) -> dict[str, np.ndarray]:
+        """The world's readings, in the units and layout of the schema's features."""
+        joints = np.concatenate([self.arm_joints(a) for a in ARMS])
+        openings = np.array([self.gripper_opening(a) for a in ARMS])
+        tcp = []
+        for a in ARMS:
+            pos, mat = self.tcp_pose(a)
+            tcp += [pos, quat_wxyz(mat)]
+        return {
+            "joints": np.concatenate([joints, openings]) + self.joint_offset,
+            "tcp": np.concatenate(tcp),
+            "wrench": self.raw_wrench() - self._wrench_bias + self.wrench_offset,
+            "tactile": getattr(self, "_tactile", np.zeros(2 * GripperTactile.size)),
+        }
+
+    def render(self, camera: str) -> np.ndarray:
+        """One RGB frame of a configured camera (uint8 HxWx3)."""
+        height, width = self.camera_sizes[camera]
+        renderer = self._renderers.get((height, width))
+        if renderer is None:
+            self.mj_model.vis.quality.offsamples = 0  # multisampling doubles the cost of a small frame
+            renderer = mujoco.Renderer(self.mj_model, height, width)
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = self.reflections
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+            self._renderers[(height, width)] = renderer
+        renderer.update_scene(self.mj_data, camera=CAMERAS[camera], scene_option=self._scene_option)
+        return renderer.render().copy()
+
+    def images(self) -> dict[str, np.ndarray]:
+        return {name: self.render(name) for name in self.camera_sizes}
+
+    def close(self) -> None:
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
+        super().close()
