@@ -5,7 +5,8 @@ from __future__ import annotations
 import os
 from typing import Any
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering; before anything imports mujoco
+# offscreen rendering; mujoco picks its GL backend when first imported, so this must come first
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 from mmhub.registry import SUITES
 from mmhub.suite import Suite, SuiteEnv

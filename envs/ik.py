@@ -31,7 +31,9 @@ class ArmIK:
     def site_pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         self.data.qpos[self.qpos_index] = q
         mujoco.mj_kinematics(self.model, self.data)
-        return self.data.site_xpos[self.site_id].copy(), self.data.site_xmat[self.site_id].reshape(3, 3).copy()
+        return self.data.site_xpos[self.site_id].copy(), self.data.site_xmat[self.site_id].reshape(
+            3, 3
+        ).copy()
 
     def solve(
         self,

@@ -31,8 +31,11 @@ TEMPLATES = [
     "{fit|slide} the {bracket's|} {grommets|holes} over the {four|} pegs",
     "{mount|seat} the bracket on the pegs",
 ]
-ARM_JOINTS = tuple(f"{a}_{j}" for a in ARMS for j in ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1",
-                                                      "wrist_2", "wrist_3"))
+ARM_JOINTS = tuple(
+    f"{a}_{j}"
+    for a in ARMS
+    for j in ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
+)
 JOINT_NAMES = ARM_JOINTS + tuple(f"{a}_gripper_opening" for a in ARMS)
 POSE = ("x", "y", "z", "qw", "qx", "qy", "qz")
 WRENCH = tuple(f"{a}_{c}" for a in ARMS for c in ("fx", "fy", "fz", "tx", "ty", "tz"))
@@ -47,21 +50,59 @@ SCHEMA = SuiteSchema(
     robot_type="dual_ur5e",
     description="two UR5e arms carry a bracket with four grommets onto four pegs (robosuite, MuJoCo)",
     features=(
-        Feature("observation.state", "float32", (14,), JOINT_NAMES, "= observation.joints (LeRobot's default input)"),
-        Feature("observation.joints", "float32", (14,), JOINT_NAMES,
-                "12 arm joint positions (rad, left arm then right), then both gripper openings (m)"),
-        Feature("observation.tcp", "float32", (14,), tuple(f"{a}_{p}" for a in ARMS for p in POSE),
-                "tool centre points, world frame: xyz (m) + quaternion wxyz, left then right"),
-        Feature("observation.environment_state", "float32", (7,), tuple(f"bracket_{p}" for p in POSE),
-                "bracket pose, world frame"),
-        Feature("observation.wrench", "float32", (12,), WRENCH,
-                "wrist F/T sensors in their own frames (N, N m), zeroed after the lift"),
-        Feature("observation.tactile", "float32", (58,), TACTILE,
-                "left gripper: 4x7 taxels per pad (N), then one dynamic channel per pad"),
-        *(Feature(f"observation.images.{name}", "video", (*size, 3), None, f"{name} camera")
-          for name, size in CAMERA_SIZES.items()),
-        Feature("action", "float32", (14,), ARM_JOINTS + ("left_gripper", "right_gripper"),
-                "absolute arm joint targets (rad), then gripper commands (-1 open, 1 close)"),
+        Feature(
+            "observation.state",
+            "float32",
+            (14,),
+            JOINT_NAMES,
+            "= observation.joints (LeRobot's default input)",
+        ),
+        Feature(
+            "observation.joints",
+            "float32",
+            (14,),
+            JOINT_NAMES,
+            "12 arm joint positions (rad, left arm then right), then both gripper openings (m)",
+        ),
+        Feature(
+            "observation.tcp",
+            "float32",
+            (14,),
+            tuple(f"{a}_{p}" for a in ARMS for p in POSE),
+            "tool centre points, world frame: xyz (m) + quaternion wxyz, left then right",
+        ),
+        Feature(
+            "observation.environment_state",
+            "float32",
+            (7,),
+            tuple(f"bracket_{p}" for p in POSE),
+            "bracket pose, world frame",
+        ),
+        Feature(
+            "observation.wrench",
+            "float32",
+            (12,),
+            WRENCH,
+            "wrist F/T sensors in their own frames (N, N m), zeroed after the lift",
+        ),
+        Feature(
+            "observation.tactile",
+            "float32",
+            (58,),
+            TACTILE,
+            "left gripper: 4x7 taxels per pad (N), then one dynamic channel per pad",
+        ),
+        *(
+            Feature(f"observation.images.{name}", "video", (*size, 3), None, f"{name} camera")
+            for name, size in CAMERA_SIZES.items()
+        ),
+        Feature(
+            "action",
+            "float32",
+            (14,),
+            ARM_JOINTS + ("left_gripper", "right_gripper"),
+            "absolute arm joint targets (rad), then gripper commands (-1 open, 1 close)",
+        ),
         Feature("annotation.phase", "float32", (1,), ("phase",), "0 at the first frame, 1 at the last"),
     ),
     episode_metadata={
@@ -150,6 +191,36 @@ class InsertionEnv(SuiteEnv):
         self.world.close()
 
 
+def demonstrate(env: InsertionEnv, modality: str, seed: int):
+    """Reset `env` and let the `modality` expert act; yields (observation, action) per step.
+
+    The expert is the generator's return value (`StopIteration.value`), for its plan and style.
+    """
+    obs = env.reset(seed)
+    expert = EXPERTS[modality](env.world, env.rng)
+    for _ in range(expert.max_steps):
+        command = expert.step()
+        if command is None:
+            break
+        action = np.concatenate(command).astype(np.float32)
+        yield obs, action
+        obs = env.step(action).observation
+    return expert
+
+
+def run_demonstration(env: InsertionEnv, modality: str, seed: int) -> tuple[list, list, Any]:
+    """All (observations, actions) of one expert demonstration, and the expert."""
+    observations, actions = [], []
+    steps = demonstrate(env, modality, seed)
+    while True:
+        try:
+            obs, action = next(steps)
+        except StopIteration as stop:
+            return observations, actions, stop.value
+        observations.append(obs)
+        actions.append(action)
+
+
 def _options(modality: str = "teleop", variation: bool | str = False) -> tuple[str, bool]:
     if modality not in MODALITIES:
         raise ValueError(f"unknown teaching modality {modality!r} for insertion; choose from {MODALITIES}")
@@ -179,17 +250,7 @@ class InsertionSuite(Suite):
         modality, variation = _options(**options)
         env = InsertionEnv(render=True, variation=variation)
         try:
-            obs = env.reset(seed)
-            expert = EXPERTS[modality](env.world, env.rng)
-            observations, actions = [], []
-            for _ in range(expert.max_steps):
-                command = expert.step()
-                if command is None:
-                    break
-                action = np.concatenate(command).astype(np.float32)
-                observations.append(obs)
-                actions.append(action)
-                obs = env.step(action).observation
+            observations, actions, expert = run_demonstration(env, modality, seed)
             success = env.success()
             start_xy = env.start_pose[0][:2]
         finally:
@@ -197,7 +258,12 @@ class InsertionSuite(Suite):
         task = describe(TEMPLATES, env.rng)
         n = len(observations)
         frames = [
-            {**o, "action": a, "annotation.phase": np.array([i / max(n - 1, 1)], dtype=np.float32), "task": task}
+            {
+                **o,
+                "action": a,
+                "annotation.phase": np.array([i / max(n - 1, 1)], dtype=np.float32),
+                "task": task,
+            }
             for i, (o, a) in enumerate(zip(observations, actions, strict=True))
         ]
         metadata = {

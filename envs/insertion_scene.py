@@ -28,8 +28,10 @@ HANDLE_RGBA = (0.2, 0.35, 0.75, 1.0)  # blue
 PEG_RGBA = (0.35, 0.35, 0.38, 1.0)  # dark grey
 # tool centre point of each gripper in the bracket frame when it holds its handle
 GRASP_HEIGHT = PLATE_THICKNESS / 2 + 0.032
-GRASP = {"left": np.array([0.0, -(PLATE_HALF_LENGTH + END_PLATE / 2), GRASP_HEIGHT]),
-         "right": np.array([0.0, PLATE_HALF_LENGTH + END_PLATE / 2, GRASP_HEIGHT])}
+GRASP = {
+    "left": np.array([0.0, -(PLATE_HALF_LENGTH + END_PLATE / 2), GRASP_HEIGHT]),
+    "right": np.array([0.0, PLATE_HALF_LENGTH + END_PLATE / 2, GRASP_HEIGHT]),
+}
 
 
 def _box(x0, x1, y0, y1, z0, z1):
@@ -58,8 +60,14 @@ def bracket_boxes() -> list[tuple[tuple, tuple, str]]:
         y0, y1 = sorted((sign * L, sign * (L + END_PLATE)))
         boxes.append((*_box(-x_extent, x_extent, y0, y1, z0, z1), "plate"))
         yc = sign * (L + END_PLATE / 2)
-        boxes.append((*_box(-HANDLE[0] / 2, HANDLE[0] / 2, yc - HANDLE[1] / 2, yc + HANDLE[1] / 2,
-                            z1, z1 + HANDLE[2]), "handle"))
+        boxes.append(
+            (
+                *_box(
+                    -HANDLE[0] / 2, HANDLE[0] / 2, yc - HANDLE[1] / 2, yc + HANDLE[1] / 2, z1, z1 + HANDLE[2]
+                ),
+                "handle",
+            )
+        )
     return boxes
 
 
@@ -74,7 +82,9 @@ def make_bracket() -> CompositeObject:
         geom_locations=[centre for centre, _, _ in boxes],
         geom_names=[f"{part}{i}" for i, (_, _, part) in enumerate(boxes)],
         geom_rgbas=[HANDLE_RGBA if part == "handle" else BRACKET_RGBA for _, _, part in boxes],
-        geom_frictions=[(1.5, 0.01, 0.001) if part == "handle" else (0.4, 0.005, 0.0001) for *_, part in boxes],
+        geom_frictions=[
+            (1.5, 0.01, 0.001) if part == "handle" else (0.4, 0.005, 0.0001) for *_, part in boxes
+        ],
         density=float(BRACKET_MASS / volume),
         locations_relative_to_center=True,
         joints="default",

@@ -34,8 +34,15 @@ def pose_matrix(pos: np.ndarray, mat: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return np.asarray(pos, dtype=np.float64).copy(), np.asarray(mat, dtype=np.float64).copy()
 
 
-def spring(body_id: int, pos: np.ndarray, mat: np.ndarray, stiffness: float, damping: float,
-           weight: float = 0.0, reach: float = 0.02):
+def spring(
+    body_id: int,
+    pos: np.ndarray,
+    mat: np.ndarray,
+    stiffness: float,
+    damping: float,
+    weight: float = 0.0,
+    reach: float = 0.02,
+):
     """A spring-damper wrench pulling a body toward a pose (a hand or a clamp), plus weight support.
 
     The rotational gains are the linear ones times `reach` squared, as for a hand holding the body
@@ -46,7 +53,9 @@ def spring(body_id: int, pos: np.ndarray, mat: np.ndarray, stiffness: float, dam
     def wrench(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
         velocity = np.empty(6)  # [angular, linear] in the world frame
         mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, body_id, velocity, 0)
-        force = stiffness * (pos - data.xpos[body_id]) - damping * velocity[3:] + np.array([0, 0, weight * 9.81])
+        force = (
+            stiffness * (pos - data.xpos[body_id]) - damping * velocity[3:] + np.array([0, 0, weight * 9.81])
+        )
         rotation = rotation_error(mat, data.xmat[body_id].reshape(3, 3))
         torque = reach**2 * (stiffness * rotation - damping * velocity[:3])
         return np.concatenate([force, torque])
@@ -138,7 +147,9 @@ class InsertionWorld(DualArmWorld):
             self.arm[a].gripper["right"].current_action = np.full(1, GRIPPER_OPEN)
         joints = np.concatenate(joints)
         # a fixture holds the bracket while the fingers close, then lets go: the arms carry it
-        self.push("fixture", self.bracket_body, spring(self.bracket_body, pos, mat, 3000.0, 60.0, BRACKET_MASS))
+        self.push(
+            "fixture", self.bracket_body, spring(self.bracket_body, pos, mat, 3000.0, 60.0, BRACKET_MASS)
+        )
         for _ in range(GRASP_STEPS):
             self.act(joints, np.full(2, GRIPPER_CLOSED))
         self.push("fixture", self.bracket_body, None)

@@ -15,7 +15,7 @@ offsets can be added to the wrench or joint readings, for disturbance tests.
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import Callable
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
@@ -44,7 +44,9 @@ TABLE_COLOUR = (0.72, 0.66, 0.56, 1.0)
 GRIPPER_OPEN, GRIPPER_CLOSED = -1.0, 1.0
 JOINT_KP = 150  # stiffer than robosuite's default 50 so a carried load stays on its path
 
-Wrench = Callable[[mujoco.MjModel, mujoco.MjData], np.ndarray]  # returns (6,) force + torque in the world frame
+Wrench = Callable[
+    [mujoco.MjModel, mujoco.MjData], np.ndarray
+]  # returns (6,) force + torque in the world frame
 
 
 def quat_wxyz(mat: np.ndarray) -> np.ndarray:

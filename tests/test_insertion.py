@@ -4,31 +4,20 @@ import json
 
 import numpy as np
 import pytest
-
-from mmhub.collect import collect
 from mmhub.envs import get_suite, make_env
+from mmhub.envs.insertion import run_demonstration
 from mmhub.envs.insertion_expert import EXPERTS
 from mmhub.envs.insertion_world import SEATED_HEIGHT
 
-
-def run_expert(env, modality, seed):
-    env.reset(seed)
-    expert = EXPERTS[modality](env.world, env.rng)
-    wrenches = []
-    for _ in range(expert.max_steps):
-        command = expert.step()
-        if command is None:
-            break
-        result = env.step(np.concatenate(command))
-        wrenches.append(result.observation["observation.wrench"])
-    return expert, np.array(wrenches)
+from mmhub.collect import collect
 
 
 @pytest.mark.parametrize("modality", ["teleop", "kinesthetic"])
 def test_expert_inserts_the_bracket(modality):
     env = make_env("insertion", variation=True)
     try:
-        expert, wrenches = run_expert(env, modality, seed=0)
+        observations, _, expert = run_demonstration(env, modality, seed=0)
+        wrenches = np.array([o["observation.wrench"] for o in observations])
         assert env.success(), "all four grommets seated and both grippers open"
         assert env.world.bracket_pose()[0][2] < SEATED_HEIGHT + 0.006
     finally:
@@ -95,17 +84,26 @@ def test_bad_actions_and_options_are_refused():
 def test_collect_kinesthetic_with_variation_opens_in_stock_lerobot(tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    root = collect("insertion", 1, tmp_path / "ins", workers=1, options={"modality": "kinesthetic", "variation": True})
+    root = collect(
+        "insertion", 1, tmp_path / "ins", workers=1, options={"modality": "kinesthetic", "variation": True}
+    )
     ds = LeRobotDataset("local/insertion", root=root, video_backend="pyav")
     assert ds.num_episodes == 1
     frame = ds[ds.num_frames // 2]
     for key, shape in {
-        "observation.joints": (14,), "observation.tcp": (14,), "observation.environment_state": (7,),
-        "observation.wrench": (12,), "observation.tactile": (58,), "action": (14,),
-        "observation.images.agentview": (3, 96, 128), "observation.images.wrist_left": (3, 64, 64),
+        "observation.joints": (14,),
+        "observation.tcp": (14,),
+        "observation.environment_state": (7,),
+        "observation.wrench": (12,),
+        "observation.tactile": (58,),
+        "action": (14,),
+        "observation.images.agentview": (3, 96, 128),
+        "observation.images.wrist_left": (3, 64, 64),
     }.items():
         assert tuple(frame[key].shape) == shape, key
     assert "bracket" in frame["task"]
-    episodes = [json.loads(line) for line in (root / "meta" / "mmhub_episodes.jsonl").read_text().splitlines()]
+    episodes = [
+        json.loads(line) for line in (root / "meta" / "mmhub_episodes.jsonl").read_text().splitlines()
+    ]
     assert episodes[0]["teaching_modality"] == "kinesthetic" and episodes[0]["variation"] is True
     assert episodes[0]["expert_success"] is True

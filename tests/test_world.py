@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from mmhub.envs.insertion_world import InsertionWorld, spring
 from mmhub.envs.tactile import GripperTactile
 from mmhub.envs.world import ARMS, GRIPPER_CLOSED, GRIPPER_OPEN, DualArmWorld

@@ -1,0 +1,143 @@
+"""The insertion experts' success rate per teaching modality x start-pose variation, with a report.
+
+Runs each scripted demonstrator on fresh seeds (no cameras: success does not depend on them), in
+parallel worker processes, and writes metrics.json, report.md and report.html with the success
+table and a plot of one teleop and one kinesthetic episode's wrist wrenches:
+
+    .venv/bin/python scripts/eval_insertion_expert.py --episodes 40 --out outputs/insertion_expert
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+from pathlib import Path
+
+import numpy as np
+from mmhub.envs import make_env
+from mmhub.envs.insertion import MODALITIES, run_demonstration
+from tqdm import tqdm
+
+from mmhub.collect import default_workers, episode_seed
+from mmhub.reports import Report, Table, plt, write_report
+
+
+def run(job: tuple[str, bool, int]) -> dict:
+    modality, variation, seed = job
+    env = make_env("insertion", variation=variation)
+    try:
+        observations, _, expert = run_demonstration(env, modality, seed)
+        return {
+            "modality": modality,
+            "variation": variation,
+            "seed": seed,
+            "success": env.success(),
+            "steps": len(observations),
+            "attempts": expert.plan.attempts,
+            "wrench": np.array([o["observation.wrench"] for o in observations]),
+            "height": np.array([o["observation.environment_state"][2] for o in observations]),
+        }
+    finally:
+        env.close()
+
+
+def wrench_figure(teleop: dict, kinesthetic: dict) -> plt.Figure:
+    figure, axes = plt.subplots(2, 2, figsize=(11, 6), sharex="col")
+    for column, result in enumerate((teleop, kinesthetic)):
+        time = np.arange(len(result["wrench"])) / 20.0
+        wrench = result["wrench"]
+        for i, name in enumerate(("fx", "fy", "fz")):
+            axes[0, column].plot(time, wrench[:, i], label=f"left {name}")
+            axes[0, column].plot(time, wrench[:, 6 + i], "--", label=f"right {name}")
+        axes[0, column].set_title(
+            f"{result['modality']} (seed {result['seed']}, {result['attempts']} lowering attempt(s))"
+        )
+        axes[0, column].set_ylabel("force (N, sensor frame)")
+        axes[1, column].plot(time, (result["height"] - result["height"][-1]) * 100, color="k")
+        axes[1, column].set_ylabel("bracket height above seated (cm)")
+        axes[1, column].set_xlabel("time (s)")
+    axes[0, 0].legend(fontsize=7, ncol=2)
+    for row in axes:
+        row[1].sharey(row[0])
+    return figure
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=40, help="episodes per modality x variation")
+    parser.add_argument("--out", default="outputs/insertion_expert")
+    parser.add_argument("--seed", type=int, default=1000, help="base seed (collections start at 0)")
+    parser.add_argument("--workers", type=int, default=None)
+    args = parser.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cells = [(m, v) for m in MODALITIES for v in (False, True)]
+    jobs = [
+        (m, v, episode_seed(args.seed + 10 * c, i))
+        for c, (m, v) in enumerate(cells)
+        for i in range(args.episodes)
+    ]
+    with mp.get_context("spawn").Pool(args.workers or default_workers()) as pool:
+        results = list(tqdm(pool.imap(run, jobs), total=len(jobs), desc="expert episodes"))
+
+    report = Report("Insertion experts: success per teaching modality and start-pose variation")
+    rows = []
+    for modality, variation in cells:
+        cell = [r for r in results if r["modality"] == modality and r["variation"] == variation]
+        wins = sum(r["success"] for r in cell)
+        key = f"{modality}_{'varied' if variation else 'fixed'}"
+        report.metrics[f"success_rate_{key}"] = wins / len(cell)
+        report.metrics[f"mean_steps_{key}"] = float(np.mean([r["steps"] for r in cell]))
+        rows.append(
+            [
+                modality,
+                "varied +-3 cm" if variation else "fixed",
+                f"{wins}/{len(cell)}",
+                100.0 * wins / len(cell),
+                float(np.mean([r["steps"] for r in cell])),
+                float(np.mean([r["attempts"] > 1 for r in cell]) * 100),
+            ]
+        )
+    report.tables.append(
+        Table(
+            "Expert success",
+            [
+                "modality",
+                "start pose",
+                "successes",
+                "success %",
+                "mean steps (20 Hz)",
+                "% with a re-try after a peg-top contact",
+            ],
+            rows,
+        )
+    )
+    failures = [
+        f"{r['modality']}/{'varied' if r['variation'] else 'fixed'} seed {r['seed']}"
+        for r in results
+        if not r["success"]
+    ]
+    report.notes.append(
+        f"{len(results)} episodes, seeds from base {args.seed}. Failures: {', '.join(failures) or 'none'}."
+    )
+    # one episode of each modality that touched a peg top, so the contact (or its absence) shows
+    pick = {
+        m: next(
+            (r for r in results if r["modality"] == m and r["attempts"] > 1),
+            next(r for r in results if r["modality"] == m),
+        )
+        for m in MODALITIES
+    }
+    report.add_figure(
+        out,
+        "wrenches.png",
+        "Wrist forces, teleop vs kinesthetic (one episode each)",
+        wrench_figure(pick["teleop"], pick["kinesthetic"]),
+    )
+    print(write_report(report, out))
+    for row in rows:
+        print(f"{row[0]:12s} {row[1]:14s} {row[2]:>6s}  {row[3]:.1f}%  mean steps {row[4]:.0f}")
+
+
+if __name__ == "__main__":
+    main()
