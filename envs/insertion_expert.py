@@ -1,7 +1,7 @@
 """Scripted human demonstrators of the insertion, in the research's two teaching modalities.
 
 Both follow the same plan (carry the bracket over the pegs through a via point, lower it, seat it,
-release, retreat) with per-demo variability: speeds, path, aim error, hand tremor. The plan picks
+release) with per-demo variability: speeds, path, aim error, hand tremor. The plan picks
 where the bracket should go; the modality decides how the robots are made to go there:
 
 - `TeleopExpert`: a space-mouse-like 6-DoF velocity command on the bracket, relayed to both arms.
@@ -25,6 +25,7 @@ from .world import GRIPPER_CLOSED, GRIPPER_OPEN
 HOVER_BASE = SEATED_HEIGHT + PEG_HEIGHT  # bracket centre with the plate's underside at the peg tops
 CONTACT_FORCE = 2.5  # N of upward force on the sensors that the operator reads as "stuck on a peg"
 MAX_ATTEMPTS = 5
+RELEASE_STEPS = 10  # the Robotiq fingers open fully in about 10 control steps
 
 
 @dataclass
@@ -150,14 +151,13 @@ class Demonstrator:
         else:
             plan.advance(pos)
         if plan.stage == "release":
+            # hold still while the fingers open; the demonstration ends with the bracket let go,
+            # so a policy that releases near the end of its phase (BIP: 0.96) matches it
             self.grippers[:] = GRIPPER_OPEN
             self.release_steps += 1
-            if self.release_steps > 35:
+            if self.release_steps > RELEASE_STEPS:
                 return None
-            # hold still while the fingers open, then lift the empty grippers away
-            lift = 0.0 if self.release_steps <= 12 else 0.003
-            joints = self.relay.command(self.relay.pos + np.array([0, 0, lift]), self.relay.mat)
-            return joints, self.grippers.copy()
+            return self.relay.command(self.relay.pos, self.relay.mat), self.grippers.copy()
         return self.move(self.desired_velocity(pos)), self.grippers.copy()
 
 

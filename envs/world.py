@@ -55,6 +55,9 @@ def quat_wxyz(mat: np.ndarray) -> np.ndarray:
     return quat
 
 
+TOOL_DOWN_QUAT = {a: quat_wxyz(m) for a, m in TOOL_DOWN.items()}
+
+
 def look_at(pos, target) -> np.ndarray:
     """A MuJoCo camera quaternion (wxyz) looking from `pos` at `target`, world z up."""
     back = np.asarray(pos, float) - np.asarray(target, float)
@@ -263,7 +266,10 @@ class DualArmWorld(TwoArmEnv):
         tcp = []
         for a in ARMS:
             pos, mat = self.tcp_pose(a)
-            tcp += [pos, quat_wxyz(mat)]
+            quat = quat_wxyz(mat)
+            # q and -q are one rotation; keep the hemisphere of the tool-down pose so that a
+            # tool pointing down (w near 0) does not flip sign from frame to frame
+            tcp += [pos, quat if quat @ TOOL_DOWN_QUAT[a] >= 0 else -quat]
         return {
             "joints": np.concatenate([joints, openings]) + self.joint_offset,
             "tcp": np.concatenate(tcp),

@@ -36,6 +36,7 @@ def cmd_collect(args) -> str:
         seed=args.seed,
         workers=args.workers,
         resume=args.resume,
+        append=args.append,
         options=options,
     )
     return f"dataset written to {root}"
@@ -127,6 +128,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="simulation processes (default: one per core)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--resume", action="store_true", help="continue after the last finished episode")
+    p.add_argument(
+        "--append",
+        action="store_true",
+        help="add episodes up to --episodes to an existing dataset, with these options",
+    )
     p.add_argument("--modality", default=None, help="teaching modality, where a suite has several")
     p.add_argument("--variation", action="store_true", help="vary the start pose, where a suite can")
     p.add_argument("--option", action="append", metavar="KEY=VALUE", help="suite-specific option")

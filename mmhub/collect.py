@@ -25,6 +25,15 @@ def episode_seed(base_seed: int, episode_index: int) -> int:
     return int(np.random.SeedSequence([base_seed, episode_index]).generate_state(1)[0])
 
 
+def batch_for(config: dict[str, Any], episode_index: int) -> tuple[int, dict[str, Any]]:
+    """The seed and options an episode was (or will be) recorded with, from the collect config."""
+    seed, options = config.get("seed", 0), config.get("options", {})
+    for batch in config.get("appended", []):
+        if batch["from_episode"] <= episode_index:
+            seed, options = batch["seed"], batch["options"]
+    return episode_seed(seed, episode_index), dict(options)
+
+
 def _record(job: tuple[str, int, int, dict[str, Any]]) -> tuple[int, Episode]:
     suite_name, index, seed, options = job
     suite = SUITES.get(suite_name)()
@@ -43,18 +52,23 @@ def collect(
     seed: int = 0,
     workers: int | None = None,
     resume: bool = False,
+    append: bool = False,
     options: dict[str, Any] | None = None,
     progress: bool = True,
 ) -> Path:
-    """Record `episodes` expert episodes of `suite_name` at `root` (continuing it with `resume`)."""
+    """Record expert episodes of `suite_name` at `root` until it holds `episodes`.
+
+    `resume` continues an interrupted collection with the seeds and options it was started with;
+    `append` adds the missing episodes to an existing dataset with new options (e.g. 10 demos from
+    a fixed start, then 7 with `variation`), and a later `resume` keeps each batch's options.
+    """
     suite = SUITES.get(suite_name)()
     config = {"seed": seed, "options": dict(options or {})}
-    recorder = DatasetRecorder(root, suite.schema, collect_config=config, resume=resume)
-    if resume:  # the seeds and options of the original run, so resumed episodes match
-        seed = recorder.collect_config.get("seed", seed)
-        options = recorder.collect_config.get("options", options)
+    recorder = DatasetRecorder(root, suite.schema, collect_config=config, resume=resume or append)
     start = recorder.num_episodes
-    jobs = [(suite_name, i, episode_seed(seed, i), dict(options or {})) for i in range(start, episodes)]
+    if append:
+        recorder.add_batch(start, seed, dict(options or {}))
+    jobs = [(suite_name, i, *batch_for(recorder.collect_config, i)) for i in range(start, episodes)]
     if not jobs:
         return recorder.root
     workers = min(workers or default_workers(), len(jobs))

@@ -137,6 +137,15 @@ class DatasetRecorder:
             self.collect_config = dict(collect_config or {})
         shutil.rmtree(self._staging, ignore_errors=True)  # a first episode that never landed
 
+    def add_batch(self, first_episode: int, seed: int, options: dict[str, Any]) -> None:
+        """Record that episodes from `first_episode` on are collected with new seed and options."""
+        if not self.root.exists():
+            raise FileNotFoundError(f"{self.root} does not exist; there is nothing to append to")
+        batches = self.collect_config.setdefault("appended", [])
+        batches.append({"from_episode": first_episode, "seed": seed, "options": options})
+        info = read_suite_info(self.root)
+        _write_json_atomic(self.root / SUITE_INFO, {**info, "collect": self.collect_config})
+
     @property
     def _staging(self) -> Path:
         return self.root.with_name(self.root.name + ".recording")

@@ -81,14 +81,15 @@ def test_bad_actions_and_options_are_refused():
 
 
 @pytest.mark.slow
-def test_collect_kinesthetic_with_variation_opens_in_stock_lerobot(tmp_path):
+def test_collect_kinesthetic_then_append_varied_starts_opens_in_stock_lerobot(tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    root = collect(
-        "insertion", 1, tmp_path / "ins", workers=1, options={"modality": "kinesthetic", "variation": True}
+    root = collect("insertion", 1, tmp_path / "ins", workers=1, options={"modality": "kinesthetic"})
+    collect(
+        "insertion", 2, root, workers=1, append=True, options={"modality": "kinesthetic", "variation": True}
     )
     ds = LeRobotDataset("local/insertion", root=root, video_backend="pyav")
-    assert ds.num_episodes == 1
+    assert ds.num_episodes == 2
     frame = ds[ds.num_frames // 2]
     for key, shape in {
         "observation.joints": (14,),
@@ -105,5 +106,5 @@ def test_collect_kinesthetic_with_variation_opens_in_stock_lerobot(tmp_path):
     episodes = [
         json.loads(line) for line in (root / "meta" / "mmhub_episodes.jsonl").read_text().splitlines()
     ]
-    assert episodes[0]["teaching_modality"] == "kinesthetic" and episodes[0]["variation"] is True
-    assert episodes[0]["expert_success"] is True
+    assert [e["variation"] for e in episodes] == [False, True], "the appended batch has its own options"
+    assert all(e["teaching_modality"] == "kinesthetic" and e["expert_success"] for e in episodes)
