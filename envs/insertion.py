@@ -235,6 +235,7 @@ def _options(modality: str = "teleop", variation: bool | str = False) -> tuple[s
 class InsertionSuite(Suite):
     name = "insertion"
     schema = SCHEMA
+    max_steps = 600  # teleop demonstrations take about 210 steps, kinesthetic 110
 
     def make_env(self, render: bool = False, **options: Any) -> InsertionEnv:
         unknown = set(options) - {"variation"}

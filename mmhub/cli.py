@@ -60,8 +60,17 @@ def cmd_train(args) -> str:
 def cmd_eval(args) -> str:
     from mmhub.evaluation import evaluate
 
+    env_options = _pairs(args.option, "--option")
+    if args.variation:
+        env_options["variation"] = True
     report = evaluate(
-        args.run, args.out, dataset=args.dataset, env=args.env, episodes=args.episodes, endpoint=args.endpoint
+        args.run,
+        args.out,
+        dataset=args.dataset,
+        env=args.env,
+        episodes=args.episodes,
+        endpoint=args.endpoint,
+        env_options=env_options,
     )
     return f"report written to {report}"
 
@@ -155,6 +164,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dataset", default=None)
     p.add_argument("--env", default=None, help="suite to roll out in")
     p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--variation", action="store_true", help="vary the start pose, where the suite can")
+    p.add_argument("--option", action="append", metavar="KEY=VALUE", help="suite-specific env option")
     p.add_argument("--out", required=True)
     p.add_argument("--endpoint", default=None)
     p.set_defaults(handler=cmd_eval)

@@ -226,6 +226,7 @@ class WindowedDataset(Dataset):
             if key not in table.columns and key not in table.video_keys:
                 raise DatasetError(f"window on {key!r}, which the table did not load")
         episodes = list(range(table.num_episodes)) if episodes is None else list(episodes)
+        self.episodes = episodes
         starts, ends, frames = [], [], []
         lo = min(int(v.min()) for v in self.windows.values())
         hi = max(int(v.max()) for v in self.windows.values())

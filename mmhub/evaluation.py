@@ -38,12 +38,13 @@ def rollout(
     suite_name: str,
     episodes: int,
     seed: int = EVAL_SEED,
-    max_steps: int = 1000,
+    max_steps: int | None = None,
     progress: bool = True,
     **env_options: Any,
 ) -> list[RolloutResult]:
     """Run `policy` closed-loop for `episodes` seeded episodes of `suite_name`."""
     suite = SUITES.get(suite_name)()
+    max_steps = max_steps or suite.max_steps
     env = suite.make_env(
         render=any(k.startswith("observation.images") for k in policy.config.input_features), **env_options
     )
@@ -103,6 +104,7 @@ def evaluate(
     seed: int = EVAL_SEED,
     endpoint: str | None = None,
     progress: bool = True,
+    env_options: dict[str, Any] | None = None,
 ) -> Path:
     """Evaluate the policy in `run`; write metrics.json, report.md and report.html to `out`."""
     run, out = Path(run), Path(out)
@@ -118,9 +120,8 @@ def evaluate(
         table = FrameTable(root, keys=list(policy.config.windows()))
         held_out = info.get("splits", {}).get("test") if Path(info.get("dataset", "")) == root else None
         episodes_used = held_out or list(range(table.num_episodes))
-        losses = evaluate_loss(
-            policy, WindowedDataset(table, policy.config.windows(), episodes_used), policy.config.batch_size
-        )
+        held = WindowedDataset(table, policy.config.windows(), episodes_used)
+        losses = policy.evaluate_offline(held) or evaluate_loss(policy, held, policy.config.batch_size)
         report.metrics["offline"] = {"episodes": episodes_used, **losses}
         split = "held-out test split" if held_out else "all episodes"
         report.tables.append(
@@ -133,11 +134,12 @@ def evaluate(
         _loss_curve(report, run, out)
     if env is not None:
         with torch.no_grad():
-            results = rollout(policy, env, episodes, seed=seed, progress=progress)
+            results = rollout(policy, env, episodes, seed=seed, progress=progress, **(env_options or {}))
         success_rate = float(np.mean([r.success for r in results]))
         report.metrics.update(
             {
                 "suite": env,
+                "env_options": env_options or {},
                 "episodes": episodes,
                 "success_rate": success_rate,
                 "mean_return": float(np.mean([r.episode_return for r in results])),

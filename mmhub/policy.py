@@ -51,6 +51,7 @@ class PolicyConfig:
     weight_decay: float = 0.0
     eval_every: int = 200  # steps between validation passes and checkpoints
     closed_form: bool = False  # True for families trained by `fit` (BIP, ProMP)
+    split: list[float] = field(default_factory=lambda: [0.8, 0.1, 0.1])  # train/val/test episodes
 
     def windows(self) -> dict[str, list[int]]:
         """Frame offsets per feature that one training sample holds (0 = the current frame)."""
@@ -132,6 +133,10 @@ class Policy(nn.Module, ABC):
 
     def fit(self, dataset) -> dict[str, float]:
         raise NotImplementedError(f"{self.name} is trained by gradient steps, not fit")
+
+    def evaluate_offline(self, dataset) -> dict[str, float] | None:
+        """Family-specific offline metrics on held-out episodes; None means its training losses."""
+        return None
 
     def observation_batch(self, observation: dict[str, Any]) -> dict[str, torch.Tensor]:
         return _as_batch(observation, self.config.input_features)

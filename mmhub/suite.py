@@ -48,6 +48,7 @@ class Suite(ABC):
 
     name: str
     schema: SuiteSchema
+    max_steps: int = 1000  # control steps after which a rollout is cut off
 
     @abstractmethod
     def make_env(self, render: bool = False, **options: Any) -> SuiteEnv: ...

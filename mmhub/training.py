@@ -165,7 +165,7 @@ def train(
         chosen = select_episodes(root, where)
         if not chosen:
             raise ValueError(f"no episode of {root} matches {where}")
-        positions = split_episodes(len(chosen), seed=config.seed)
+        positions = split_episodes(len(chosen), fractions=config.split, seed=config.seed)
         splits = {name: [chosen[i] for i in idx] for name, idx in positions.items()}
     run.mkdir(parents=True, exist_ok=True)
     if not resume:

@@ -1,3 +1,3 @@
 """Policy families; importing this package registers every family in `mmhub.registry.POLICIES`."""
 
-from . import bc  # noqa: F401  (registers the family)
+from . import bc, bip, promp  # noqa: F401  (register the families)

@@ -1,0 +1,71 @@
+"""Probabilistic movement primitives (Paraschos et al., 2013) as the BIP baseline.
+
+The same basis representation, but the phase is time: phi = t / (mean demo length - 1). The
+weights' Gaussian over the demonstrations is conditioned on each step's observed dimensions with
+the Kalman equations; commands are read from the posterior mean ahead of the clock.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from mmhub.policies.bip.modeling_bip import PrimitivePolicy
+from mmhub.policy import Prediction
+from mmhub.registry import POLICIES
+
+from .configuration_promp import ProMPConfig
+
+
+@POLICIES.register("promp")
+class ProMPPolicy(PrimitivePolicy):
+    name = "promp"
+    config_class = ProMPConfig
+    config: ProMPConfig
+
+    def reset(self) -> None:
+        super().reset()
+        if self.config.num_demos:
+            weights = self.weights.numpy()
+            self.mu = weights.mean(axis=0)
+            self.sigma = np.cov(weights, rowvar=False) + self.config.prior_ridge * np.eye(weights.shape[1])
+            self.observation_noise = self.noise.numpy()[self.rep.dims_of(self.config.observed)]
+            self.phase_step = 1.0 / max(self.config.mean_length - 1, 1.0)
+
+    def fit(self, dataset) -> dict[str, float]:
+        return super().fit(dataset)  # reset() (called by fit) builds the prior
+
+    @property
+    def phase(self) -> float:
+        return min(self.steps * self.phase_step, 1.0)
+
+    def condition(self, observation: dict[str, Any]) -> None:
+        h = self.rep.design(self.phase, self.config.observed)  # (D_o, W)
+        y = self.observed_values(observation)
+        sh = self.sigma @ h.T
+        gain = np.linalg.solve(h @ sh + np.diag(self.observation_noise), sh.T).T  # (W, D_o)
+        self.mu = self.mu + gain @ (y - h @ self.mu)
+        self.sigma = self.sigma - gain @ sh.T
+
+    def select_action(self, observation: dict[str, Any]) -> np.ndarray:
+        self.condition(observation)
+        phase = self.phase
+        ahead = phase + self.config.lookahead_steps * self.phase_step
+        action = self.command(self.mu, np.array(phase), np.array(ahead))
+        self.steps += 1
+        return action
+
+    def predict(self, observation: dict[str, Any] | None = None, samples: int = 1) -> Prediction:
+        import torch
+
+        grid = np.linspace(self.phase, 1.0, 50)
+        rng = np.random.default_rng(self.config.seed)
+        drawn = rng.multivariate_normal(self.mu, self.sigma, size=max(samples, 1), method="cholesky")
+        paths = self.trajectories(drawn, grid)
+        return Prediction(
+            mean=torch.from_numpy(self.trajectories(self.mu[None], grid)[0]),
+            std=torch.from_numpy(paths.std(axis=0)),
+            samples=torch.from_numpy(paths),
+            extras={"phase": self.phase, "phase_grid": grid},
+        )
