@@ -21,14 +21,20 @@ def _pairs(values: list[str] | None, flag: str) -> dict[str, str]:
     return pairs
 
 
+def _suite_options(args) -> dict:
+    """`--option KEY=VALUE` pairs, plus `--variation` where it was given."""
+    options = _pairs(args.option, "--option")
+    if args.variation:
+        options["variation"] = True
+    return options
+
+
 def cmd_collect(args) -> str:
     from mmhub.collect import collect
 
-    options = _pairs(args.option, "--option")
+    options = _suite_options(args)
     if args.modality is not None:
         options["modality"] = args.modality
-    if args.variation:
-        options["variation"] = True
     root = collect(
         args.suite,
         args.episodes,
@@ -60,9 +66,7 @@ def cmd_train(args) -> str:
 def cmd_eval(args) -> str:
     from mmhub.evaluation import evaluate
 
-    env_options = _pairs(args.option, "--option")
-    if args.variation:
-        env_options["variation"] = True
+    env_options = _suite_options(args)
     report = evaluate(
         args.run,
         args.out,

@@ -83,7 +83,9 @@ def select_episodes(root: Path, where: dict[str, str] | None) -> list[int]:
     for key in where:
         if info and key not in info[0]:
             raise DatasetError(f"episode metadata has no key {key!r}; it has {sorted(info[0])}")
-    return [e["episode_index"] for e in info if all(str(e.get(k)) == v for k, v in where.items())]
+    return [
+        e["episode_index"] for e in info if all(str(e.get(k)).lower() == v.lower() for k, v in where.items())
+    ]
 
 
 def _column_to_numpy(column, shape: tuple[int, ...]) -> np.ndarray:

@@ -5,17 +5,23 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
-
 from mmhub.policies.bip.basis import Basis
 from mmhub.policies.bip.configuration_bip import BIPConfig
 from mmhub.policies.bip.modeling_bip import BIPPolicy
 from mmhub.policies.bip.representation import Representation, modalities_from_config
 from mmhub.policies.promp.configuration_promp import ProMPConfig
 from mmhub.policies.promp.modeling_promp import ProMPPolicy
+
 from mmhub.policy import load_policy
 
 MODALITIES = {
-    "joints": {"feature": "observation.joints", "dims": [0, 2], "basis": "gaussian", "size": 7, "width": 0.02},
+    "joints": {
+        "feature": "observation.joints",
+        "dims": [0, 2],
+        "basis": "gaussian",
+        "size": 7,
+        "width": 0.02,
+    },
     "command": {"feature": "action", "dims": [0, 2], "basis": "gaussian", "size": 7, "width": 0.02},
 }
 
@@ -32,7 +38,9 @@ def demos(rng, count=12):
         phase = np.linspace(0, 1, length)
         joints = curve(phase, rng.uniform(-0.2, 0.2)) + rng.normal(0, 0.005, (length, 2))
         command = curve(np.minimum(phase + 2 / length, 1), 0.0)
-        out.append({"observation.joints": joints, "action": np.concatenate([command, np.ones((length, 2))], 1)})
+        out.append(
+            {"observation.joints": joints, "action": np.concatenate([command, np.ones((length, 2))], 1)}
+        )
     return out
 
 
@@ -59,6 +67,7 @@ def config(cls, **overrides):
         observed=["joints"],
         action_size=4,
         lookahead_steps=0.0,
+        noise_scale=1.0,  # synthetic demos: the basis-fit residual is the true observation noise
     )
     return cls(**{**fields, **overrides})
 
@@ -87,7 +96,8 @@ def test_representation_reconstructs_demonstrations():
     error = np.abs(rebuilt - data[0]["observation.joints"])
     assert error.mean() < 0.02 and error.max() < 0.08  # Gaussians fit worst at the edges
     np.testing.assert_allclose(
-        rep.design(0.3, ["joints", "command"]) @ weights, rep.values(weights, np.array(0.3), ["joints", "command"])
+        rep.design(0.3, ["joints", "command"]) @ weights,
+        rep.values(weights, np.array(0.3), ["joints", "command"]),
     )
 
 
@@ -157,3 +167,35 @@ def test_unfitted_and_misconfigured_policies_say_so():
         BIPPolicy(config(BIPConfig, observed=["wrench"]))
     with pytest.raises(RuntimeError, match="has not been fitted"):
         BIPPolicy(config(BIPConfig)).select_action({"observation.joints": np.zeros(2)})
+
+
+@pytest.mark.slow
+def test_train_and_eval_bip_on_recorded_insertion_demos(tmp_path):
+    import json
+
+    from mmhub.cli import main
+
+    data = tmp_path / "ins"
+    assert main(["collect", "insertion", "--episodes", "3", "--modality", "teleop", "--root", str(data)]) == 0
+    assert main(["train", "bip", "--dataset", str(data), "--out", str(tmp_path / "bip")]) == 0
+    policy = load_policy(tmp_path / "bip")
+    assert policy.config.num_demos == 3, "a closed-form family keeps every demo as an ensemble member"
+    code = main(
+        [
+            "eval",
+            str(tmp_path / "bip"),
+            "--env",
+            "insertion",
+            "--episodes",
+            "1",
+            "--variation",
+            "--dataset",
+            str(data),
+            "--out",
+            str(tmp_path / "eval"),
+        ]
+    )
+    assert code == 0
+    metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())
+    assert 0.0 <= metrics["success_rate"] <= 1.0 and metrics["env_options"] == {"variation": True}
+    assert metrics["offline"]["phase_tracking_error"] < 0.2

@@ -11,7 +11,13 @@ from mmhub.policy import PolicyConfig
 def insertion_modalities() -> dict[str, dict]:
     """The research's basis per modality; `command` is what the arms are sent (controlled)."""
     return {
-        "joints": {"feature": "observation.joints", "dims": [0, 12], "basis": "gaussian", "size": 5, "width": 0.1},
+        "joints": {
+            "feature": "observation.joints",
+            "dims": [0, 12],
+            "basis": "gaussian",
+            "size": 5,
+            "width": 0.1,
+        },
         "tcp": {"feature": "observation.tcp", "dims": [0, 14], "basis": "gaussian", "size": 7, "width": 0.2},
         "object": {
             "feature": "observation.environment_state",
@@ -40,12 +46,17 @@ class PrimitiveConfig(PolicyConfig):
     closed_form: bool = True  # fitted from the demonstrations in one pass
     split: list[float] = field(default_factory=lambda: [1.0, 0.0, 0.0])  # every demo is a member
     modalities: dict[str, dict] = field(default_factory=insertion_modalities)
-    observed: list[str] = field(default_factory=lambda: ["joints", "tcp", "object", "wrench"])  # drop "wrench": no F/T
+    observed: list[str] = field(
+        default_factory=lambda: ["joints", "tcp", "object", "wrench"]
+    )  # drop "wrench": no F/T
     controlled: str = "command"
     action_size: int = 14  # the command dims, then one gripper command per arm
     lookahead_steps: float = 2.0  # commands are read this many (estimated) steps ahead of the phase
     release_phase: float = 0.96  # grippers open once the estimated phase passes this (research)
-    noise_scale: float = 1.0  # multiplies the basis-fit residual variances that form R
+    # R is the basis-fit residual variance times this: the fit error alone underestimates how far a
+    # run departs from the demonstrations (8 varied starts, 17 teleop demos: x1 and x10 succeed
+    # 4/8, x100 and x1000 8/8)
+    noise_scale: float = 100.0
     num_demos: int = 0  # set by fit; sizes the saved arrays
     mean_length: float = 0.0  # frames per demonstration, set by fit
 
@@ -54,4 +65,7 @@ class PrimitiveConfig(PolicyConfig):
 class BIPConfig(PrimitiveConfig):
     type: ClassVar[str] = "bip"
     phase_noise: float = 1e-6  # process noise variance of the phase per step
-    phase_velocity_noise: float = 1e-8  # ... and of the phase velocity (phase units per step)
+    # ... and of the phase velocity (phase units per step; demos run at ~4e-3): enough spread for
+    # the phase to stop while the bracket is held and to run back when it is pulled back
+    # (replayed held-out demos, 40-step hold: the phase advances 0.043 with 1e-6, 0.116 with 1e-8)
+    phase_velocity_noise: float = 1e-6

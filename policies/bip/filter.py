@@ -64,10 +64,11 @@ class EnsembleFilter:
         ha = h - h.mean(axis=0)
         a = x - x.mean(axis=0)
         s = ha.T @ ha / (e - 1) + np.diag(self.noise)
-        # K^T = S^-1 HA^T A / (E-1): one solve of the small innovation system
-        gain_t = np.linalg.solve(s, ha.T @ a / (e - 1))
         perturbed = y + self.rng.normal(0.0, 1.0, h.shape) * np.sqrt(self.noise)
-        x += (perturbed - h) @ gain_t
+        # x_j += K innov_j with K = A^T HA S^-1 / (E-1): solve S for the E innovations only,
+        # then mix the members' deviations, never forming K (state dim x observed dims)
+        mixed = np.linalg.solve(s, (perturbed - h).T).T @ ha.T  # (E, E)
+        x += mixed @ a / (e - 1)
         x[:, 1] = np.maximum(x[:, 1], -0.05)  # a phase may run backwards, but not absurdly fast
         return x
 

@@ -98,7 +98,11 @@ class PrimitivePolicy(Policy):
         return np.concatenate([joints, grippers]).astype(np.float32)
 
     def observed_values(self, observation: dict[str, Any]) -> np.ndarray:
-        sample = {k: np.asarray(v, dtype=np.float64).reshape(-1) for k, v in observation.items() if k in self.config.input_features}
+        sample = {
+            k: np.asarray(v, dtype=np.float64).reshape(-1)
+            for k, v in observation.items()
+            if k in self.config.input_features
+        }
         return self.rep.scaled(sample, self.config.observed)
 
     def trajectories(self, weights: np.ndarray, phases: np.ndarray) -> np.ndarray:
@@ -188,7 +192,10 @@ class BIPPolicy(PrimitivePolicy):
 
     def column_names(self) -> dict[str, tuple[int, int]]:
         """Where each modality sits in a trajectory's last axis."""
-        return {m.name: (self.rep.dim_offset[m.name], self.rep.dim_offset[m.name] + m.dims) for m in self.modality_list}
+        return {
+            m.name: (self.rep.dim_offset[m.name], self.rep.dim_offset[m.name] + m.dims)
+            for m in self.modality_list
+        }
 
     def track_phase(self, demo: dict[str, np.ndarray]) -> np.ndarray:
         """Filter a whole recorded demonstration; the estimated phase at each of its frames."""
@@ -202,8 +209,13 @@ class BIPPolicy(PrimitivePolicy):
     def evaluate_offline(self, dataset) -> dict[str, float]:
         """Phase tracking error on (held-out) demonstrations: mean |phi_hat - phi_true|."""
         demos = episode_arrays(dataset, self.config.input_features)
-        errors = [np.abs(self.track_phase(d) - np.linspace(0, 1, len(d[self.config.input_features[0]]))).mean()
-                  for d in demos]
+        errors = [
+            np.abs(self.track_phase(d) - np.linspace(0, 1, len(d[self.config.input_features[0]]))).mean()
+            for d in demos
+        ]
         self.reset()
-        return {"phase_tracking_error": float(np.mean(errors)), "phase_tracking_error_max": float(np.max(errors)),
-                "demos": float(len(demos))}
+        return {
+            "phase_tracking_error": float(np.mean(errors)),
+            "phase_tracking_error_max": float(np.max(errors)),
+            "demos": float(len(demos)),
+        }

@@ -94,8 +94,9 @@ class Representation:
         return np.concatenate(parts, axis=-1)
 
     def unscaled(self, values: np.ndarray, names: list[str]) -> np.ndarray:
-        scale = np.concatenate([np.full(self.by_name[n].dims, self.scale[self.modalities.index(self.by_name[n])])
-                                for n in names])
+        scale = np.concatenate(
+            [np.full(self.by_name[n].dims, self.scale[self.modalities.index(self.by_name[n])]) for n in names]
+        )
         return values * scale + self.mean[self.dims_of(names)]
 
     # --- weights ---------------------------------------------------------------------------

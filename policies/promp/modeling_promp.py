@@ -10,8 +10,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-
 from mmhub.policies.bip.modeling_bip import PrimitivePolicy
+
 from mmhub.policy import Prediction
 from mmhub.registry import POLICIES
 
@@ -30,7 +30,8 @@ class ProMPPolicy(PrimitivePolicy):
             weights = self.weights.numpy()
             self.mu = weights.mean(axis=0)
             self.sigma = np.cov(weights, rowvar=False) + self.config.prior_ridge * np.eye(weights.shape[1])
-            self.observation_noise = self.noise.numpy()[self.rep.dims_of(self.config.observed)]
+            noise = self.noise.numpy() * self.config.noise_scale
+            self.observation_noise = noise[self.rep.dims_of(self.config.observed)]
             self.phase_step = 1.0 / max(self.config.mean_length - 1, 1.0)
 
     def fit(self, dataset) -> dict[str, float]:
