@@ -40,6 +40,8 @@ MODELS = {
     "bip_teleop_noft_17": ("bip", "teleop17", None, {"observed": NO_FT}),
     "bip_kin_10": ("bip", "kin17", {"variation": "false"}, {"observed": NO_FT}),
     "bip_kin_17": ("bip", "kin17", None, {"observed": NO_FT}),
+    # not a table row: R for the wrench as the basis fit says (x1), to show what F/T conditioning does
+    "bip_teleop_ft_17_wrench_x1": ("bip", "teleop17", None, {"modality_noise": '{"wrench": 1.0}'}),
     "promp_teleop_ft_10": ("promp", "teleop17", {"variation": "false"}, {}),
     "promp_teleop_ft_17": ("promp", "teleop17", None, {}),
     "bc_teleop_ft_17": ("bc", "teleop17", None, {"input_features": BC_INPUTS, "steps": "3000"}),
@@ -117,15 +119,27 @@ def phase_runs(run: Path) -> dict[str, list[float]]:
     return traces
 
 
-def spatial_samples(run: Path, offset: float) -> np.ndarray:
-    """200 predicted bracket trajectories conditioned on the initial observation (+ a wrench offset)."""
+def contact_wrench(root: Path) -> np.ndarray:
+    """The wrench recorded at the hardest peg-top contact of the teleop demos (sensor frames)."""
+    from mmhub.datasets import FrameTable
+
+    wrench = FrameTable(root, keys=["observation.wrench"]).columns["observation.wrench"].numpy()
+    return wrench[np.argmax(np.abs(wrench[:, 2] + wrench[:, 8]))]
+
+
+def spatial_samples(run: Path, offset: np.ndarray | None, phase: float = 0.55) -> np.ndarray:
+    """200 predicted bracket trajectories from the belief at `phase` of a run, with the wrench
+    readings offset by `offset` (the contact a peg top would cause) or as they are."""
     policy = load_policy(run)
     env = make_env("insertion", variation=True)
-    env.reset(EVAL_SEED + 7)
-    env.offset_readings(wrench=np.tile([0.0, 0.0, -offset, 0.0, 0.0, 0.0], 2))
+    obs = env.reset(EVAL_SEED + 7)
     policy.reset()
+    while float(policy.filter.phase.mean()) < phase:
+        obs = env.step(policy.select_action(obs)).observation
+    if offset is not None:
+        env.offset_readings(wrench=offset)
     prediction = policy.predict(observation(env.world, images=False), samples=200)
-    start, stop = prediction.extras["columns"]["object"]
+    start, _ = prediction.extras["columns"]["object"]
     env.close()
     return prediction.samples.numpy()[:, :, start : start + 3]
 
@@ -267,27 +281,28 @@ def main() -> None:
     report.add_figure(out, "temporal_conditioning.png", "Temporal conditioning: estimated phase", figure)
     report.metrics["phase_traces"] = traces
 
-    figure, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for offset, colour, label in (
-        (0.0, "tab:blue", "no disturbance"),
-        (15.0, "tab:red", "wrench offset -15 N z"),
-    ):
-        samples = spatial_samples(runs["bip_teleop_ft_17"], offset)
-        for path in samples:
-            axes[0].plot(path[:, 0], path[:, 2], color=colour, alpha=0.05)
-            axes[1].plot(path[:, 0], path[:, 1], color=colour, alpha=0.05)
-        axes[0].plot([], [], color=colour, label=label)
-    axes[0].set_xlabel("bracket x (m)")
-    axes[0].set_ylabel("bracket z (m)")
-    axes[1].set_xlabel("bracket x (m)")
-    axes[1].set_ylabel("bracket y (m)")
-    axes[0].legend()
-    report.add_figure(
-        out,
-        "spatial_conditioning.png",
-        "Spatial conditioning: 200 predicted bracket trajectories from the initial pose",
-        figure,
+    figure, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    contact = contact_wrench(data["teleop17"])
+    cases = (
+        (None, "tab:blue", "wrenches as read"),
+        (contact, "tab:red", "+ the wrench of a peg-top contact"),
     )
+    for axis, model in zip(axes, ("bip_teleop_ft_17", "bip_teleop_ft_17_wrench_x1"), strict=True):
+        for offset, colour, label in cases:
+            samples = spatial_samples(runs[model], offset)
+            key = f"spatial_final_mean_{model}_{'contact' if offset is not None else 'plain'}"
+            report.metrics[key] = samples[:, -1].mean(axis=0).tolist()
+            for path in samples:
+                axis.plot(path[:, 0], path[:, 2], color=colour, alpha=0.05)
+            axis.plot([], [], color=colour, label=label)
+        axis.set_title(model)
+        axis.set_xlabel("bracket x (m)")
+    axes[0].set_ylabel("bracket z (m)")
+    axes[0].legend()
+    caption = (
+        "Spatial conditioning: 200 predicted bracket trajectories from phase 0.55, with and without a contact"
+    )
+    report.add_figure(out, "spatial_conditioning.png", caption, figure)
     print(write_report(report, out))
     print(json.dumps({"table": rows, "timing_ms": timing}, indent=1, default=str))
 

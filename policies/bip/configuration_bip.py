@@ -57,6 +57,7 @@ class PrimitiveConfig(PolicyConfig):
     # run departs from the demonstrations (8 varied starts, 17 teleop demos: x1 and x10 succeed
     # 4/8, x100 and x1000 8/8)
     noise_scale: float = 100.0
+    modality_noise: dict[str, float] = field(default_factory=dict)  # per-modality multipliers instead
     num_demos: int = 0  # set by fit; sizes the saved arrays
     mean_length: float = 0.0  # frames per demonstration, set by fit
 

@@ -97,6 +97,14 @@ class PrimitivePolicy(Policy):
         grippers = np.full(self.config.action_size - len(joints), grip)
         return np.concatenate([joints, grippers]).astype(np.float32)
 
+    def observation_noise(self) -> np.ndarray:
+        """R's diagonal for every dimension: basis-fit residual times the (per-modality) scale."""
+        scale = np.concatenate([
+            np.full(m.dims, self.config.modality_noise.get(m.name, self.config.noise_scale))
+            for m in self.modality_list
+        ])
+        return self.noise.numpy() * scale
+
     def observed_values(self, observation: dict[str, Any]) -> np.ndarray:
         sample = {
             k: np.asarray(v, dtype=np.float64).reshape(-1)
@@ -129,7 +137,7 @@ class BIPPolicy(PrimitivePolicy):
                 self.rep,
                 self.weights.numpy(),
                 self.phase_velocity.numpy(),
-                self.noise.numpy() * self.config.noise_scale,
+                self.observation_noise(),
                 self.config.observed,
                 (self.config.phase_noise, self.config.phase_velocity_noise),
                 seed=self.config.seed,

@@ -30,8 +30,7 @@ class ProMPPolicy(PrimitivePolicy):
             weights = self.weights.numpy()
             self.mu = weights.mean(axis=0)
             self.sigma = np.cov(weights, rowvar=False) + self.config.prior_ridge * np.eye(weights.shape[1])
-            noise = self.noise.numpy() * self.config.noise_scale
-            self.observation_noise = noise[self.rep.dims_of(self.config.observed)]
+            self.observed_noise = self.observation_noise()[self.rep.dims_of(self.config.observed)]
             self.phase_step = 1.0 / max(self.config.mean_length - 1, 1.0)
 
     def fit(self, dataset) -> dict[str, float]:
@@ -45,7 +44,7 @@ class ProMPPolicy(PrimitivePolicy):
         h = self.rep.design(self.phase, self.config.observed)  # (D_o, W)
         y = self.observed_values(observation)
         sh = self.sigma @ h.T
-        gain = np.linalg.solve(h @ sh + np.diag(self.observation_noise), sh.T).T  # (W, D_o)
+        gain = np.linalg.solve(h @ sh + np.diag(self.observed_noise), sh.T).T  # (W, D_o)
         self.mu = self.mu + gain @ (y - h @ self.mu)
         self.sigma = self.sigma - gain @ sh.T
 
