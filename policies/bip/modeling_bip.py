@@ -99,10 +99,12 @@ class PrimitivePolicy(Policy):
 
     def observation_noise(self) -> np.ndarray:
         """R's diagonal for every dimension: basis-fit residual times the (per-modality) scale."""
-        scale = np.concatenate([
-            np.full(m.dims, self.config.modality_noise.get(m.name, self.config.noise_scale))
-            for m in self.modality_list
-        ])
+        scale = np.concatenate(
+            [
+                np.full(m.dims, self.config.modality_noise.get(m.name, self.config.noise_scale))
+                for m in self.modality_list
+            ]
+        )
         return self.noise.numpy() * scale
 
     def observed_values(self, observation: dict[str, Any]) -> np.ndarray:
