@@ -191,34 +191,20 @@ class InsertionEnv(SuiteEnv):
         self.world.close()
 
 
-def demonstrate(env: InsertionEnv, modality: str, seed: int):
-    """Reset `env` and let the `modality` expert act; yields (observation, action) per step.
-
-    The expert is the generator's return value (`StopIteration.value`), for its plan and style.
-    """
+def run_demonstration(env: InsertionEnv, modality: str, seed: int) -> tuple[list, list, Any]:
+    """Reset `env` and let the `modality` expert act: its (observations, actions), and the expert."""
     obs = env.reset(seed)
     expert = EXPERTS[modality](env.world, env.rng)
+    observations, actions = [], []
     for _ in range(expert.max_steps):
         command = expert.step()
         if command is None:
             break
         action = np.concatenate(command).astype(np.float32)
-        yield obs, action
-        obs = env.step(action).observation
-    return expert
-
-
-def run_demonstration(env: InsertionEnv, modality: str, seed: int) -> tuple[list, list, Any]:
-    """All (observations, actions) of one expert demonstration, and the expert."""
-    observations, actions = [], []
-    steps = demonstrate(env, modality, seed)
-    while True:
-        try:
-            obs, action = next(steps)
-        except StopIteration as stop:
-            return observations, actions, stop.value
         observations.append(obs)
         actions.append(action)
+        obs = env.step(action).observation
+    return observations, actions, expert
 
 
 def _options(modality: str = "teleop", variation: bool | str = False) -> tuple[str, bool]:

@@ -246,9 +246,13 @@ class DualArmWorld(TwoArmEnv):
             parts += [robot.ee_force["right"], robot.ee_torque["right"]]
         return np.concatenate(parts)
 
+    def wrench(self) -> np.ndarray:
+        """The F/T readings as recorded: tared (see `zero_wrench`), plus any test offset."""
+        return self.raw_wrench() - self._wrench_bias + self.wrench_offset
+
     def wrench_world(self) -> np.ndarray:
         """The zeroed readings rotated into the world frame (forces, then torques, per arm)."""
-        wrench = self.raw_wrench() - self._wrench_bias + self.wrench_offset
+        wrench = self.wrench()
         parts = []
         for i, a in enumerate(ARMS):
             mat = self.mj_data.site_xmat[self.ft_site[a]].reshape(3, 3)
@@ -273,7 +277,7 @@ class DualArmWorld(TwoArmEnv):
         return {
             "joints": np.concatenate([joints, openings]) + self.joint_offset,
             "tcp": np.concatenate(tcp),
-            "wrench": self.raw_wrench() - self._wrench_bias + self.wrench_offset,
+            "wrench": self.wrench(),
             "tactile": getattr(self, "_tactile", np.zeros(2 * GripperTactile.size)),
         }
 

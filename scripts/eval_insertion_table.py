@@ -25,6 +25,7 @@ from tqdm import tqdm
 from mmhub.collect import collect, default_workers
 from mmhub.evaluation import EVAL_SEED, rollout
 from mmhub.policy import load_policy
+from mmhub.recorder import read_episode_info
 from mmhub.reports import Report, Table, plt, write_report
 from mmhub.training import train
 
@@ -76,7 +77,7 @@ DATASETS = {
 
 def ensure_dataset(root: Path, batches) -> Path:
     for i, (modality, total, varied, seed) in enumerate(batches):
-        have = len((root / "meta" / "mmhub_episodes.jsonl").read_text().splitlines()) if root.exists() else 0
+        have = len(read_episode_info(root)) if root.exists() else 0
         if have < total:
             options = {"modality": modality, **({"variation": True} if varied else {})}
             collect("insertion", total, root, seed=seed, append=i > 0 and have > 0, options=options)

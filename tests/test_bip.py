@@ -160,6 +160,9 @@ def test_promp_conditions_on_observations_with_a_clock():
     for q in motion[1:]:
         action = policy.select_action({"observation.joints": q})
     assert policy.phase == 1.0 and action[2:].tolist() == [-1.0, -1.0]
+    before = policy.mu.copy()
+    assert policy.predict({"observation.joints": motion[-1]}, samples=5).samples.shape[:1] == (5,)
+    np.testing.assert_array_equal(policy.mu, before)  # predicting does not advance the belief
 
 
 def test_unfitted_and_misconfigured_policies_say_so():

@@ -33,23 +33,20 @@ class ProMPPolicy(PrimitivePolicy):
             self.observed_noise = self.observation_noise()[self.rep.dims_of(self.config.observed)]
             self.phase_step = 1.0 / max(self.config.mean_length - 1, 1.0)
 
-    def fit(self, dataset) -> dict[str, float]:
-        return super().fit(dataset)  # reset() (called by fit) builds the prior
-
     @property
     def phase(self) -> float:
         return min(self.steps * self.phase_step, 1.0)
 
-    def condition(self, observation: dict[str, Any]) -> None:
+    def conditioned(self, observation: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        """The weights' mean and covariance given this step's observation (Kalman update)."""
         h = self.rep.design(self.phase, self.config.observed)  # (D_o, W)
         y = self.observed_values(observation)
         sh = self.sigma @ h.T
         gain = np.linalg.solve(h @ sh + np.diag(self.observed_noise), sh.T).T  # (W, D_o)
-        self.mu = self.mu + gain @ (y - h @ self.mu)
-        self.sigma = self.sigma - gain @ sh.T
+        return self.mu + gain @ (y - h @ self.mu), self.sigma - gain @ sh.T
 
     def select_action(self, observation: dict[str, Any]) -> np.ndarray:
-        self.condition(observation)
+        self.mu, self.sigma = self.conditioned(observation)
         phase = self.phase
         ahead = phase + self.config.lookahead_steps * self.phase_step
         action = self.command(self.mu, np.array(phase), np.array(ahead))
@@ -57,14 +54,17 @@ class ProMPPolicy(PrimitivePolicy):
         return action
 
     def predict(self, observation: dict[str, Any] | None = None, samples: int = 1) -> Prediction:
+        """The remaining trajectory from the belief, conditioned on `observation` too (without
+        advancing the clock), as BIP's `predict` does."""
         import torch
 
+        mu, sigma = (self.mu, self.sigma) if observation is None else self.conditioned(observation)
         grid = np.linspace(self.phase, 1.0, 50)
         rng = np.random.default_rng(self.config.seed)
-        drawn = rng.multivariate_normal(self.mu, self.sigma, size=max(samples, 1), method="cholesky")
+        drawn = rng.multivariate_normal(mu, sigma, size=max(samples, 1), method="cholesky")
         paths = self.trajectories(drawn, grid)
         return Prediction(
-            mean=torch.from_numpy(self.trajectories(self.mu[None], grid)[0]),
+            mean=torch.from_numpy(self.trajectories(mu[None], grid)[0]),
             std=torch.from_numpy(paths.std(axis=0)),
             samples=torch.from_numpy(paths),
             extras={"phase": self.phase, "phase_grid": grid},
