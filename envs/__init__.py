@@ -11,7 +11,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from mmhub.registry import SUITES
 from mmhub.suite import Suite, SuiteEnv
 
-from . import insertion, mountaincar  # noqa: F401  (register the suites)
+from . import insertion, mountaincar, slip  # noqa: F401  (register the suites)
 
 
 def get_suite(name: str) -> Suite:

@@ -83,6 +83,7 @@ class DualArmWorld(TwoArmEnv):
         controller_config: dict | None = None,
         reflections: bool = False,
         visual_meshes: bool = False,
+        gripper: str = "default",
     ) -> None:
         self.camera_sizes = dict(cameras or {})
         unknown = set(self.camera_sizes) - set(CAMERAS)
@@ -99,7 +100,7 @@ class DualArmWorld(TwoArmEnv):
             robots=["UR5e", "UR5e"],
             env_configuration="opposed",
             controller_configs=controller_config or joint_controller_config(),
-            gripper_types="default",
+            gripper_types=gripper,  # "default" = each arm's own (Robotiq 85 on the UR5e)
             use_camera_obs=False,
             has_renderer=False,
             has_offscreen_renderer=False,

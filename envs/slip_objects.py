@@ -1,0 +1,72 @@
+"""The eight objects of the slip suite (the research's table) and each one's calibrated loosening.
+
+Mass, radius and deformability follow the research's Table 2.1; the first two are the training
+objects. Every object is held across a collar of its radius, with its centre of mass `COM_HEIGHT`
+above the grip, so gravity turns it about the grip axis once the grip is loose enough.
+The loosening (how many gripper units to open after a full grasp) is measured by the grid search
+of `mmhub.envs.slip.calibrate_loosening` and stored in `slip_calibration.json`
+(`python scripts/calibrate_slip.py` rewrites it).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+CALIBRATION_FILE = Path(__file__).with_name("slip_calibration.json")
+
+
+@dataclass(frozen=True)
+class SlipObject:
+    index: int  # 1..8, the research's numbering
+    name: str
+    mass_g: float
+    radius_cm: float
+    deformable: bool
+    rgba: tuple[float, float, float, float]
+
+    @property
+    def mass(self) -> float:
+        return self.mass_g / 1000
+
+    @property
+    def radius(self) -> float:
+        return self.radius_cm / 100
+
+
+OBJECTS = (
+    SlipObject(1, "soft box", 519, 4.6, True, (0.85, 0.35, 0.25, 1)),
+    SlipObject(2, "slim rod", 99, 1.6, False, (0.25, 0.55, 0.85, 1)),
+    SlipObject(3, "wide tube", 174, 3.2, False, (0.9, 0.75, 0.2, 1)),
+    SlipObject(4, "foam bar", 119, 2.0, True, (0.6, 0.3, 0.7, 1)),
+    SlipObject(5, "marker", 124, 2.2, False, (0.2, 0.7, 0.4, 1)),
+    SlipObject(6, "sponge roll", 121, 3.8, True, (0.95, 0.55, 0.7, 1)),
+    SlipObject(7, "heavy pen", 194, 2.1, False, (0.4, 0.4, 0.45, 1)),
+    SlipObject(8, "bottle", 104, 2.5, False, (0.3, 0.75, 0.8, 1)),
+)
+TRAINING_OBJECTS = (1, 2)  # "Training A" and "Training B"
+
+
+def get_object(index: int | str) -> SlipObject:
+    try:
+        index = int(index)
+    except ValueError:
+        raise ValueError(f"slip object must be a number 1..{len(OBJECTS)}, got {index!r}") from None
+    if not 1 <= index <= len(OBJECTS):
+        raise ValueError(f"slip object must be 1..{len(OBJECTS)}, got {index}")
+    return OBJECTS[index - 1]
+
+
+def read_calibration(path: Path = CALIBRATION_FILE) -> dict[int, int]:
+    """Object index -> loosening units, as the last grid search measured them."""
+    if not path.exists():
+        raise FileNotFoundError(f"{path} is missing: run `python scripts/calibrate_slip.py` to measure it")
+    return {int(k): int(v["loosening_units"]) for k, v in json.loads(path.read_text())["objects"].items()}
+
+
+def loosening(obj: SlipObject) -> int:
+    calibration = read_calibration()
+    if obj.index not in calibration:
+        raise KeyError(f"{CALIBRATION_FILE} has no loosening for object {obj.index}; recalibrate")
+    return calibration[obj.index]
