@@ -4,8 +4,9 @@ The research's protocol: grasp with full force, lift, open the gripper by the ob
 number of units, give the gripper a 10-degree slope; the object then pivots about the grip axis.
 A demonstration lets it slip until it passes 180 degrees; a controlled trial closes the gripper
 when the policy says so, and succeeds if the object comes to rest within `TOLERANCE` of the target.
-In the dynamic variant the gripper also turns backwards about the grip axis while it holds the
-object one unit tighter, so the slip comes from the rotation rather than from gravity alone.
+In the dynamic variant the gripper, after the slope, jerks back toward the arm (8 m/s^2 for
+0.15 s, then brakes): the inertial torque on the object, not gravity alone, starts the slip (the
+research's "rotate the object using acceleration"), which then runs on under gravity.
 """
 
 from __future__ import annotations
@@ -21,12 +22,11 @@ from mmhub.suite import Episode, StepResult, Suite, SuiteEnv
 
 from .insertion import JOINT_NAMES, TACTILE
 from .slip_objects import OBJECTS, TRAINING_OBJECTS, SlipObject, get_object, loosening
-from .slip_world import SlipWorld, rot_x
+from .slip_world import FORWARD_TOOL, SlipWorld, rot_x
 
 FPS = 100
 SLOPE_DEG, SLOPE_STEPS = 10.0, 20  # the initial slope, given over 0.2 s
-DYNAMIC_RATE_DEG = 45.0  # deg/s the gripper turns backwards in the dynamic variant
-DYNAMIC_TURN_DEG = 120.0
+DYNAMIC_ACCEL, DYNAMIC_SECONDS = 8.0, 0.15  # m/s^2 back toward the arm, then as long braking
 DEMO_END_DEG = 178.0  # a demonstration ends once the object hangs down (gravity only brings it to 180)
 MAX_SECONDS = 10.0
 CALIBRATION_SECONDS, CALIBRATION_ANGLE = 7.0, 90.0  # the grid search's criterion
@@ -90,7 +90,7 @@ SCHEMA = SuiteSchema(
         "radius_cm": "radius of the grasped section (cm)",
         "deformable": "soft object (softer, longer contact)",
         "loosening_units": "gripper units opened after the full grasp (from the grid search)",
-        "dynamic": "whether the gripper turned to induce the slip",
+        "dynamic": "whether the gripper jerked back to induce the slip",
         "expert_success": "the object slipped past 180 degrees without falling",
         "slip_seconds": "time from loosening until the object passed 180 degrees",
     },
@@ -115,9 +115,7 @@ class SlipEnv(SuiteEnv):
         self.target = float(target)
         if not 0 < self.target < 180:
             raise ValueError(f"slip target must be between 0 and 180 degrees, got {self.target}")
-        units = loosening(self.obj) if loosening_units is None else int(loosening_units)
-        # the dynamic variant holds one unit tighter: the turning, not gravity, starts the slip
-        self.loosening = max(0, units - 1) if self.dynamic else units
+        self.loosening = loosening(self.obj) if loosening_units is None else int(loosening_units)
         self.world = SlipWorld(self.obj)
 
     @property
@@ -147,11 +145,9 @@ class SlipEnv(SuiteEnv):
 
     def _tool_target(self) -> np.ndarray:
         pos, mat = self.world.hold_pose
-        t = self.steps / FPS
         tilt = np.radians(SLOPE_DEG) * min(1.0, self.steps / SLOPE_STEPS)
         if self.dynamic:
-            turned = min(DYNAMIC_TURN_DEG, DYNAMIC_RATE_DEG * max(0.0, t - SLOPE_STEPS / FPS))
-            tilt -= np.radians(turned)
+            pos = pos - dynamic_displacement(self.steps / FPS - SLOPE_STEPS / FPS) * FORWARD_TOOL[:, 2]
         return self.world.ik["left"].solve(self.joints, pos, mat @ rot_x(tilt))
 
     def step(self, action: np.ndarray) -> StepResult:
@@ -193,6 +189,13 @@ class SlipEnv(SuiteEnv):
 
     def close(self) -> None:
         self.world.close()
+
+
+def dynamic_displacement(t: float) -> float:
+    """How far the gripper has moved back (m) `t` seconds after the slope: accelerate, then brake."""
+    a, T = DYNAMIC_ACCEL, DYNAMIC_SECONDS
+    t = min(max(t, 0.0), 2 * T)
+    return 0.5 * a * t**2 if t <= T else a * T**2 - 0.5 * a * (2 * T - t) ** 2
 
 
 def _flag(value: bool | str, name: str) -> bool:
@@ -292,3 +295,65 @@ class SlipSuite(Suite):
             "slip_seconds": seconds,
         }
         return Episode(frames, metadata)
+
+    def report_rollouts(self, report, results: list, out) -> None:
+        """Final-angle offset from the target per object (the research's Figure 2.9)."""
+        import matplotlib.pyplot as plt
+
+        from mmhub.reports import Table
+
+        by_object: dict[int, list] = {}
+        for r in results:
+            by_object.setdefault(int(r.info["object"]), []).append(r)
+        rows, offsets = [], {}
+        for index in sorted(by_object):
+            runs = by_object[index]
+            offsets[index] = np.array([r.info["angle"] - r.info["target"] for r in runs])
+            obj = get_object(index)
+            o = offsets[index]
+            rows.append(
+                [
+                    index,
+                    obj.name + (" (training)" if index in TRAINING_OBJECTS else ""),
+                    len(runs),
+                    float(o.mean()),
+                    float(o.std()),
+                    float(np.abs(o).mean()),
+                    f"{sum(r.success for r in runs)}/{len(runs)}",
+                    "yes" if abs(o.mean()) <= TOLERANCE else "no",
+                ]
+            )
+        report.metrics["per_object"] = {
+            str(row[0]): {"mean_offset_deg": row[3], "std_deg": row[4], "mean_abs_offset_deg": row[5]}
+            for row in rows
+        }
+        report.tables.append(
+            Table(
+                f"Final angle minus target per object ({TOLERANCE:.0f}-degree tolerance)",
+                [
+                    "object",
+                    "name",
+                    "trials",
+                    "mean offset",
+                    "std",
+                    "mean |offset|",
+                    "within tolerance",
+                    "mean ok",
+                ],
+                rows,
+            )
+        )
+        figure, axis = plt.subplots(figsize=(8, 4))
+        indices = sorted(offsets)
+        axis.boxplot([offsets[i] for i in indices], showfliers=True)
+        for x, i in enumerate(indices, start=1):
+            axis.scatter(np.full(len(offsets[i]), x), offsets[i], s=10, color="tab:gray", zorder=3)
+            axis.text(
+                x, axis.get_ylim()[1], f"{offsets[i].mean():+.1f}", color="tab:blue", ha="center", va="top"
+            )
+        axis.set_xticks(range(1, len(indices) + 1), [str(i) for i in indices])
+        axis.axhspan(-TOLERANCE, TOLERANCE, color="tab:green", alpha=0.1)
+        axis.axhline(0, color="grey", lw=0.8)
+        axis.set_xlabel("object (1, 2: training)")
+        axis.set_ylabel("final angle - target (deg)")
+        report.add_figure(out, "offset_per_object.png", "Final-angle offset per object (blue: mean)", figure)

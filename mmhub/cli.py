@@ -26,6 +26,10 @@ def _suite_options(args) -> dict:
     options = _pairs(args.option, "--option")
     if args.variation:
         options["variation"] = True
+    if args.object is not None:
+        options["object"] = args.object
+    if getattr(args, "target", None) is not None:
+        options["target"] = args.target
     return options
 
 
@@ -148,6 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--modality", default=None, help="teaching modality, where a suite has several")
     p.add_argument("--variation", action="store_true", help="vary the start pose, where a suite can")
+    p.add_argument("--object", default=None, help="which object of the suite's set, where it has one")
     p.add_argument("--option", action="append", metavar="KEY=VALUE", help="suite-specific option")
     p.set_defaults(handler=cmd_collect)
 
@@ -167,8 +172,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run")
     p.add_argument("--dataset", default=None)
     p.add_argument("--env", default=None, help="suite to roll out in")
-    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--episodes", "--trials", type=int, default=10, help="rollouts (per condition)")
     p.add_argument("--variation", action="store_true", help="vary the start pose, where the suite can")
+    p.add_argument("--object", default=None, help="only this object, where the suite has a set")
+    p.add_argument("--target", type=float, default=None, help="target the policy must reach (slip: degrees)")
     p.add_argument("--option", action="append", metavar="KEY=VALUE", help="suite-specific env option")
     p.add_argument("--out", required=True)
     p.add_argument("--endpoint", default=None)

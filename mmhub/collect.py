@@ -70,6 +70,7 @@ def collect(
         recorder.add_batch(start, seed, dict(options or {}))
     jobs = [(suite_name, i, *batch_for(recorder.collect_config, i)) for i in range(start, episodes)]
     if not jobs:
+        write_card(recorder.root)
         return recorder.root
     workers = min(workers or default_workers(), len(jobs))
     bar = tqdm(total=episodes, initial=start, desc=f"collect {suite_name}", unit="ep", disable=not progress)
@@ -89,4 +90,12 @@ def collect(
         bar.close()
         if pool is not None:
             pool.terminate()
+    write_card(recorder.root)
     return recorder.root
+
+
+def write_card(root: Path) -> None:
+    """The dataset card (`README.md`), as `mmhub publish` would upload it."""
+    from mmhub.hub import render_card
+
+    (root / "README.md").write_text(render_card(root))

@@ -8,6 +8,7 @@ past and future frames by pure indexing. Stock LeRobot access keeps working on t
 
 from __future__ import annotations
 
+import copy
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -245,6 +246,12 @@ class WindowedDataset(Dataset):
 
     def __len__(self) -> int:
         return len(self.frames)
+
+    def subset(self, rows: torch.Tensor) -> WindowedDataset:
+        """The same windows on a selection of this dataset's samples (rows index `frames`)."""
+        view = copy.copy(self)
+        view.frames, view._start, view._end = self.frames[rows], self._start[rows], self._end[rows]
+        return view
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         return self.get_batch(torch.as_tensor([i]), squeeze=True)

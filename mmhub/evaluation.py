@@ -31,6 +31,8 @@ class RolloutResult:
     episode_return: float
     length: int
     states: np.ndarray = field(repr=False)
+    options: dict[str, Any] = field(default_factory=dict)  # the env options it ran with
+    info: dict[str, Any] = field(default_factory=dict)  # the env's info after the last step
 
 
 def rollout(
@@ -52,17 +54,27 @@ def rollout(
     for i in tqdm(range(episodes), desc=f"rollout {suite_name}", unit="ep", disable=not progress):
         observation = env.reset(seed=seed + i)
         policy.reset()
-        states, total, steps = [observation["observation.state"]], 0.0, 0
+        states, total, steps, info = [observation["observation.state"]], 0.0, 0, {}
         for steps in range(1, max_steps + 1):  # noqa: B007 - the count is the episode length
             result = env.step(policy.select_action(observation))
-            observation = result.observation
+            observation, info = result.observation, result.info
             states.append(observation["observation.state"])
             total += result.reward
             if result.done:
                 break
-        results.append(RolloutResult(seed + i, env.success(), total, steps, np.stack(states)))
+        results.append(
+            RolloutResult(seed + i, env.success(), total, steps, np.stack(states), dict(env_options), info)
+        )
     env.close()
     return results
+
+
+def rollout_conditions(suite_name: str, env_options: dict[str, Any]) -> list[dict[str, Any]]:
+    """The env options a closed-loop evaluation runs under: a suite may expand them (e.g. every
+    object of its set); by default just the ones given."""
+    suite = SUITES.get(suite_name)()
+    expand = getattr(suite, "rollout_conditions", None)
+    return expand(env_options) if expand else [dict(env_options)]
 
 
 def _loss_curve(report: Report, run: Path, out: Path) -> None:
@@ -120,7 +132,10 @@ def evaluate(
         table = FrameTable(root, keys=list(policy.config.windows()))
         held_out = info.get("splits", {}).get("test") if Path(info.get("dataset", "")) == root else None
         episodes_used = held_out or list(range(table.num_episodes))
-        held = WindowedDataset(table, policy.config.windows(), episodes_used)
+        windows = WindowedDataset(
+            table, policy.config.windows(), episodes_used, pad=policy.config.pad_windows
+        )
+        held = policy.select_samples(windows, "test")
         losses = policy.evaluate_offline(held) or evaluate_loss(policy, held, policy.config.batch_size)
         report.metrics["offline"] = {"episodes": episodes_used, **losses}
         split = "held-out test split" if held_out else "all episodes"
@@ -131,10 +146,13 @@ def evaluate(
                 [[k, v] for k, v in losses.items()],
             )
         )
+        policy.report_offline(held, report, out)
         _loss_curve(report, run, out)
     if env is not None:
+        results = []
         with torch.no_grad():
-            results = rollout(policy, env, episodes, seed=seed, progress=progress, **(env_options or {}))
+            for options in rollout_conditions(env, env_options or {}):
+                results += rollout(policy, env, episodes, seed=seed, progress=progress, **options)
         success_rate = float(np.mean([r.success for r in results]))
         report.metrics.update(
             {
@@ -145,7 +163,14 @@ def evaluate(
                 "mean_return": float(np.mean([r.episode_return for r in results])),
                 "mean_length": float(np.mean([r.length for r in results])),
                 "rollouts": [
-                    {"seed": r.seed, "success": r.success, "return": r.episode_return, "length": r.length}
+                    {
+                        "seed": r.seed,
+                        "success": r.success,
+                        "return": r.episode_return,
+                        "length": r.length,
+                        "options": r.options,
+                        **{k: v for k, v in r.info.items() if isinstance(v, int | float | str | bool)},
+                    }
                     for r in results
                 ],
             }
@@ -166,6 +191,9 @@ def evaluate(
                 ],
             )
         )
-        names = SUITES.get(env)().schema["observation.state"].names or []
+        suite = SUITES.get(env)()
+        names = suite.schema["observation.state"].names or []
         _rollout_plot(report, results, out, list(names))
+        if hasattr(suite, "report_rollouts"):  # suite-specific tables and figures
+            suite.report_rollouts(report, results, out)
     return write_report(report, out)

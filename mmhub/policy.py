@@ -52,6 +52,7 @@ class PolicyConfig:
     eval_every: int = 200  # steps between validation passes and checkpoints
     closed_form: bool = False  # True for families trained by `fit` (BIP, ProMP)
     split: list[float] = field(default_factory=lambda: [0.8, 0.1, 0.1])  # train/val/test episodes
+    pad_windows: bool = True  # False: only samples whose whole window lies inside one episode
 
     def windows(self) -> dict[str, list[int]]:
         """Frame offsets per feature that one training sample holds (0 = the current frame)."""
@@ -134,9 +135,16 @@ class Policy(nn.Module, ABC):
     def fit(self, dataset) -> dict[str, float]:
         raise NotImplementedError(f"{self.name} is trained by gradient steps, not fit")
 
+    def select_samples(self, dataset, split: str):
+        """The samples of a split this family trains and is evaluated on (default: all of them)."""
+        return dataset
+
     def evaluate_offline(self, dataset) -> dict[str, float] | None:
         """Family-specific offline metrics on held-out episodes; None means its training losses."""
         return None
+
+    def report_offline(self, dataset, report, out: Path) -> None:  # noqa: B027 - most have no figures
+        """Add family-specific tables and figures about held-out episodes to an evaluation report."""
 
     def observation_batch(self, observation: dict[str, Any]) -> dict[str, torch.Tensor]:
         return _as_batch(observation, self.config.input_features)

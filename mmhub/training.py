@@ -183,7 +183,12 @@ def train(
             )
         )
     policy = policy_cls(config, stats=_stats(table))
-    data = {name: WindowedDataset(table, config.windows(), eps) for name, eps in splits.items()}
+    data = {
+        name: policy.select_samples(
+            WindowedDataset(table, config.windows(), eps, pad=config.pad_windows), name
+        )
+        for name, eps in splits.items()
+    }
 
     if config.closed_form:
         metrics = policy.fit(data["train"])
@@ -216,7 +221,9 @@ def train(
             bar.update(1)
             bar.set_postfix(loss=f"{float(losses['loss'].detach()):.4f}", refresh=False)
             if step % config.eval_every == 0 or step == config.steps:
-                _log(run, {"step": step, "split": "train", **{k: float(v) for k, v in losses.items()}})
+                _log(
+                    run, {"step": step, "split": "train", **{k: float(v.detach()) for k, v in losses.items()}}
+                )
                 val = evaluate_loss(policy, validation, config.batch_size)
                 _log(run, {"step": step, "split": "val", **val})
                 if val["loss"] < best:

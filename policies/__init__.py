@@ -1,3 +1,3 @@
 """Policy families; importing this package registers every family in `mmhub.registry.POLICIES`."""
 
-from . import bc, bip, promp  # noqa: F401  (register the families)
+from . import bc, bip, dpm, promp  # noqa: F401  (register the families)

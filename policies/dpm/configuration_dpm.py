@@ -1,0 +1,43 @@
+"""DPM hyper-parameters, each with its default and the reason for it (research chapter 2)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from mmhub.policy import PolicyConfig
+
+TACTILE, ANGLE = "observation.tactile", "annotation.object_angle"
+
+
+@dataclass
+class DPMConfig(PolicyConfig):
+    type: ClassVar[str] = "dpm"
+    input_features: list[str] = field(default_factory=lambda: [TACTILE])  # 56 static + 2 dynamic
+    output_features: list[str] = field(default_factory=lambda: [ANGLE])
+    history: int = 5  # tactile frames before the current one: the window t-5..t
+    horizon: int = 20  # predicted angles t..t+20 (one step = 10 ms at 100 Hz)
+    recurrent_size: int = 64  # two recurrent (LSTM) layers of this width
+    dense_sizes: list[int] = field(default_factory=lambda: [128, 64])  # then the output layer: 3 dense
+    dropout: float = 0.2  # between the dense layers; kept on for Monte Carlo dropout
+    min_angle: float = 13.0  # angles below this are the 10-degree slope, not slip: dropped
+    balance_range: list[float] = field(default_factory=lambda: [13.0, 175.0])  # degrees balanced
+    balance: bool = True  # cap samples per degree at the rarest degree's count
+    split: list[float] = field(default_factory=lambda: [0.7, 0.2, 0.1])  # by episode
+    pad_windows: bool = False  # no example crosses an episode boundary
+    steps: int = 4000
+    batch_size: int = 256
+    lr: float = 1e-3  # Adam (AdamW without weight decay), as the research
+    weight_decay: float = 0.0
+    eval_every: int = 250
+    mc_samples: int = 500  # stochastic forward passes for the uncertainty analysis
+    target_angle: float = 90.0  # the controller's default target (the env's goal overrides it)
+    lookahead: int = 19  # which predicted step the controller compares with the target
+    confirm_steps: int = 5  # grasp validated: predictions below the target for this many steps
+    eval_targets: list[float] = field(default_factory=lambda: [20.0 * i for i in range(1, 9)])  # 20..160
+
+    def windows(self) -> dict[str, list[int]]:
+        return {
+            TACTILE: list(range(-self.history, 1)),
+            ANGLE: list(range(0, self.horizon + 1)),
+        }

@@ -1,0 +1,235 @@
+"""The deep predictive model: f(s_{t-5..t}, d_{t-5..t}) -> v_{t..t+20} (research eq. 2.1).
+
+Two recurrent layers read the window of static taxels and dynamic channels, their outputs are
+flattened and three dense layers separated by dropout predict the object's angle for the next 20
+steps. Control is deterministic (dropout off); `predict(samples=500)` keeps dropout on for Monte
+Carlo dropout. The controller (eq. 2.3) closes the gripper once the predicted angle `lookahead`
+steps ahead reaches the target.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from mmhub.datasets import iterate_batches
+from mmhub.policy import Policy, Prediction
+from mmhub.registry import POLICIES
+
+from .configuration_dpm import ANGLE, TACTILE, DPMConfig
+from .processor_dpm import DPMProcessor
+
+CLOSE = 255.0  # gripper command of a full grasp
+
+
+@POLICIES.register("dpm")
+class DPMPolicy(Policy):
+    """Deep predictive model for slip control: tactile window -> next 20 object angles."""
+
+    name = "dpm"
+    config_class = DPMConfig
+
+    def __init__(self, config: DPMConfig, stats: dict | None = None) -> None:
+        super().__init__(config, stats)
+        missing = [k for k in (TACTILE, ANGLE) if k not in config.feature_shapes]
+        if missing:
+            raise ValueError(f"dpm config lacks feature_shapes for {missing}; train it on a slip dataset")
+        if not 0 <= config.lookahead <= config.horizon:
+            raise ValueError(f"lookahead must be within 0..{config.horizon}, got {config.lookahead}")
+        self.processor = DPMProcessor(config, stats)
+        channels = int(np.prod(config.feature_shapes[TACTILE]))
+        self.recurrent = nn.LSTM(channels, config.recurrent_size, num_layers=2, batch_first=True)
+        layers: list[nn.Module] = []
+        width = config.recurrent_size * (config.history + 1)
+        for size in config.dense_sizes:
+            layers += [nn.Linear(width, size), nn.ReLU(), nn.Dropout(config.dropout)]
+            width = size
+        layers.append(nn.Linear(width, config.horizon + 1))
+        self.head = nn.Sequential(*layers)
+        self.reset()
+
+    # --- the model ----------------------------------------------------------------------------
+    def angles_normalized(self, window: torch.Tensor) -> torch.Tensor:
+        """(B, history+1, 58) raw tactile -> (B, horizon+1) normalized angles."""
+        features, _ = self.recurrent(self.processor.tactile(window))
+        return self.head(features.flatten(1))
+
+    def forward(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+        target = batch[ANGLE].float().reshape(len(batch[ANGLE]), -1)
+        prediction = self.angles_normalized(batch[TACTILE])
+        loss = F.mse_loss(prediction, self.processor.angles(target))
+        error = (self.processor.degrees(prediction.detach()) - target).abs().mean()
+        return {"loss": loss, "mae_deg": error}
+
+    @torch.no_grad()
+    def predict(self, observation: dict[str, Any], samples: int = 1) -> Prediction:
+        """Angles (deg) for t..t+horizon from a tactile window `(history+1, 58)`: the mean and spread of
+        `samples` Monte Carlo dropout passes, run as one batch (deterministic when samples == 1)."""
+        window = torch.as_tensor(np.asarray(observation[TACTILE]), dtype=torch.float32)
+        expected = (self.config.history + 1, *self.config.feature_shapes[TACTILE])
+        if tuple(window.shape) != expected:
+            raise ValueError(f"predict needs a tactile window of shape {expected}, got {tuple(window.shape)}")
+        self.eval()
+        self.head.train(samples > 1)  # dropout on only when sampling
+        draws = self.processor.degrees(self.angles_normalized(window[None].expand(max(samples, 1), -1, -1)))
+        self.head.eval()
+        std = draws.std(0) if samples > 1 else torch.zeros_like(draws[0])
+        return Prediction(mean=draws.mean(0), std=std, samples=draws)
+
+    # --- the controller (eq. 2.3) -----------------------------------------------------------
+    def reset(self) -> None:
+        self._window: deque[np.ndarray] = deque(maxlen=self.config.history + 1)
+        self._confirmed = 0
+        self._closed = False
+        self.last_prediction: np.ndarray | None = None
+
+    @torch.no_grad()
+    def select_action(self, observation: dict[str, Any]) -> np.ndarray:
+        """Keep the loosened grip (`grip.loosened`) until the angle predicted `lookahead` steps ahead
+        reaches the target (`goal.angle`), then close (255) and stay closed."""
+        if "grip.loosened" not in observation:
+            raise KeyError("the dpm controller needs observation['grip.loosened'] (the slip env gives it)")
+        self._window.append(np.asarray(observation[TACTILE], dtype=np.float32))
+        target = float(observation.get("goal.angle", self.config.target_angle))
+        if not self._closed and len(self._window) == self._window.maxlen:
+            self.last_prediction = self.predict({TACTILE: np.stack(self._window)}).mean.numpy()
+            ahead = self.last_prediction[self.config.lookahead]
+            if self._confirmed < self.config.confirm_steps:  # the grasp is validated first
+                self._confirmed = self._confirmed + 1 if ahead < target else 0
+            elif ahead >= target:
+                self._closed = True
+        return np.array([CLOSE if self._closed else float(observation["grip.loosened"])], dtype=np.float32)
+
+    # --- data: slip samples only, balanced over angles ----------------------------------------
+    def select_samples(self, dataset, split: str):
+        """Drop samples whose current angle is below `min_angle`, then cap the samples per degree
+        at the count of the rarest degree in `balance_range` (the research's balancing)."""
+        angle = dataset.table.columns[ANGLE].reshape(-1)[dataset.frames].numpy()
+        keep = np.flatnonzero(angle >= self.config.min_angle)
+        if self.config.balance and len(keep):
+            lo, hi = self.config.balance_range
+            degree = np.floor(angle[keep]).astype(int)
+            counts = np.bincount(degree, minlength=int(hi) + 1)[int(lo) : int(hi) + 1]
+            cap = int(counts[counts > 0].min()) if (counts > 0).any() else 0
+            rng = np.random.default_rng([self.config.seed, sum(map(ord, split))])
+            chosen = []
+            for d in np.unique(degree):
+                rows = keep[degree == d]
+                chosen.append(rng.choice(rows, size=min(cap, len(rows)), replace=False) if cap else rows)
+            keep = np.sort(np.concatenate(chosen))
+        return dataset.subset(torch.as_tensor(keep, dtype=torch.long))
+
+    # --- offline evaluation ---------------------------------------------------------------------
+    @torch.no_grad()
+    def _predict_dataset(self, dataset) -> tuple[np.ndarray, np.ndarray]:
+        self.eval()
+        predictions, truths = [], []
+        for batch in iterate_batches(dataset, 1024, shuffle=False, seed=0):
+            predictions.append(self.processor.degrees(self.angles_normalized(batch[TACTILE])).numpy())
+            truths.append(batch[ANGLE].reshape(len(batch[ANGLE]), -1).numpy())
+        if not predictions:
+            raise ValueError("no held-out slip samples (angles >= min_angle) to evaluate on")
+        return np.concatenate(predictions), np.concatenate(truths)
+
+    def errors_by_target(self, dataset, width: float = 1.0) -> dict[float, np.ndarray]:
+        """Prediction errors (deg) at every predicted step whose true angle is within `width` of each
+        target angle, over all steps t..t+horizon (the research's Figure 2.8)."""
+        predicted, true = self._predict_dataset(dataset)
+        return {t: (predicted - true)[np.abs(true - t) < width] for t in self.config.eval_targets}
+
+    def mc_spread_by_target(
+        self, dataset, per_target: int = 5, width: float = 1.0
+    ) -> dict[float, np.ndarray]:
+        """Monte Carlo dropout errors at the lookahead step: for up to `per_target` test samples whose
+        true angle there is the target, `mc_samples` stochastic passes each (Figures 2.6-2.7)."""
+        _, true = self._predict_dataset(dataset)
+        rng = np.random.default_rng(self.config.seed)
+        spread = {}
+        for t in self.config.eval_targets:
+            rows = np.flatnonzero(np.abs(true[:, self.config.lookahead] - t) < width)
+            errors = []
+            for row in rng.choice(rows, size=min(per_target, len(rows)), replace=False):
+                window = dataset.get_batch(torch.as_tensor([int(row)]))[TACTILE][0]
+                draws = self.predict({TACTILE: window.numpy()}, samples=self.config.mc_samples).samples
+                errors.append(draws[:, self.config.lookahead].numpy() - true[row, self.config.lookahead])
+            spread[t] = np.concatenate(errors) if errors else np.zeros(0)
+        return spread
+
+    def evaluate_offline(self, dataset) -> dict[str, float]:
+        predicted, true = self._predict_dataset(dataset)
+        error = predicted - true
+        metrics = {
+            "samples": int(len(true)),
+            "mae_deg": float(np.abs(error).mean()),
+            "rmse_deg": float(np.sqrt((error**2).mean())),
+            f"mae_deg_at_lookahead_{self.config.lookahead}": float(
+                np.abs(error[:, self.config.lookahead]).mean()
+            ),
+        }
+        for t, e in self.errors_by_target(dataset).items():
+            if len(e):
+                metrics[f"median_abs_error_deg_at_{t:.0f}"] = float(np.median(np.abs(e)))
+        return metrics
+
+    def report_offline(self, dataset, report, out: Path) -> None:
+        """Box plots of the prediction error per target angle and the Monte Carlo spread per target."""
+        import matplotlib.pyplot as plt
+
+        from mmhub.reports import Table
+
+        errors = self.errors_by_target(dataset)
+        spread = self.mc_spread_by_target(dataset)
+        targets = self.config.eval_targets
+        rows = []
+        for t in targets:
+            e, s = errors[t], spread[t]
+            q1, median, q3 = np.percentile(e, [25, 50, 75]) if len(e) else (np.nan,) * 3
+            rows.append([f"{t:.0f}", len(e), median, q3 - q1, float(s.std()) if len(s) else np.nan, len(s)])
+        report.tables.append(
+            Table(
+                "Prediction error per target angle (all predicted steps) and Monte Carlo dropout spread "
+                f"({self.config.mc_samples} passes per sample, step {self.config.lookahead})",
+                [
+                    "target (deg)",
+                    "predicted steps",
+                    "median error (deg)",
+                    "IQR (deg)",
+                    "MC std (deg)",
+                    "MC draws",
+                ],
+                rows,
+            )
+        )
+        figure, axis = plt.subplots(figsize=(7, 3.8))
+        present = [t for t in targets if len(errors[t])]
+        axis.boxplot([errors[t] for t in present], showfliers=False)
+        axis.set_xticks(range(1, len(present) + 1), [f"{t:.0f}" for t in present])
+        axis.axhline(0, color="grey", lw=0.8)
+        axis.set_xlabel("target angle (deg)")
+        axis.set_ylabel("predicted - true (deg)")
+        report.add_figure(
+            out, "error_by_target.png", "Prediction error per target angle (test split)", figure
+        )
+        figure, (left, right) = plt.subplots(1, 2, figsize=(10, 3.8))
+        grid = np.linspace(-40, 40, 400)
+        for t in targets:
+            if len(spread[t]) > 1:  # a Gaussian per target with the mean set to zero, as Figure 2.7
+                sigma = max(float(spread[t].std()), 1e-3)
+                left.plot(
+                    grid, np.exp(-0.5 * (grid / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi)), label=f"{t:.0f}"
+                )
+        left.set_xlabel("deviation from the mean prediction (deg)")
+        left.set_ylabel("density")
+        left.legend(title="target", fontsize=7)
+        middle = min(targets, key=lambda t: abs(t - 90))
+        if len(spread[middle]):
+            right.hist(spread[middle], bins=40, color="tab:blue")
+        right.set_xlabel(f"predicted - true at step {self.config.lookahead} (deg), target {middle:.0f}")
+        right.set_ylabel("passes")
+        report.add_figure(out, "mc_spread.png", "Monte Carlo dropout spread per target angle", figure)
