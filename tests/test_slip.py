@@ -141,9 +141,8 @@ def test_collect_writes_a_slip_dataset_with_object_metadata_and_a_card(tmp_path)
     obj = get_object(FAST_OBJECT)
     assert info[0]["mass_g"] == obj.mass_g and info[0]["deformable"] is obj.deformable
     assert all(e["expert_success"] for e in info)
-    assert (
-        "slim rod" in (root / "README.md").read_text() and "# local/slip" in (root / "README.md").read_text()
-    )
+    card = (root / "README.md").read_text()
+    assert "**object_name**: marker: 2" in card and "# local/slip" in card
     dataset = open_lerobot(root)
     frame = dataset[len(dataset) - 1]
     assert tuple(frame["observation.tactile"].shape) == (58,)

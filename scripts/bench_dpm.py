@@ -1,0 +1,81 @@
+"""How long the DPM takes per control step, against the slip simulation's own step in this process.
+
+    python scripts/bench_dpm.py --run outputs/slip/dpm          # a trained run
+    python scripts/bench_dpm.py                                  # an untrained model of the same size
+
+Prints milliseconds per call and ratios: deterministic control step vs the 10 ms budget of the
+100 Hz loop and vs one simulation step; 500 Monte Carlo dropout passes batched vs one at a time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+BUDGET_MS = 10.0  # one control step at 100 Hz
+
+
+def _timed(fn, repeats: int) -> float:
+    fn()  # warm-up
+    start = time.perf_counter()
+    for _ in range(repeats):
+        fn()
+    return (time.perf_counter() - start) / repeats * 1000
+
+
+def main() -> None:
+    from mmhub.envs import make_env
+
+    from mmhub.policy import load_policy
+    from mmhub.registry import POLICIES
+
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--run", default=None, help="trained dpm run (default: an untrained model)")
+    parser.add_argument("--steps", type=int, default=300)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (the control loop uses 1)")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    if args.run:
+        policy = load_policy(args.run)
+    else:
+        config = POLICIES.get("dpm").config_class(
+            feature_shapes={"observation.tactile": [58], "annotation.object_angle": [1]}
+        )
+        policy = POLICIES.get("dpm")(config).eval()
+    env = make_env("slip", object=2)
+    observations = [env.reset(0)]
+    action = np.array([env.loosened_command])
+    start = time.perf_counter()
+    for _ in range(args.steps):
+        observations.append(env.step(action).observation)
+    sim_ms = (time.perf_counter() - start) / args.steps * 1000
+    env.close()
+
+    policy.reset()
+    calls = iter(observations * 3)
+    control_ms = _timed(lambda: policy.select_action(next(calls)), args.steps)
+    window = {"observation.tactile": np.stack([o["observation.tactile"] for o in observations[-6:]])}
+    batched_ms = _timed(lambda: policy.predict(window, samples=500), 20)
+    sequential_ms = _timed(lambda: [policy.predict(window, samples=2) for _ in range(250)], 3)
+    print(f"torch threads: {args.threads}; model: {'trained ' + args.run if args.run else 'untrained'}")
+    print(f"slip simulation step (baseline): {sim_ms:.2f} ms (1.00x)")
+    print(
+        f"DPM control step (window update + deterministic pass + controller): {control_ms:.3f} ms "
+        f"= {control_ms / sim_ms:.3f}x the simulation step, {control_ms / BUDGET_MS:.3f}x the 10 ms budget"
+    )
+    print(
+        f"500 Monte Carlo dropout passes: batched {batched_ms:.1f} ms vs 250 calls of 2 "
+        f"{sequential_ms:.1f} ms ({sequential_ms / batched_ms:.1f}x slower unbatched)"
+    )
+
+
+if __name__ == "__main__":
+    main()

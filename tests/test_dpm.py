@@ -1,0 +1,117 @@
+"""The deep predictive model: its samples, model, Monte Carlo dropout, controller and reports."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from mmhub.cli import main
+from mmhub.collect import collect
+from mmhub.datasets import FrameTable, WindowedDataset
+from mmhub.evaluation import evaluate
+from mmhub.policy import Prediction, load_policy
+from mmhub.training import train
+
+TACTILE, ANGLE = "observation.tactile", "annotation.object_angle"
+
+
+@pytest.fixture(scope="module")
+def slip_dataset(tmp_path_factory):
+    """Three demonstrations with the marker (object 5): about 900 frames at 100 Hz."""
+    return collect("slip", 3, tmp_path_factory.mktemp("slip") / "ds", options={"object": "5"}, progress=False)
+
+
+@pytest.fixture(scope="module")
+def dpm_run(slip_dataset, tmp_path_factory):
+    overrides = {"steps": "30", "eval_every": "15", "batch_size": "64", "split": "[0.34, 0.33, 0.33]"}
+    return train("dpm", slip_dataset, tmp_path_factory.mktemp("runs") / "dpm", overrides, progress=False)
+
+
+def _windows(root, policy):
+    table = FrameTable(root, keys=list(policy.config.windows()))
+    return WindowedDataset(table, policy.config.windows(), pad=policy.config.pad_windows)
+
+
+def test_samples_keep_windows_inside_episodes_drop_the_slope_and_balance_degrees(slip_dataset, dpm_run):
+    policy = load_policy(dpm_run)
+    everything = _windows(slip_dataset, policy)
+    chosen = policy.select_samples(everything, "train")
+    batch = chosen.get_batch(torch.arange(len(chosen)))
+    assert not batch[f"{TACTILE}_is_pad"].any() and not batch[f"{ANGLE}_is_pad"].any()
+    assert tuple(batch[TACTILE].shape[1:]) == (6, 58) and tuple(batch[ANGLE].shape[1:]) == (21, 1)
+    current = batch[ANGLE][:, 0, 0].numpy()
+    assert current.min() >= 13.0, "the 10-degree slope is not slip"
+    counts = np.bincount(np.floor(current).astype(int))
+    in_range = counts[13:176]
+    assert in_range.max() == in_range[in_range > 0].min(), "every degree capped at the rarest one's count"
+    all_current = everything.table.columns[ANGLE].reshape(-1)[everything.frames].numpy()
+    assert len(chosen) < (all_current >= 13).sum(), "the slow early degrees had more samples"
+
+
+def test_training_logs_losses_and_round_trips_through_safetensors(dpm_run, slip_dataset, tmp_path):
+    records = [json.loads(line) for line in (dpm_run / "metrics.jsonl").read_text().splitlines()]
+    assert {r["split"] for r in records} == {"train", "val"} and all("mae_deg" in r for r in records)
+    policy = load_policy(dpm_run)
+    window = _windows(slip_dataset, policy).get_batch(torch.tensor([200]))[TACTILE][0].numpy()
+    first = policy.predict({TACTILE: window}).mean
+    policy.save_pretrained(tmp_path / "copy")
+    again = load_policy(tmp_path / "copy").predict({TACTILE: window}).mean
+    assert torch.equal(first, again)
+    assert first.shape == (21,)
+
+
+def test_monte_carlo_dropout_spreads_and_deterministic_inference_does_not(dpm_run, slip_dataset):
+    policy = load_policy(dpm_run)
+    window = _windows(slip_dataset, policy).get_batch(torch.tensor([250]))[TACTILE][0].numpy()
+    one, same = policy.predict({TACTILE: window}), policy.predict({TACTILE: window})
+    assert torch.equal(one.mean, same.mean) and float(one.std.abs().max()) == 0
+    draws = policy.predict({TACTILE: window}, samples=500)
+    assert draws.samples.shape == (500, 21)
+    assert float(draws.std.min()) > 0, "dropout stays on for the stochastic passes"
+    with pytest.raises(ValueError, match="tactile window of shape"):
+        policy.predict({TACTILE: window[0]})
+
+
+def test_controller_closes_when_the_lookahead_prediction_reaches_the_target(dpm_run, monkeypatch):
+    policy = load_policy(dpm_run)
+    policy.config.lookahead, policy.config.confirm_steps = 19, 2
+    plan = iter([40, 50, 60, 88, 91, 20, 20])  # the predicted angle 19 steps ahead, per call
+
+    def fake_predict(observation, samples=1):
+        angles = torch.zeros(21)
+        angles[19] = next(plan)
+        return Prediction(mean=angles)
+
+    monkeypatch.setattr(policy, "predict", fake_predict)
+    policy.reset()
+    obs = {TACTILE: np.zeros(58, np.float32), "grip.loosened": np.float32(243), "goal.angle": np.float32(90)}
+    actions = [float(policy.select_action(obs)[0]) for _ in range(12)]
+    # 5 frames fill the window, 2 validate the grasp, then 60 and 88 keep it loose, 91 closes
+    assert actions[:9] == [243.0] * 9 and actions[9:] == [255.0] * 3, actions
+    with pytest.raises(KeyError, match="grip.loosened"):
+        policy.select_action({TACTILE: np.zeros(58, np.float32)})
+
+
+def test_offline_report_has_error_boxes_and_monte_carlo_spread_per_target(dpm_run, slip_dataset, tmp_path):
+    evaluate(dpm_run, tmp_path / "eval", dataset=slip_dataset, progress=False)
+    metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())["offline"]
+    assert metrics["samples"] > 0 and metrics["mae_deg"] > 0
+    assert (tmp_path / "eval" / "error_by_target.png").stat().st_size > 0
+    assert (tmp_path / "eval" / "mc_spread.png").stat().st_size > 0
+    report = (tmp_path / "eval" / "report.md").read_text()
+    assert "Monte Carlo dropout spread" in report and "| 80 |" in report
+
+
+@pytest.mark.slow
+def test_cli_collects_trains_and_evaluates_on_the_slip_suite(tmp_path, capsys):
+    data, run, out = tmp_path / "slip", tmp_path / "dpm", tmp_path / "eval"
+    assert main(["collect", "slip", "--episodes", "2", "--object", "5", "--root", str(data)]) == 0
+    assert main(["train", "dpm", "--dataset", str(data), "--out", str(run), "--set", "steps=20"]) == 0
+    args = ["eval", str(run), "--env", "slip", "--target", "90", "--trials", "1", "--object", "5"]
+    assert main([*args, "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["env_options"] == {"object": "5", "target": 90.0}
+    assert metrics["rollouts"][0]["object"] == 5 and "angle" in metrics["rollouts"][0]
+    assert set(metrics["per_object"]) == {"5"}
+    assert (out / "offset_per_object.png").exists()
