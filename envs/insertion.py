@@ -16,11 +16,11 @@ import numpy as np
 from mmhub.language import describe
 from mmhub.registry import SUITES
 from mmhub.schema import Feature, SuiteSchema
-from mmhub.suite import Episode, StepResult, Suite, SuiteEnv
+from mmhub.suite import Episode, StepResult, Suite, SuiteEnv, flag_option
 
+from .features import ARM_JOINTS, POSE, TACTILE, WRENCH, joint_features, tactile_feature
 from .insertion_expert import EXPERTS
 from .insertion_world import InsertionWorld, spring
-from .tactile import TAXELS
 from .world import ARMS
 
 MODALITIES = tuple(EXPERTS)
@@ -31,39 +31,13 @@ TEMPLATES = [
     "{fit|slide} the {bracket's|} {grommets|holes} over the {four|} pegs",
     "{mount|seat} the bracket on the pegs",
 ]
-ARM_JOINTS = tuple(
-    f"{a}_{j}"
-    for a in ARMS
-    for j in ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
-)
-JOINT_NAMES = ARM_JOINTS + tuple(f"{a}_gripper_opening" for a in ARMS)
-POSE = ("x", "y", "z", "qw", "qx", "qy", "qz")
-WRENCH = tuple(f"{a}_{c}" for a in ARMS for c in ("fx", "fy", "fz", "tx", "ty", "tz"))
-TACTILE = tuple(f"{pad}_taxel_{i}" for pad in ("pad_a", "pad_b") for i in range(TAXELS)) + (
-    "pad_a_dynamic",
-    "pad_b_dynamic",
-)
-
 SCHEMA = SuiteSchema(
     suite="insertion",
     fps=20,
     robot_type="dual_ur5e",
     description="two UR5e arms carry a bracket with four grommets onto four pegs (robosuite, MuJoCo)",
     features=(
-        Feature(
-            "observation.state",
-            "float32",
-            (14,),
-            JOINT_NAMES,
-            "= observation.joints (LeRobot's default input)",
-        ),
-        Feature(
-            "observation.joints",
-            "float32",
-            (14,),
-            JOINT_NAMES,
-            "12 arm joint positions (rad, left arm then right), then both gripper openings (m)",
-        ),
+        *joint_features(),
         Feature(
             "observation.tcp",
             "float32",
@@ -85,13 +59,7 @@ SCHEMA = SuiteSchema(
             WRENCH,
             "wrist F/T sensors in their own frames (N, N m), zeroed after the lift",
         ),
-        Feature(
-            "observation.tactile",
-            "float32",
-            (58,),
-            TACTILE,
-            "left gripper: 4x7 taxels per pad (N), then one dynamic channel per pad",
-        ),
+        tactile_feature(),
         *(
             Feature(f"observation.images.{name}", "video", (*size, 3), None, f"{name} camera")
             for name, size in CAMERA_SIZES.items()
@@ -210,11 +178,7 @@ def run_demonstration(env: InsertionEnv, modality: str, seed: int) -> tuple[list
 def _options(modality: str = "teleop", variation: bool | str = False) -> tuple[str, bool]:
     if modality not in MODALITIES:
         raise ValueError(f"unknown teaching modality {modality!r} for insertion; choose from {MODALITIES}")
-    if isinstance(variation, str):
-        if variation.lower() not in ("true", "false", "1", "0", "yes", "no"):
-            raise ValueError(f"variation must be true or false, got {variation!r}")
-        variation = variation.lower() in ("true", "1", "yes")
-    return modality, bool(variation)
+    return modality, flag_option(variation, "variation")
 
 
 @SUITES.register("insertion")

@@ -18,9 +18,9 @@ import numpy as np
 from mmhub.language import describe
 from mmhub.registry import SUITES
 from mmhub.schema import Feature, SuiteSchema
-from mmhub.suite import Episode, StepResult, Suite, SuiteEnv
+from mmhub.suite import Episode, StepResult, Suite, SuiteEnv, flag_option
 
-from .insertion import JOINT_NAMES, TACTILE
+from .features import TACTILE, joint_features, tactile_feature
 from .slip_objects import OBJECTS, TRAINING_OBJECTS, SlipObject, get_object, loosening
 from .slip_world import FORWARD_TOOL, SlipWorld, rot_x
 
@@ -45,27 +45,8 @@ SCHEMA = SuiteSchema(
     robot_type="dual_ur5e",
     description="one UR5e lets an object slip in a loosened grip and stops it at a target angle (100 Hz)",
     features=(
-        Feature(
-            "observation.state",
-            "float32",
-            (14,),
-            JOINT_NAMES,
-            "= observation.joints (LeRobot's default input)",
-        ),
-        Feature(
-            "observation.joints",
-            "float32",
-            (14,),
-            JOINT_NAMES,
-            "12 arm joint positions (rad, left arm then right), then both gripper openings (m)",
-        ),
-        Feature(
-            "observation.tactile",
-            "float32",
-            (58,),
-            TACTILE,
-            "left gripper: 4x7 static taxels per pad (N), then one dynamic channel per pad",
-        ),
+        *joint_features(),
+        tactile_feature(),
         Feature(
             "action",
             "float32",
@@ -111,7 +92,7 @@ class SlipEnv(SuiteEnv):
         loosening_units: int | str | None = None,
     ) -> None:
         self.obj = get_object(object)
-        self.dynamic = _flag(dynamic, "dynamic")
+        self.dynamic = flag_option(dynamic, "dynamic")
         self.target = float(target)
         if not 0 < self.target < 180:
             raise ValueError(f"slip target must be between 0 and 180 degrees, got {self.target}")
@@ -196,14 +177,6 @@ def dynamic_displacement(t: float) -> float:
     a, T = DYNAMIC_ACCEL, DYNAMIC_SECONDS
     t = min(max(t, 0.0), 2 * T)
     return 0.5 * a * t**2 if t <= T else a * T**2 - 0.5 * a * (2 * T - t) ** 2
-
-
-def _flag(value: bool | str, name: str) -> bool:
-    if isinstance(value, str):
-        if value.lower() not in ("true", "false", "1", "0", "yes", "no"):
-            raise ValueError(f"{name} must be true or false, got {value!r}")
-        return value.lower() in ("true", "1", "yes")
-    return bool(value)
 
 
 def run_slip(env: SlipEnv, seed: int, until_deg: float, seconds: float) -> tuple[list, list, float | None]:

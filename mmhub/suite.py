@@ -56,3 +56,12 @@ class Suite(ABC):
     @abstractmethod
     def record_episode(self, seed: int, **options: Any) -> Episode:
         """Run the scripted expert from `seed` and return the episode it produced."""
+
+
+def flag_option(value: bool | str, name: str) -> bool:
+    """A yes/no suite option, as given in code (bool) or on the command line (text)."""
+    if isinstance(value, str):
+        if value.lower() not in ("true", "false", "1", "0", "yes", "no"):
+            raise ValueError(f"{name} must be true or false, got {value!r}")
+        return value.lower() in ("true", "1", "yes")
+    return bool(value)

@@ -1,0 +1,46 @@
+"""Schema features every dual-UR5e suite records the same way: joints and the fingertip tactile array."""
+
+from __future__ import annotations
+
+from mmhub.schema import Feature
+
+from .tactile import TAXELS
+from .world import ARMS
+
+ARM_JOINTS = tuple(
+    f"{a}_{j}"
+    for a in ARMS
+    for j in ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
+)
+JOINT_NAMES = ARM_JOINTS + tuple(f"{a}_gripper_opening" for a in ARMS)
+POSE = ("x", "y", "z", "qw", "qx", "qy", "qz")
+WRENCH = tuple(f"{a}_{c}" for a in ARMS for c in ("fx", "fy", "fz", "tx", "ty", "tz"))
+TACTILE = tuple(f"{pad}_taxel_{i}" for pad in ("pad_a", "pad_b") for i in range(TAXELS)) + (
+    "pad_a_dynamic",
+    "pad_b_dynamic",
+)
+
+
+def joint_features() -> tuple[Feature, Feature]:
+    """`observation.state` (LeRobot's default input) and `observation.joints`: the same 14 values."""
+    meaning = "12 arm joint positions (rad, left arm then right), then both gripper openings (m)"
+    return (
+        Feature(
+            "observation.state",
+            "float32",
+            (14,),
+            JOINT_NAMES,
+            "= observation.joints (LeRobot's default input)",
+        ),
+        Feature("observation.joints", "float32", (14,), JOINT_NAMES, meaning),
+    )
+
+
+def tactile_feature() -> Feature:
+    return Feature(
+        "observation.tactile",
+        "float32",
+        (len(TACTILE),),
+        TACTILE,
+        "left gripper: 4x7 static taxels per pad (N), then one dynamic channel per pad",
+    )
