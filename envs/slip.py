@@ -33,6 +33,7 @@ CALIBRATION_SECONDS, CALIBRATION_ANGLE = 7.0, 90.0  # the grid search's criterio
 MAX_LOOSENING = 15  # units the grid search tries after a full grasp
 TOLERANCE = 8.0  # degrees: a trial stopped this close to its target is a success
 REST_STEPS, REST_RATE = 10, 0.05  # at rest: under 0.05 deg per step for 10 steps
+HANGING_DEG, HANGING_REST_STEPS = 150.0, 30  # come to rest past 150 degrees: it has slipped through
 TEMPLATES = [
     "let the <object> slip to <angle> degrees",
     "{rotate|turn|tip} the <object> to <angle> degrees in the gripper",
@@ -72,8 +73,8 @@ SCHEMA = SuiteSchema(
         "deformable": "soft object (softer, longer contact)",
         "loosening_units": "gripper units opened after the full grasp (from the grid search)",
         "dynamic": "whether the gripper jerked back to induce the slip",
-        "expert_success": "the object slipped past 180 degrees without falling",
-        "slip_seconds": "time from loosening until the object passed 180 degrees",
+        "expert_success": "it slipped until it hung down (past 178 deg, or at rest past 150) and stayed held",
+        "slip_seconds": "time from loosening until it hung down",
     },
 )
 
@@ -180,17 +181,20 @@ def dynamic_displacement(t: float) -> float:
 
 
 def run_slip(env: SlipEnv, seed: int, until_deg: float, seconds: float) -> tuple[list, list, float | None]:
-    """Hold the loosened grip until the object passes `until_deg` (or `seconds` pass, or it falls):
-    the (observations, actions) and the time it took to pass, None if it did not."""
+    """Hold the loosened grip until the object passes `until_deg`, or comes to rest hanging (past
+    `HANGING_DEG`: friction can stop it short of 180), or `seconds` pass, or it falls. Returns the
+    (observations, actions) and when it got there, None if it did not."""
     obs = env.reset(seed)
     observations, actions = [], []
     action = np.array([env.loosened_command], dtype=np.float32)
+    resting = 0
     for step in range(int(seconds * FPS)):
         observations.append(obs)
         actions.append(action)
-        result = env.step(action)
-        obs = result.observation
-        if env.world.angle > until_deg:
+        before = env.world.angle
+        obs = env.step(action).observation
+        resting = resting + 1 if abs(env.world.angle - before) < REST_RATE else 0
+        if env.world.angle > until_deg or (env.world.angle > HANGING_DEG and resting >= HANGING_REST_STEPS):
             return observations, actions, (step + 1) / FPS
         if not env.world.held():
             break

@@ -41,7 +41,7 @@ SKIN = {False: 15 * UNIT / 2, True: 17 * UNIT / 2}  # skin + object compression 
 CONTACT_SOLREF = {False: (0.01, 1.0), True: (0.02, 1.0)}  # deformable: softer contact
 FULL_GRIP = 80.0  # N per pad at a full grasp
 GRIP_LAG = 0.05  # s, time constant of the squeeze following a command
-SKIN_DAMPING = 0.002  # N m s / rad of slip, per newton of squeeze
+SKIN_DAMPING = 0.002  # N m s / rad of slip, per newton of squeeze (+-30% per episode)
 PAD_FRICTION = 1.0  # rubber fingertip skin
 FINGER_STROKE = 0.05  # m per finger (robosuite's Panda hand: 0.04)
 IMPRATIO, NOSLIP = 200.0, 0
@@ -139,7 +139,7 @@ class SlipWorld(DualArmWorld):
             d.qvel[self.object_qvel : self.object_qvel + 6] = 0
         elif self.held():
             axis = self.tcp_pose("left")[1][:, 0]
-            d.xfrc_applied[self.object_body, 3:] -= SKIN_DAMPING * 2 * self._force * self._slip_rate() * axis
+            d.xfrc_applied[self.object_body, 3:] -= self.skin_damping * 2 * self._force * self._slip_rate() * axis
 
     def _slip_rate(self) -> float:
         """Angular velocity of the object relative to the fingers about the grip axis (rad/s)."""
@@ -171,6 +171,7 @@ class SlipWorld(DualArmWorld):
             + rng.uniform(-0.0015, 0.0015) * FORWARD_TOOL[:, 1]
         )
         tilt = np.radians(rng.uniform(-2.0, 2.0))
+        self.skin_damping = SKIN_DAMPING * rng.uniform(0.7, 1.3)  # the skin's condition varies by demo
         quat = np.array([np.cos(tilt / 2), np.sin(tilt / 2), 0.0, 0.0])  # about world x = the grip axis
         self._fixture = np.concatenate([grip, quat])
         self.command, self._force, self._angle = 0.0, 0.0, 0.0
