@@ -139,7 +139,8 @@ class SlipWorld(DualArmWorld):
             d.qvel[self.object_qvel : self.object_qvel + 6] = 0
         elif self.held():
             axis = self.tcp_pose("left")[1][:, 0]
-            d.xfrc_applied[self.object_body, 3:] -= self.skin_damping * 2 * self._force * self._slip_rate() * axis
+            torque = self.skin_damping * 2 * self._force * self._slip_rate()  # both pads resist
+            d.xfrc_applied[self.object_body, 3:] -= torque * axis
 
     def _slip_rate(self) -> float:
         """Angular velocity of the object relative to the fingers about the grip axis (rad/s)."""
