@@ -1,7 +1,7 @@
 """The eight objects of the slip suite (the research's table) and each one's calibrated loosening.
 
 Mass, radius and deformability follow the research's Table 2.1; the first two are the training
-objects. Every object is held across a collar of its radius, with its centre of mass `COM_HEIGHT`
+objects. Every object is held across two ridges 2 x its radius apart, with its centre of mass
 above the grip, so gravity turns it about the grip axis once the grip is loose enough.
 The loosening (how many gripper units to open after a full grasp) is measured by the grid search
 of `mmhub.envs.slip.calibrate_loosening` and stored in `slip_calibration.json`

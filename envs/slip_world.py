@@ -4,9 +4,9 @@ Physics of the grip, as modelled here:
 - The gripper is a parallel-jaw gripper (robosuite's Panda hand on the UR5e; the Robotiq 85's
   passive finger joints let the pads tilt under a light grip, so rotational slip was not clean).
   Its stroke is widened to 10 cm so the 4.6 cm-radius object fits.
-- The object touches the pads only with a collar of its radius around the grip point: a line
-  contact (two MuJoCo contact points per pad) whose image on the 4x7 taxels turns with the object,
-  which is what lets the tactile array see the angle. Its centre of mass sits `COM_HEIGHT` above
+- The object touches the pads only with two short ridges, 2 x its radius apart across the grip: a
+  line contact (two MuJoCo contact points per pad) whose image on the 4x7 taxels turns with the
+  object, which is what lets the tactile array see the angle. Its centre of mass sits `COM_HEIGHT` above
   the grip, so gravity turns it about the grip axis once the grip torque is too small.
 - Gripper commands are Robotiq-style position units (0-255, 255 = full grasp, 0.33 mm of opening
   per unit). Opening k units after a full grasp relieves the compressed fingertip skin: the squeeze
@@ -110,7 +110,8 @@ class SlipWorld(DualArmWorld):
         joint = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, self.object_model.joints[0])
         self.object_qpos, self.object_qvel = m.jnt_qposadr[joint], m.jnt_dofadr[joint]
         body_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, self.object_model.naming_prefix + "body")
-        m.geom_contype[body_geom] = m.geom_conaffinity[body_geom] = 0  # only the collar touches
+        m.geom_contype[body_geom] = m.geom_conaffinity[body_geom] = 0  # only the ridges touch
+        m.geom_rgba[m.geom_bodyid == self.object_body] = self.obj.rgba  # robosuite paints collision geoms red
         self.finger_actuators = np.array(self.arm["left"]._ref_joint_gripper_actuator_indexes["right"])
         for actuator, sign in zip(self.finger_actuators, (1, -1), strict=True):
             m.jnt_range[m.actuator_trnid[actuator, 0]] = sorted((0.0, sign * FINGER_STROKE))
