@@ -7,7 +7,7 @@
    each l, the curve plotted, the best l written into the run's config;
 5. `mmhub eval --env slip --target 90 --trials 10`: every object, static and dynamic variant.
 
-    python scripts/eval_slip.py --out outputs/slip          # about 40 min on 2 cores
+    python scripts/eval_slip.py --out outputs/slip          # about 25 min on 2 cores
     python scripts/eval_slip.py --episodes 4 --steps 50 --trials 1 --search-trials 1 --out /tmp/s
 """
 
