@@ -154,6 +154,7 @@ class SlipEnv(SuiteEnv):
         )
         info = {
             "angle": self.world.angle,
+            "angle_in_gripper": self.world.angle_in_gripper(),
             "held": self.world.held(),
             "closed_at": self.closed_at,
             "object": self.obj.index,

@@ -64,6 +64,8 @@ def test_closing_stops_the_object_near_where_it_closed():
         assert env.closed_at is not None and env.world.held()
         assert 62 <= result.info["angle"] <= 70 + TOLERANCE, "the full grasp stops the slip within degrees"
         assert env.success() == (abs(result.info["angle"] - 70) <= TOLERANCE)
+        tilt = result.info["angle"] - result.info["angle_in_gripper"]
+        assert tilt == pytest.approx(10, abs=0.5), "relative to the gripper: minus its 10-degree slope"
     finally:
         env.close()
 
