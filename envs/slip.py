@@ -146,8 +146,9 @@ class SlipEnv(SuiteEnv):
         self.steps += 1
         resting = abs(self.world.angle - before) < REST_RATE
         self._rest = self._rest + 1 if resting and self.closed_at is not None else 0
-        done = (
-            not self.world.held()
+        held = self.world.held()
+        done = bool(
+            not held
             or self._rest >= REST_STEPS
             or self.steps >= MAX_SECONDS * FPS
             or self.world.angle > DEMO_END_DEG + 20
@@ -155,12 +156,11 @@ class SlipEnv(SuiteEnv):
         info = {
             "angle": self.world.angle,
             "angle_in_gripper": self.world.angle_in_gripper(),
-            "held": self.world.held(),
+            "held": held,
             "closed_at": self.closed_at,
             "object": self.obj.index,
             "target": self.target,
         }
-        done = bool(done)
         return StepResult(self.observation(), float(done and self.success()), done, info)
 
     def success(self) -> bool:

@@ -69,14 +69,6 @@ def rollout(
     return results
 
 
-def rollout_conditions(suite_name: str, env_options: dict[str, Any]) -> list[dict[str, Any]]:
-    """The env options a closed-loop evaluation runs under: a suite may expand them (e.g. every
-    object of its set); by default just the ones given."""
-    suite = SUITES.get(suite_name)()
-    expand = getattr(suite, "rollout_conditions", None)
-    return expand(env_options) if expand else [dict(env_options)]
-
-
 def _loss_curve(report: Report, run: Path, out: Path) -> None:
     import matplotlib.pyplot as plt
 
@@ -149,9 +141,10 @@ def evaluate(
         policy.report_offline(held, report, out)
         _loss_curve(report, run, out)
     if env is not None:
+        suite = SUITES.get(env)()
         results = []
         with torch.no_grad():
-            for options in rollout_conditions(env, env_options or {}):
+            for options in suite.rollout_conditions(env_options or {}):
                 results += rollout(policy, env, episodes, seed=seed, progress=progress, **options)
         success_rate = float(np.mean([r.success for r in results]))
         report.metrics.update(
@@ -191,9 +184,7 @@ def evaluate(
                 ],
             )
         )
-        suite = SUITES.get(env)()
         names = suite.schema["observation.state"].names or []
         _rollout_plot(report, results, out, list(names))
-        if hasattr(suite, "report_rollouts"):  # suite-specific tables and figures
-            suite.report_rollouts(report, results, out)
+        suite.report_rollouts(report, results, out)
     return write_report(report, out)

@@ -57,6 +57,14 @@ class Suite(ABC):
     def record_episode(self, seed: int, **options: Any) -> Episode:
         """Run the scripted expert from `seed` and return the episode it produced."""
 
+    def rollout_conditions(self, options: dict[str, Any]) -> list[dict[str, Any]]:
+        """The env options a closed-loop evaluation runs under (a suite may expand them, e.g. to
+        every object of its set); by default just the ones given."""
+        return [dict(options)]
+
+    def report_rollouts(self, report, results: list, out) -> None:  # noqa: B027 - most add nothing
+        """Add suite-specific tables and figures about closed-loop rollouts to an evaluation report."""
+
 
 def flag_option(value: bool | str, name: str) -> bool:
     """A yes/no suite option, as given in code (bool) or on the command line (text)."""
