@@ -127,7 +127,8 @@ class DPMPolicy(Policy):
 
     # --- offline evaluation ---------------------------------------------------------------------
     @torch.no_grad()
-    def _predict_dataset(self, dataset) -> tuple[np.ndarray, np.ndarray]:
+    def predict_dataset(self, dataset) -> tuple[np.ndarray, np.ndarray]:
+        """Deterministic predictions and true angles (deg) for every sample: (N, horizon+1) each."""
         self.eval()
         predictions, truths = [], []
         for batch in iterate_batches(dataset, 1024, shuffle=False, seed=0):
@@ -137,18 +138,19 @@ class DPMPolicy(Policy):
             raise ValueError("no held-out slip samples (angles >= min_angle) to evaluate on")
         return np.concatenate(predictions), np.concatenate(truths)
 
-    def errors_by_target(self, dataset, width: float = 1.0) -> dict[float, np.ndarray]:
+    def errors_by_target(
+        self, predicted: np.ndarray, true: np.ndarray, width: float = 1.0
+    ) -> dict[float, np.ndarray]:
         """Prediction errors (deg) at every predicted step whose true angle is within `width` of each
         target angle, over all steps t..t+horizon (the research's Figure 2.8)."""
-        predicted, true = self._predict_dataset(dataset)
         return {t: (predicted - true)[np.abs(true - t) < width] for t in self.config.eval_targets}
 
     def mc_spread_by_target(
-        self, dataset, per_target: int = 5, width: float = 1.0
+        self, dataset, true: np.ndarray, per_target: int = 5, width: float = 1.0
     ) -> dict[float, np.ndarray]:
-        """Monte Carlo dropout errors at the lookahead step: for up to `per_target` test samples whose
-        true angle there is the target, `mc_samples` stochastic passes each (Figures 2.6-2.7)."""
-        _, true = self._predict_dataset(dataset)
+        """Monte Carlo dropout errors at the lookahead step: for up to `per_target` samples whose true
+        angle there (`true`, from `predict_dataset`) is the target, `mc_samples` stochastic passes
+        each (Figures 2.6-2.7)."""
         rng = np.random.default_rng(self.config.seed)
         spread = {}
         for t in self.config.eval_targets:
@@ -162,7 +164,7 @@ class DPMPolicy(Policy):
         return spread
 
     def evaluate_offline(self, dataset) -> dict[str, float]:
-        predicted, true = self._predict_dataset(dataset)
+        predicted, true = self.predict_dataset(dataset)
         error = predicted - true
         metrics = {
             "samples": int(len(true)),
@@ -172,7 +174,7 @@ class DPMPolicy(Policy):
                 np.abs(error[:, self.config.lookahead]).mean()
             ),
         }
-        for t, e in self.errors_by_target(dataset).items():
+        for t, e in self.errors_by_target(predicted, true).items():
             if len(e):
                 metrics[f"median_abs_error_deg_at_{t:.0f}"] = float(np.median(np.abs(e)))
         return metrics
@@ -183,8 +185,9 @@ class DPMPolicy(Policy):
 
         from mmhub.reports import Table
 
-        errors = self.errors_by_target(dataset)
-        spread = self.mc_spread_by_target(dataset)
+        predicted, true = self.predict_dataset(dataset)
+        errors = self.errors_by_target(predicted, true)
+        spread = self.mc_spread_by_target(dataset, true)
         targets = self.config.eval_targets
         rows = []
         for t in targets:
