@@ -8,7 +8,11 @@ import os
 import sys
 from pathlib import Path
 
+from mmhub.errors import USER_ERRORS
+
 os.environ.setdefault("SVT_LOG", "1")  # the AV1 encoder prints its whole config per episode otherwise
+
+EVAL_SEED = 1_000_000  # = mmhub.evaluation.EVAL_SEED; not imported, so `--help` loads no torch
 
 
 def _pairs(values: list[str] | None, flag: str) -> dict[str, str]:
@@ -21,15 +25,17 @@ def _pairs(values: list[str] | None, flag: str) -> dict[str, str]:
     return pairs
 
 
+# flags kept as short forms of `--option KEY=VALUE` (each suite's options dataclass checks them)
+OPTION_ALIASES = ("modality", "variation", "object", "target")
+
+
 def _suite_options(args) -> dict:
-    """`--option KEY=VALUE` pairs, plus `--variation` where it was given."""
+    """`--option KEY=VALUE` pairs, plus the alias flags that were given; typed by the suite."""
     options = _pairs(args.option, "--option")
-    if args.variation:
-        options["variation"] = True
-    if args.object is not None:
-        options["object"] = args.object
-    if getattr(args, "target", None) is not None:
-        options["target"] = args.target
+    for name in OPTION_ALIASES:
+        value = getattr(args, name, None)
+        if value is not None and value is not False:
+            options[name] = value
     return options
 
 
@@ -37,8 +43,6 @@ def cmd_collect(args) -> str:
     from mmhub.collect import collect
 
     options = _suite_options(args)
-    if args.modality is not None:
-        options["modality"] = args.modality
     root = collect(
         args.suite,
         args.episodes,
@@ -79,20 +83,24 @@ def cmd_eval(args) -> str:
         episodes=args.episodes,
         endpoint=args.endpoint,
         env_options=env_options,
+        overrides=_pairs(args.set, "--set"),
+        seed=args.seed,
+        workers=args.workers,
     )
     return f"report written to {report}"
 
 
 def cmd_info(args) -> str:
-    from mmhub.inspect import dataset_info, format_info
+    from mmhub.datasets.hub import resolve_dataset
+    from mmhub.datasets.validation import dataset_info, format_info
 
-    info = dataset_info(args.dataset)
+    info = dataset_info(resolve_dataset(args.dataset))
     return json.dumps(info, indent=2) if args.json else format_info(info)
 
 
 def cmd_validate(args) -> str:
-    from mmhub.inspect import validate_dataset
-    from mmhub.recorder import recover
+    from mmhub.datasets.recorder import recover
+    from mmhub.datasets.validation import validate_dataset
 
     if args.repair and recover(Path(args.dataset)):
         print(f"rolled back the unfinished episode in {args.dataset}")
@@ -103,7 +111,7 @@ def cmd_validate(args) -> str:
 
 
 def cmd_publish(args) -> str:
-    from mmhub.hub import publish_dataset
+    from mmhub.datasets.hub import publish_dataset
 
     url = publish_dataset(
         args.dataset, args.repo_id, endpoint=args.endpoint, token=args.token, private=args.private
@@ -114,16 +122,24 @@ def cmd_publish(args) -> str:
 def cmd_suites(args) -> str:
     from mmhub.registry import SUITES
 
+    if args.options:
+        suite = SUITES.get(args.options)
+        lines = suite.options_class.describe() or ["(no options)"]
+        return f"{args.options} options (--option KEY=VALUE):\n  " + "\n  ".join(lines)
     return "\n".join(f"{name}: {SUITES.get(name).schema.description}" for name in SUITES.names())
 
 
 def cmd_policies(args) -> str:
+    import importlib
+
     from mmhub.registry import POLICIES
 
-    return "\n".join(
-        f"{name}: {(POLICIES.get(name).__doc__ or '').strip().partition(chr(10))[0]}"
-        for name in POLICIES.names()
-    )
+    # a family's package docstring describes it; its modeling code (torch) is not imported
+    def summary(name: str) -> str:
+        package = POLICIES.module_path(name).rpartition(".")[0]
+        return (importlib.import_module(package).__doc__ or "").strip().partition("\n")[0]
+
+    return "\n".join(f"{name}: {summary(name)}" for name in POLICIES.names())
 
 
 def cmd_demo(args) -> str:
@@ -153,7 +169,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--modality", default=None, help="teaching modality, where a suite has several")
     p.add_argument("--variation", action="store_true", help="vary the start pose, where a suite can")
     p.add_argument("--object", default=None, help="which object of the suite's set, where it has one")
-    p.add_argument("--option", action="append", metavar="KEY=VALUE", help="suite-specific option")
+    p.add_argument(
+        "--option", action="append", metavar="KEY=VALUE", help="suite option (`mmhub suites --options SUITE`)"
+    )
     p.set_defaults(handler=cmd_collect)
 
     p = sub.add_parser("train", help="train a policy family on a dataset")
@@ -176,7 +194,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--variation", action="store_true", help="vary the start pose, where the suite can")
     p.add_argument("--object", default=None, help="only this object, where the suite has a set")
     p.add_argument("--target", type=float, default=None, help="target the policy must reach (slip: degrees)")
-    p.add_argument("--option", action="append", metavar="KEY=VALUE", help="suite-specific env option")
+    p.add_argument(
+        "--option", action="append", metavar="KEY=VALUE", help="suite option (`mmhub suites --options SUITE`)"
+    )
+    p.add_argument(
+        "--set", action="append", metavar="KEY=VALUE", help="override a config field for this evaluation only"
+    )
+    p.add_argument("--seed", type=int, default=EVAL_SEED, help=f"first rollout seed (default {EVAL_SEED})")
+    p.add_argument("--workers", type=int, default=1, help="rollout processes")
     p.add_argument("--out", required=True)
     p.add_argument("--endpoint", default=None)
     p.set_defaults(handler=cmd_eval)
@@ -199,7 +224,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--private", action="store_true")
     p.set_defaults(handler=cmd_publish)
 
-    sub.add_parser("suites", help="list task suites").set_defaults(handler=cmd_suites)
+    p = sub.add_parser("suites", help="list task suites, or one suite's options")
+    p.add_argument("--options", metavar="SUITE", default=None, help="list the options of SUITE")
+    p.set_defaults(handler=cmd_suites)
     sub.add_parser("policies", help="list policy families").set_defaults(handler=cmd_policies)
 
     p = sub.add_parser("demo", help="collect, train, evaluate and report on a small local default")
@@ -211,24 +238,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from mmhub.datasets import DatasetError
-    from mmhub.policy import CheckpointError
-    from mmhub.recorder import DatasetExistsError
-    from mmhub.registry import UnknownNameError
-    from mmhub.schema import FrameError
-
     try:
         print(args.handler(args))
-    except (
-        DatasetError,
-        CheckpointError,
-        DatasetExistsError,
-        UnknownNameError,
-        FrameError,
-        FileNotFoundError,
-        FileExistsError,
-        ValueError,
-    ) as error:
+    except USER_ERRORS as error:
         print(f"mmhub {args.command}: error: {error}", file=sys.stderr)
         return 2
     return 0

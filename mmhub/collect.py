@@ -2,20 +2,21 @@
 
 Simulation runs in parallel; the main process is the only writer and appends episodes in
 episode-index order, so a dataset is the same whatever the number of workers, and every episode
-it holds is finished (see `mmhub.recorder`).
+it holds is finished (see `mmhub.datasets.recorder`).
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
-from mmhub.recorder import DatasetRecorder
+from mmhub.datasets.card import write_card
+from mmhub.datasets.format import read_episode_info, read_suite_info
+from mmhub.datasets.recorder import DatasetRecorder
+from mmhub.parallel import ordered_map
 from mmhub.registry import SUITES
 from mmhub.suite import Episode
 
@@ -36,12 +37,7 @@ def batch_for(config: dict[str, Any], episode_index: int) -> tuple[int, dict[str
 
 def _record(job: tuple[str, int, int, dict[str, Any]]) -> tuple[int, Episode]:
     suite_name, index, seed, options = job
-    suite = SUITES.get(suite_name)()
-    return index, suite.record_episode(seed, **options)
-
-
-def default_workers() -> int:
-    return max(1, len(os.sched_getaffinity(0)))
+    return index, SUITES.get(suite_name)().record_episode(seed, **options)
 
 
 def collect(
@@ -63,39 +59,60 @@ def collect(
     a fixed start, then 7 with `variation`), and a later `resume` keeps each batch's options.
     """
     suite = SUITES.get(suite_name)()
-    config = {"seed": seed, "options": dict(options or {})}
+    # typed and checked before anything is written; the dataset records every collection option
+    parsed = suite.options(options, "collect").to_dict("collect")
+    config = {"seed": seed, "options": parsed}
     recorder = DatasetRecorder(root, suite.schema, collect_config=config, resume=resume or append)
     start = recorder.num_episodes
     if append:
-        recorder.add_batch(start, seed, dict(options or {}))
+        recorder.add_batch(start, seed, parsed)
     jobs = [(suite_name, i, *batch_for(recorder.collect_config, i)) for i in range(start, episodes)]
-    if not jobs:
-        write_card(recorder.root)
-        return recorder.root
-    workers = min(workers or default_workers(), len(jobs))
     bar = tqdm(total=episodes, initial=start, desc=f"collect {suite_name}", unit="ep", disable=not progress)
-    if workers == 1:
-        results = map(_record, jobs)
-        pool = None
-    else:
-        # spawn: each worker builds its own simulator and GL context from scratch
-        pool = mp.get_context("spawn").Pool(workers)
-        results = pool.imap(_record, jobs)
     try:
-        for index, episode in results:
+        for index, episode in ordered_map(_record, jobs, workers):
             written = recorder.append(episode)
             assert written == index, f"episode {index} was written as {written}"
             bar.update(1)
     finally:
         bar.close()
-        if pool is not None:
-            pool.terminate()
     write_card(recorder.root)
     return recorder.root
 
 
-def write_card(root: Path) -> None:
-    """The dataset card (`README.md`), as `mmhub publish` would upload it."""
-    from mmhub.hub import render_card
+def collect_batches(
+    suite_name: str,
+    root: str | Path,
+    batches: list[tuple[int, dict[str, Any]]],
+    *,
+    seed: int = 0,
+    workers: int | None = None,
+    progress: bool = True,
+) -> Path:
+    """A dataset made of batches with their own options, e.g. `[(10, {}), (17, {"variation": True})]`:
+    10 episodes from the first options, then appended up to 17 with the second (the research's
+    "10 fixed + 7 varied"). Resumable: run it again and it completes whichever batch is unfinished."""
+    root = Path(root)
+    for i, (total, options) in enumerate(batches):
+        started = _batch_started(root, i)
+        have = len(read_episode_info(root)) if root.exists() else 0
+        if started and have >= total:
+            continue
+        collect(
+            suite_name,
+            total,
+            root,
+            seed=seed,
+            workers=workers,
+            resume=started,
+            append=not started and i > 0,
+            options=options,
+            progress=progress,
+        )
+    return root
 
-    (root / "README.md").write_text(render_card(root))
+
+def _batch_started(root: Path, index: int) -> bool:
+    """Whether batch `index` of a `collect_batches` dataset has begun (its options are recorded)."""
+    if not root.exists():
+        return False
+    return index == 0 or len(read_suite_info(root).get("collect", {}).get("appended", [])) >= index

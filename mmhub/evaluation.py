@@ -6,7 +6,7 @@ success rates mean the same thing for all of them.
 
 from __future__ import annotations
 
-import json
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -15,11 +15,13 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from mmhub.datasets import FrameTable, WindowedDataset, resolve_dataset
+from mmhub.datasets.hub import resolve_dataset
+from mmhub.datasets.loading import FrameTable, WindowedDataset, iterate_batches
+from mmhub.parallel import progress_map, single_thread_torch
 from mmhub.policy import Policy, load_policy
 from mmhub.registry import SUITES
 from mmhub.reports import Report, Table, write_report
-from mmhub.training import RUN_INFO, evaluate_loss, read_metrics
+from mmhub.runs import read_metrics, read_run_info
 
 EVAL_SEED = 1_000_000  # rollout seeds start far from the collection seeds
 
@@ -33,27 +35,76 @@ class RolloutResult:
     states: np.ndarray = field(repr=False)
     options: dict[str, Any] = field(default_factory=dict)  # the env options it ran with
     info: dict[str, Any] = field(default_factory=dict)  # the env's info after the last step
+    task: str = ""  # the instruction the policy was given
 
 
 def rollout(
-    policy: Policy,
+    policy: Policy | str | Path,
     suite_name: str,
     episodes: int,
     seed: int = EVAL_SEED,
     max_steps: int | None = None,
     progress: bool = True,
+    workers: int = 1,
+    overrides: dict[str, str] | None = None,
     **env_options: Any,
 ) -> list[RolloutResult]:
-    """Run `policy` closed-loop for `episodes` seeded episodes of `suite_name`."""
+    """Run `policy` (or the policy saved in a run folder) closed-loop for `episodes` seeded episodes
+    of `suite_name`. With `workers` > 1 the episodes run in that many processes, each on its own
+    copy of the policy, in chunks of consecutive seeds; the results are the same as with one."""
+    if workers <= 1 or episodes <= 1:
+        if not isinstance(policy, Policy):
+            policy = load_policy(policy, overrides)
+        return _rollout_seeds(
+            policy, suite_name, range(seed, seed + episodes), max_steps, progress, env_options
+        )
+    with tempfile.TemporaryDirectory(prefix="mmhub-rollout-") as tmp:
+        if isinstance(policy, Policy):
+            policy = policy.save_pretrained(Path(tmp) / "policy")
+        chunk = -(-episodes // (workers * 4))  # a few chunks per worker balance uneven episode lengths
+        jobs = [
+            (
+                str(policy),
+                overrides,
+                suite_name,
+                first,
+                min(chunk, seed + episodes - first),
+                max_steps,
+                env_options,
+            )
+            for first in range(seed, seed + episodes, chunk)
+        ]
+        chunks = progress_map(
+            _rollout_chunk,
+            jobs,
+            workers,
+            f"rollout {suite_name} x{chunk}",
+            progress,
+            initializer=single_thread_torch,
+        )
+    return [r for results in chunks for r in results]
+
+
+def _rollout_chunk(job) -> list[RolloutResult]:
+    run, overrides, suite_name, first, count, max_steps, env_options = job
+    with torch.no_grad():
+        policy = load_policy(run, overrides)
+        return _rollout_seeds(policy, suite_name, range(first, first + count), max_steps, False, env_options)
+
+
+def _rollout_seeds(
+    policy: Policy, suite_name: str, seeds: range, max_steps: int | None, progress: bool, env_options: dict
+) -> list[RolloutResult]:
     suite = SUITES.get(suite_name)()
     max_steps = max_steps or suite.max_steps
     env = suite.make_env(
         render=any(k.startswith("observation.images") for k in policy.config.input_features), **env_options
     )
     results = []
-    for i in tqdm(range(episodes), desc=f"rollout {suite_name}", unit="ep", disable=not progress):
-        observation = env.reset(seed=seed + i)
+    for seed in tqdm(seeds, desc=f"rollout {suite_name}", unit="ep", disable=not progress):
+        observation = env.reset(seed=seed)
         policy.reset()
+        task = observation.get("task", "")
         states, total, steps, info = [observation["observation.state"]], 0.0, 0, {}
         for steps in range(1, max_steps + 1):  # noqa: B007 - the count is the episode length
             result = env.step(policy.select_action(observation))
@@ -63,10 +114,24 @@ def rollout(
             if result.done:
                 break
         results.append(
-            RolloutResult(seed + i, env.success(), total, steps, np.stack(states), dict(env_options), info)
+            RolloutResult(seed, env.success(), total, steps, np.stack(states), dict(env_options), info, task)
         )
     env.close()
     return results
+
+
+@torch.no_grad()
+def evaluate_loss(policy: Policy, dataset: WindowedDataset, batch_size: int) -> dict[str, float]:
+    """Frame-weighted mean of every loss term over a split, in eval mode."""
+    policy.eval()
+    totals: dict[str, float] = {}
+    count = 0
+    for batch in iterate_batches(dataset, batch_size, shuffle=False, seed=0):
+        n = len(batch["index"])
+        for key, value in policy(batch).items():
+            totals[key] = totals.get(key, 0.0) + float(value) * n
+        count += n
+    return {k: v / max(count, 1) for k, v in totals.items()}
 
 
 def _loss_curve(report: Report, run: Path, out: Path) -> None:
@@ -109,13 +174,18 @@ def evaluate(
     endpoint: str | None = None,
     progress: bool = True,
     env_options: dict[str, Any] | None = None,
+    overrides: dict[str, str] | None = None,
+    workers: int = 1,
 ) -> Path:
-    """Evaluate the policy in `run`; write metrics.json, report.md and report.html to `out`."""
+    """Evaluate the policy in `run`; write metrics.json, report.md and report.html to `out`.
+
+    `overrides` change config fields for this evaluation only (the run folder is not touched);
+    `workers` > 1 runs the rollouts in that many processes."""
     run, out = Path(run), Path(out)
     if dataset is None and env is None:
         raise ValueError("nothing to evaluate on: give --dataset and/or --env")
-    policy = load_policy(run)
-    info = json.loads((run / RUN_INFO).read_text()) if (run / RUN_INFO).exists() else {}
+    policy = load_policy(run, overrides)
+    info = read_run_info(run)
     report = Report(title=f"{policy.name} evaluation of {run.name}")
     report.metrics["family"] = policy.name
     out.mkdir(parents=True, exist_ok=True)
@@ -145,12 +215,23 @@ def evaluate(
         results = []
         with torch.no_grad():
             for options in suite.rollout_conditions(env_options or {}):
-                results += rollout(policy, env, episodes, seed=seed, progress=progress, **options)
+                results += rollout(
+                    policy if workers <= 1 else run,
+                    env,
+                    episodes,
+                    seed=seed,
+                    progress=progress,
+                    workers=workers,
+                    overrides=overrides,
+                    **options,
+                )
         success_rate = float(np.mean([r.success for r in results]))
         report.metrics.update(
             {
                 "suite": env,
                 "env_options": env_options or {},
+                "config_overrides": overrides or {},
+                "first_seed": seed,
                 "episodes": episodes,
                 "success_rate": success_rate,
                 "mean_return": float(np.mean([r.episode_return for r in results])),
@@ -162,6 +243,7 @@ def evaluate(
                         "return": r.episode_return,
                         "length": r.length,
                         "options": r.options,
+                        "task": r.task,
                         **{k: v for k, v in r.info.items() if isinstance(v, int | float | str | bool)},
                     }
                     for r in results

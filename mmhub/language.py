@@ -23,3 +23,12 @@ def fill_template(template: str, rng: np.random.Generator) -> str:
 def describe(templates: list[str], rng: np.random.Generator) -> str:
     """One sentence from a random template of `templates`."""
     return fill_template(templates[int(rng.integers(len(templates)))], rng)
+
+
+INSTRUCTION_STREAM = 7  # instructions draw from their own stream of the episode seed
+
+
+def instruction_rng(seed: int) -> np.random.Generator:
+    """The generator an episode's instruction is drawn from: deterministic from the episode seed and
+    independent of the simulation's and the expert's draws, so a reset and a recording agree."""
+    return np.random.default_rng([seed, INSTRUCTION_STREAM])

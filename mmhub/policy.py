@@ -25,14 +25,11 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from mmhub.errors import CheckpointError
 from mmhub.registry import POLICIES
 
 CONFIG_NAME = "config.json"
 WEIGHTS_NAME = "model.safetensors"
-
-
-class CheckpointError(RuntimeError):
-    pass
 
 
 @dataclass
@@ -181,10 +178,13 @@ def load_config(directory: str | Path) -> PolicyConfig:
     return POLICIES.get(family).config_class.from_dict(payload)
 
 
-def load_policy(directory: str | Path) -> Policy:
-    """Rebuild a policy from `config.json` alone, then load `model.safetensors` into it."""
+def load_policy(directory: str | Path, overrides: dict[str, str] | None = None) -> Policy:
+    """Rebuild a policy from `config.json` alone (with `overrides` of its fields, for this load
+    only), then load `model.safetensors` into it."""
     directory = Path(directory)
     config = load_config(directory)
+    if overrides:
+        config = config.with_overrides(overrides)
     policy = POLICIES.get(config.type)(config)
     weights = directory / WEIGHTS_NAME
     if not weights.exists():

@@ -1,54 +1,64 @@
-"""Registries by name: suites and policy families register themselves; the core looks them up.
+"""Registries by name: suites and policy families are declared by name and module path, and a
+module is imported only when its entry is used (LeRobot's habit: listing, inspecting and
+validating never loads a simulator or a model).
 
-The core never imports `mmhub.envs` or `mmhub.policies` at module level; `load_plugins` imports
-them on first lookup so their registration code runs.
+The core never names a suite or family: `mmhub.envs` and `mmhub.policies` declare theirs in their
+package `__init__`, which imports nothing heavy; a registry imports that package on first use.
 """
 
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
+
+from mmhub.errors import UnknownNameError  # noqa: F401  (re-exported)
 
 T = TypeVar("T")
-
-
-class UnknownNameError(KeyError):
-    def __str__(self) -> str:  # KeyError quotes its message; a user should read it plainly
-        return str(self.args[0])
 
 
 class Registry(Generic[T]):
     def __init__(self, kind: str, plugin_package: str) -> None:
         self.kind = kind
         self._plugin_package = plugin_package
-        self._entries: dict[str, T] = {}
-        self._loaded = False
+        self._targets: dict[str, str] = {}  # name -> "package.module:Attribute"
+        self._loaded: dict[str, T] = {}
+        self._declared = False
 
-    def register(self, name: str) -> Callable[[T], T]:
-        def decorator(entry: T) -> T:
-            if name in self._entries and self._entries[name] is not entry:
-                raise ValueError(f"{self.kind} {name!r} is registered twice")
-            self._entries[name] = entry
-            return entry
+    def declare(self, name: str, target: str) -> None:
+        """Register `name` as the object `module.path:Attribute`, imported on first `get`."""
+        module, sep, attribute = target.partition(":")
+        if not sep or not module or not attribute:
+            raise ValueError(f"{self.kind} {name!r}: target must be 'module.path:Attribute', got {target!r}")
+        if self._targets.get(name, target) != target:
+            raise ValueError(f"{self.kind} {name!r} is declared twice ({self._targets[name]}, {target})")
+        self._targets[name] = target
 
-        return decorator
-
-    def _load_plugins(self) -> None:
-        if not self._loaded:
-            self._loaded = True
+    def _declare_plugins(self) -> None:
+        if not self._declared:
+            self._declared = True
             importlib.import_module(self._plugin_package)
 
-    def get(self, name: str) -> T:
-        self._load_plugins()
-        if name not in self._entries:
-            known = ", ".join(sorted(self._entries)) or "none"
+    def module_path(self, name: str) -> str:
+        """The module that defines `name` (without importing it)."""
+        return self._target(name).partition(":")[0]
+
+    def _target(self, name: str) -> str:
+        self._declare_plugins()
+        if name not in self._targets:
+            known = ", ".join(sorted(self._targets)) or "none"
             raise UnknownNameError(f"unknown {self.kind} {name!r}; known: {known}")
-        return self._entries[name]
+        return self._targets[name]
+
+    def get(self, name: str) -> T:
+        if name not in self._loaded:
+            module, _, attribute = self._target(name).partition(":")
+            entry: Any = getattr(importlib.import_module(module), attribute)
+            self._loaded[name] = entry
+        return self._loaded[name]
 
     def names(self) -> list[str]:
-        self._load_plugins()
-        return sorted(self._entries)
+        self._declare_plugins()
+        return sorted(self._targets)
 
 
 SUITES: Registry = Registry("suite", "mmhub.envs")

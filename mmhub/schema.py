@@ -74,12 +74,17 @@ class SuiteSchema:
     robot_type: str = "dual_ur5e"
     description: str = ""
     episode_metadata: dict[str, str] = field(default_factory=dict)  # key -> meaning
+    # keys an environment's observations carry besides features: the instruction `task`, goals
+    runtime_keys: dict[str, str] = field(default_factory=lambda: {"task": "the episode's instruction"})
 
     def __post_init__(self) -> None:
         names = [f.name for f in self.features]
         duplicates = sorted({n for n in names if names.count(n) > 1})
         if duplicates:
             raise ValueError(f"suite {self.suite}: duplicate features {duplicates}")
+        clashes = sorted(set(names) & set(self.runtime_keys))
+        if clashes:
+            raise ValueError(f"suite {self.suite}: runtime keys {clashes} are also features")
 
     def __getitem__(self, name: str) -> Feature:
         for feature in self.features:

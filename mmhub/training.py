@@ -20,19 +20,19 @@ import torch
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
-from mmhub.datasets import (
+from mmhub.datasets.hub import resolve_dataset
+from mmhub.datasets.loading import (
     FrameTable,
     WindowedDataset,
     iterate_batches,
-    resolve_dataset,
     select_episodes,
     split_episodes,
 )
+from mmhub.evaluation import evaluate_loss
 from mmhub.policy import CONFIG_NAME, Policy, PolicyConfig, load_config, load_policy
 from mmhub.registry import POLICIES
+from mmhub.runs import CHECKPOINTS, LATEST, latest_checkpoint, log_metrics, read_run_info, write_run_info
 
-METRICS = "metrics.jsonl"
-RUN_INFO = "run.json"
 KEEP_CHECKPOINTS = 2
 
 
@@ -40,16 +40,6 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed % 2**32)
     torch.manual_seed(seed)
-
-
-def _log(run: Path, record: dict[str, Any]) -> None:
-    with open(run / METRICS, "a") as f:
-        f.write(json.dumps(record) + "\n")
-
-
-def read_metrics(run: str | Path) -> list[dict[str, Any]]:
-    path = Path(run) / METRICS
-    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
 
 
 # --- optimiser state in safetensors (no pickle) ----------------------------------------------
@@ -79,7 +69,7 @@ def _load_optimizer(optimizer: torch.optim.Optimizer, directory: Path) -> None:
 
 
 def _save_checkpoint(run: Path, policy: Policy, optimizer, step: int, best: float) -> None:
-    checkpoints = run / "checkpoints"
+    checkpoints = run / CHECKPOINTS
     target = checkpoints / f"step-{step:08d}"
     tmp = checkpoints / f".tmp-{step:08d}"
     shutil.rmtree(tmp, ignore_errors=True)
@@ -91,14 +81,9 @@ def _save_checkpoint(run: Path, policy: Policy, optimizer, step: int, best: floa
     os.rename(tmp, target)
     pointer = checkpoints / "latest.tmp"
     pointer.write_text(target.name)
-    os.replace(pointer, checkpoints / "latest")  # the commit point of this checkpoint
+    os.replace(pointer, checkpoints / LATEST)  # the commit point of this checkpoint
     for old in sorted(checkpoints.glob("step-*"))[:-KEEP_CHECKPOINTS]:
         shutil.rmtree(old)
-
-
-def latest_checkpoint(run: Path) -> Path | None:
-    pointer = run / "checkpoints" / "latest"
-    return run / "checkpoints" / pointer.read_text().strip() if pointer.exists() else None
 
 
 def feature_shapes(table: FrameTable, keys: list[str]) -> dict[str, list[int]]:
@@ -115,20 +100,6 @@ def feature_shapes(table: FrameTable, keys: list[str]) -> dict[str, list[int]]:
 
 def _stats(table: FrameTable) -> dict[str, dict[str, np.ndarray]]:
     return {k: {s: np.asarray(v) for s, v in d.items()} for k, d in (table.meta.stats or {}).items()}
-
-
-@torch.no_grad()
-def evaluate_loss(policy: Policy, dataset: WindowedDataset, batch_size: int) -> dict[str, float]:
-    """Frame-weighted mean of every loss term over a split, in eval mode."""
-    policy.eval()
-    totals: dict[str, float] = {}
-    count = 0
-    for batch in iterate_batches(dataset, batch_size, shuffle=False, seed=0):
-        n = len(batch["index"])
-        for key, value in policy(batch).items():
-            totals[key] = totals.get(key, 0.0) + float(value) * n
-        count += n
-    return {k: v / max(count, 1) for k, v in totals.items()}
 
 
 def train(
@@ -150,8 +121,7 @@ def train(
         if checkpoint is None:
             raise FileNotFoundError(f"{run} has no checkpoint to resume from")
         config = load_config(checkpoint)
-        info = json.loads((run / RUN_INFO).read_text())
-        splits = info["splits"]  # the run's own split, even if the dataset grew since
+        splits = read_run_info(run)["splits"]  # the run's own split, even if the dataset grew since
     else:
         if (run / CONFIG_NAME).exists() or latest_checkpoint(run) is not None:
             raise FileExistsError(f"{run} already holds a run; pass --resume or choose another --out")
@@ -169,18 +139,16 @@ def train(
         splits = {name: [chosen[i] for i in idx] for name, idx in positions.items()}
     run.mkdir(parents=True, exist_ok=True)
     if not resume:
-        (run / RUN_INFO).write_text(
-            json.dumps(
-                {
-                    "family": family,
-                    "dataset": str(root),
-                    "suite": table.suite,
-                    "where": where,
-                    "splits": splits,
-                    "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
-                },
-                indent=2,
-            )
+        write_run_info(
+            run,
+            {
+                "family": family,
+                "dataset": str(root),
+                "suite": table.suite,
+                "where": where,
+                "splits": splits,
+                "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            },
         )
     policy = policy_cls(config, stats=_stats(table))
     data = {
@@ -192,7 +160,7 @@ def train(
 
     if config.closed_form:
         metrics = policy.fit(data["train"])
-        _log(run, {"step": 0, "split": "train", **metrics})
+        log_metrics(run, {"step": 0, "split": "train", **metrics})
         policy.save_pretrained(run)
         return run
 
@@ -221,11 +189,11 @@ def train(
             bar.update(1)
             bar.set_postfix(loss=f"{float(losses['loss'].detach()):.4f}", refresh=False)
             if step % config.eval_every == 0 or step == config.steps:
-                _log(
+                log_metrics(
                     run, {"step": step, "split": "train", **{k: float(v.detach()) for k, v in losses.items()}}
                 )
                 val = evaluate_loss(policy, validation, config.batch_size)
-                _log(run, {"step": step, "split": "val", **val})
+                log_metrics(run, {"step": step, "split": "val", **val})
                 if val["loss"] < best:
                     best = val["loss"]
                     policy.save_pretrained(run)  # best on validation is the run's policy

@@ -1,3 +1,10 @@
-"""Policy families; importing this package registers every family in `mmhub.registry.POLICIES`."""
+"""Policy families, one folder each (`configuration_*`, `modeling_*`, `processor_*`), plus shared
+pieces in their own package (`primitives/` for BIP and ProMP). Each family is declared here by
+name and module path and imported only when used; its package docstring is its one-line summary."""
 
-from . import bc, bip, dpm, promp  # noqa: F401  (register the families)
+from mmhub.registry import POLICIES
+
+POLICIES.declare("bc", "mmhub.policies.bc.modeling_bc:BCPolicy")
+POLICIES.declare("bip", "mmhub.policies.bip.modeling_bip:BIPPolicy")
+POLICIES.declare("dpm", "mmhub.policies.dpm.modeling_dpm:DPMPolicy")
+POLICIES.declare("promp", "mmhub.policies.promp.modeling_promp:ProMPPolicy")

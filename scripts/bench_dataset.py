@@ -22,7 +22,7 @@ import torch  # noqa: E402
 
 from mmhub.collect import episode_seed  # noqa: E402
 from mmhub.datasets import FrameTable, WindowedDataset, iterate_batches, open_lerobot  # noqa: E402
-from mmhub.recorder import DatasetRecorder  # noqa: E402
+from mmhub.datasets.recorder import DatasetRecorder  # noqa: E402
 from mmhub.registry import SUITES  # noqa: E402
 from mmhub.suite import Episode  # noqa: E402
 

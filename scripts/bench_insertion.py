@@ -27,11 +27,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # mujoco picks its GL backend when fi
 import numpy as np  # noqa: E402
 from mmhub.envs import get_suite  # noqa: E402
 from mmhub.envs.insertion import CAMERA_SIZES, InsertionEnv, run_demonstration  # noqa: E402
-from mmhub.envs.insertion_world import InsertionWorld  # noqa: E402
+from mmhub.envs.insertion.world import InsertionWorld  # noqa: E402
 from robosuite.controllers import load_composite_controller_config  # noqa: E402
 
 from mmhub.collect import episode_seed  # noqa: E402
-from mmhub.recorder import DatasetRecorder  # noqa: E402
+from mmhub.datasets.recorder import DatasetRecorder  # noqa: E402
 
 
 def hold_rate(controller: str, cameras: dict | None, visual: bool, steps: int) -> float:

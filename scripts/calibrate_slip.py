@@ -18,8 +18,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def _search(index: int) -> tuple[int, int | None, list, float]:
-    from mmhub.envs.slip import calibrate_loosening
-    from mmhub.envs.slip_objects import get_object
+    from mmhub.envs.slip.env import calibrate_loosening
+    from mmhub.envs.slip.objects import get_object
 
     start = time.time()
     units, trials = calibrate_loosening(get_object(index))
@@ -27,7 +27,7 @@ def _search(index: int) -> tuple[int, int | None, list, float]:
 
 
 def main() -> None:
-    from mmhub.envs.slip_objects import CALIBRATION_FILE, OBJECTS, get_object
+    from mmhub.envs.slip.objects import CALIBRATION_FILE, OBJECTS, get_object
     from tqdm import tqdm
 
     parser = argparse.ArgumentParser(

@@ -15,10 +15,12 @@ from pathlib import Path
 
 import numpy as np
 from mmhub.envs import make_env
-from mmhub.envs.insertion import MODALITIES, run_demonstration
+from mmhub.envs.insertion.env import run_demonstration
+from mmhub.envs.insertion.suite import MODALITIES
 from tqdm import tqdm
 
-from mmhub.collect import default_workers, episode_seed
+from mmhub.collect import episode_seed
+from mmhub.parallel import default_workers
 from mmhub.reports import Report, Table, plt, write_report
 
 

@@ -19,13 +19,14 @@ from pathlib import Path
 
 import numpy as np
 from mmhub.envs import make_env
-from mmhub.envs.insertion import observation
+from mmhub.envs.insertion.env import observation
 from tqdm import tqdm
 
-from mmhub.collect import collect, default_workers
+from mmhub.collect import collect
+from mmhub.datasets.recorder import read_episode_info
 from mmhub.evaluation import EVAL_SEED, rollout
+from mmhub.parallel import default_workers
 from mmhub.policy import load_policy
-from mmhub.recorder import read_episode_info
 from mmhub.reports import Report, Table, plt, write_report
 from mmhub.training import train
 

@@ -43,7 +43,7 @@ def _search_trials(job: tuple[str, int, int, int]) -> tuple[int, int, list[tuple
 
 def collect_data(root: Path, episodes: int) -> Path:
     from mmhub.collect import collect
-    from mmhub.recorder import read_episode_info
+    from mmhub.datasets.recorder import read_episode_info
 
     if not (root / "meta" / "info.json").exists():
         collect("slip", episodes, root, options={"object": "1"})
@@ -55,7 +55,7 @@ def collect_data(root: Path, episodes: int) -> Path:
 
 
 def search_lookahead(run: Path, trials: int, out: Path, workers: int) -> tuple[int, list[dict]]:
-    from mmhub.envs.slip_objects import TRAINING_OBJECTS
+    from mmhub.envs.slip.objects import TRAINING_OBJECTS
     from tqdm import tqdm
 
     jobs = [(str(run), la, obj, trials) for la in LOOKAHEADS for obj in TRAINING_OBJECTS]
@@ -140,8 +140,8 @@ def main() -> None:
 
 
 def _summary(out: Path, best: int, curve: list[dict]) -> None:
-    from mmhub.envs.slip import TOLERANCE
-    from mmhub.envs.slip_objects import TRAINING_OBJECTS
+    from mmhub.envs.slip.objects import TRAINING_OBJECTS
+    from mmhub.envs.slip.suite import TOLERANCE
 
     offline = json.loads((out / "offline" / "metrics.json").read_text())["offline"]
     lines = ["# Slip control with the DPM", "", "## Offline (test split)", ""]

@@ -5,10 +5,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
-from mmhub.policies.bip.basis import Basis
 from mmhub.policies.bip.configuration_bip import BIPConfig
 from mmhub.policies.bip.modeling_bip import BIPPolicy
-from mmhub.policies.bip.representation import Representation, modalities_from_config
+from mmhub.policies.primitives.basis import Basis
+from mmhub.policies.primitives.representation import Representation, modalities_from_config
 from mmhub.policies.promp.configuration_promp import ProMPConfig
 from mmhub.policies.promp.modeling_promp import ProMPPolicy
 
@@ -44,20 +44,12 @@ def demos(rng, count=12):
     return out
 
 
-class FakeTable:
-    """Just what `fit` reads from a WindowedDataset's table."""
-
-    def __init__(self, episodes):
-        self.columns = {k: torch.from_numpy(np.concatenate([e[k] for e in episodes])) for k in episodes[0]}
-        lengths = np.cumsum([0] + [len(e["action"]) for e in episodes])
-        self.ranges = [range(a, b) for a, b in zip(lengths[:-1], lengths[1:], strict=True)]
-
-    def episode_frames(self, episode):
-        return self.ranges[episode]
-
-
 def dataset(episodes):
-    return SimpleNamespace(table=FakeTable(episodes), episodes=list(range(len(episodes))))
+    """Just what `fit` reads from a WindowedDataset: its episodes and their per-episode values."""
+    return SimpleNamespace(
+        episodes=list(range(len(episodes))),
+        episode_values=lambda key: [torch.from_numpy(e[key]) for e in episodes],
+    )
 
 
 def config(cls, **overrides):

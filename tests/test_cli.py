@@ -15,7 +15,8 @@ def test_info_json_and_listing(mountaincar_dataset, capsys):
 
 def test_bad_inputs_get_clear_errors(tmp_path, capsys):
     assert main(["collect", "marsrover", "--episodes", "1", "--root", str(tmp_path / "x")]) == 2
-    assert "unknown suite 'marsrover'; known: insertion, mountaincar" in capsys.readouterr().err
+    error = capsys.readouterr().err
+    assert "unknown suite 'marsrover'; known: " in error and "mountaincar" in error
     assert main(["train", "bc", "--dataset", str(tmp_path / "missing"), "--out", str(tmp_path / "r")]) == 2
     assert "not found" in capsys.readouterr().err
     assert main(["eval", str(tmp_path), "--env", "mountaincar", "--out", str(tmp_path / "e")]) == 2

@@ -11,8 +11,8 @@ import numpy as np
 
 from mmhub.collect import collect
 from mmhub.datasets import FrameTable
-from mmhub.inspect import validate_dataset
-from mmhub.recorder import read_episode_info
+from mmhub.datasets.recorder import read_episode_info
+from mmhub.datasets.validation import validate_dataset
 
 
 def test_stock_lerobot_opens_it_in_a_separate_process(mountaincar_dataset):

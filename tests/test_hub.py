@@ -20,8 +20,8 @@ from lerobot.utils import constants as lerobot_constants
 from requests.adapters import HTTPAdapter
 
 from mmhub.datasets import DatasetError, resolve_dataset
-from mmhub.hub import publish_dataset, pull_dataset
-from mmhub.inspect import dataset_info
+from mmhub.datasets.hub import publish_dataset, pull_dataset
+from mmhub.datasets.validation import dataset_info
 
 REPO = "mmhub-test/mountaincar"
 PAYLOAD = ("meta", "data", "videos")

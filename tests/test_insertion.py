@@ -5,9 +5,9 @@ import json
 import numpy as np
 import pytest
 from mmhub.envs import get_suite, make_env
-from mmhub.envs.insertion import run_demonstration
-from mmhub.envs.insertion_expert import EXPERTS
-from mmhub.envs.insertion_world import SEATED_HEIGHT
+from mmhub.envs.insertion.env import run_demonstration
+from mmhub.envs.insertion.expert import EXPERTS
+from mmhub.envs.insertion.world import SEATED_HEIGHT
 
 from mmhub.collect import collect
 

@@ -3,7 +3,8 @@ import json
 import numpy as np
 import pytest
 import torch
-from mmhub.policies.bc import BCConfig, BCPolicy
+from mmhub.policies.bc.configuration_bc import BCConfig
+from mmhub.policies.bc.modeling_bc import BCPolicy
 
 from mmhub.policy import CheckpointError, load_policy
 from mmhub.registry import POLICIES, UnknownNameError

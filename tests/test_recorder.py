@@ -6,8 +6,8 @@ import pytest
 from conftest import ALL_MODALITIES, make_frame
 
 from mmhub.datasets import FrameTable, open_lerobot
-from mmhub.inspect import validate_dataset
-from mmhub.recorder import JOURNAL, DatasetExistsError, DatasetRecorder, read_episode_info, recover
+from mmhub.datasets.recorder import JOURNAL, DatasetExistsError, DatasetRecorder, read_episode_info, recover
+from mmhub.datasets.validation import validate_dataset
 from mmhub.schema import FrameError
 from mmhub.suite import Episode
 

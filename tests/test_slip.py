@@ -5,13 +5,14 @@ import json
 import numpy as np
 import pytest
 from mmhub.envs import get_suite, make_env
-from mmhub.envs.slip import TOLERANCE, calibrate_loosening, run_slip
-from mmhub.envs.slip_objects import OBJECTS, get_object, read_calibration
-from mmhub.envs.slip_world import FULL_GRIP, squeeze
+from mmhub.envs.slip.env import calibrate_loosening, run_slip
+from mmhub.envs.slip.objects import OBJECTS, get_object, read_calibration
+from mmhub.envs.slip.suite import TOLERANCE
+from mmhub.envs.slip.world import FULL_GRIP, squeeze
 
 from mmhub.collect import collect
 from mmhub.datasets import open_lerobot
-from mmhub.recorder import read_episode_info
+from mmhub.datasets.recorder import read_episode_info
 
 FAST_OBJECT = 5  # the marker passes 90 degrees in about 2 s at its loosening
 

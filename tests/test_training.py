@@ -4,7 +4,8 @@ import pytest
 
 from mmhub.evaluation import evaluate
 from mmhub.policy import load_policy
-from mmhub.training import latest_checkpoint, read_metrics, train
+from mmhub.runs import latest_checkpoint, read_metrics
+from mmhub.training import train
 
 
 def test_train_resume_and_evaluate(mountaincar_dataset, tmp_path):
@@ -53,7 +54,7 @@ def test_train_on_a_metadata_subset(mountaincar_dataset, tmp_path):
         progress=False,
     )
     chosen = sum(json.loads((tmp_path / "top" / "run.json").read_text())["splits"].values(), [])
-    from mmhub.recorder import read_episode_info
+    from mmhub.datasets.recorder import read_episode_info
 
     assert {read_episode_info(mountaincar_dataset)[i]["behaviour"] for i in chosen} == {"top"}
     with pytest.raises(ValueError, match="no episode"):

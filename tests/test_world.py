@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
-from mmhub.envs.insertion_world import InsertionWorld, spring
-from mmhub.envs.tactile import GripperTactile
-from mmhub.envs.world import ARMS, GRIPPER_CLOSED, GRIPPER_OPEN, DualArmWorld
+from mmhub.envs.common.tactile import GripperTactile
+from mmhub.envs.common.world import ARMS, GRIPPER_CLOSED, GRIPPER_OPEN, DualArmWorld
+from mmhub.envs.insertion.world import InsertionWorld, spring
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,1 @@
-from .configuration_bc import BCConfig
-from .modeling_bc import BCPolicy
-
-__all__ = ["BCConfig", "BCPolicy"]
+"""Behaviour cloning: an MLP with dropout from observation features to the action (the baseline)."""

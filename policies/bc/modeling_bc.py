@@ -13,7 +13,6 @@ import torch.nn.functional as F
 from torch import nn
 
 from mmhub.policy import Policy, Prediction
-from mmhub.registry import POLICIES
 
 from .configuration_bc import BCConfig
 from .processor_bc import BCProcessor
@@ -23,7 +22,6 @@ def _flat_size(config: BCConfig, keys: list[str]) -> int:
     return sum(int(np.prod(config.feature_shapes[k])) for k in keys)
 
 
-@POLICIES.register("bc")
 class BCPolicy(Policy):
     """Behaviour-cloning baseline: MLP with dropout, Monte Carlo dropout for uncertainty."""
 

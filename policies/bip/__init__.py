@@ -1,5 +1,1 @@
-from . import modeling_bip  # noqa: F401  (registers the family)
-from .configuration_bip import BIPConfig
-from .modeling_bip import BIPPolicy
-
-__all__ = ["BIPConfig", "BIPPolicy"]
+"""Bayesian interaction primitives: an ensemble Kalman filter over phase, phase velocity and basis weights."""

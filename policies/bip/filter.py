@@ -13,8 +13,7 @@ with perturbed observations e_j ~ N(0, R). Phase, phase velocity and weights are
 from __future__ import annotations
 
 import numpy as np
-
-from .representation import Representation
+from mmhub.policies.primitives.representation import Representation
 
 
 class EnsembleFilter:

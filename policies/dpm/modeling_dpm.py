@@ -18,9 +18,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from mmhub.datasets import iterate_batches
+from mmhub.datasets.loading import iterate_batches
 from mmhub.policy import Policy, Prediction
-from mmhub.registry import POLICIES
 
 from .configuration_dpm import ANGLE, TACTILE, DPMConfig
 from .processor_dpm import DPMProcessor
@@ -28,7 +27,6 @@ from .processor_dpm import DPMProcessor
 CLOSE = 255.0  # gripper command of a full grasp
 
 
-@POLICIES.register("dpm")
 class DPMPolicy(Policy):
     """Deep predictive model for slip control: tactile window -> next 20 object angles."""
 
@@ -110,7 +108,7 @@ class DPMPolicy(Policy):
     def select_samples(self, dataset, split: str):
         """Drop samples whose current angle is below `min_angle`, then cap the samples per degree
         at the count of the rarest degree in `balance_range` (the research's balancing)."""
-        angle = dataset.table.columns[ANGLE].reshape(-1)[dataset.frames].numpy()
+        angle = dataset.current_values(ANGLE).reshape(-1).numpy()
         keep = np.flatnonzero(angle >= self.config.min_angle)
         if self.config.balance and len(keep):
             lo, hi = self.config.balance_range

@@ -1,5 +1,1 @@
-from . import modeling_promp  # noqa: F401  (registers the family)
-from .configuration_promp import ProMPConfig
-from .modeling_promp import ProMPPolicy
-
-__all__ = ["ProMPConfig", "ProMPPolicy"]
+"""ProMP: the same basis representation with a time-indexed phase (the BIP baseline)."""

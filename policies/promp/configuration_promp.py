@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from mmhub.policies.bip.configuration_bip import PrimitiveConfig
+from mmhub.policies.primitives.configuration_primitives import PrimitiveConfig
 
 
 @dataclass

@@ -10,15 +10,13 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from mmhub.policies.bip.modeling_bip import PrimitivePolicy
+from mmhub.policies.primitives.modeling_primitives import PrimitivePolicy
 
 from mmhub.policy import Prediction
-from mmhub.registry import POLICIES
 
 from .configuration_promp import ProMPConfig
 
 
-@POLICIES.register("promp")
 class ProMPPolicy(PrimitivePolicy):
     name = "promp"
     config_class = ProMPConfig

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from robosuite.models.objects import CompositeObject
 
-from .world import TABLE_TOP
+from ..common.world import TABLE_TOP
 
 PLATE_THICKNESS = 0.01
 GROMMETS = np.array([[-0.05, -0.13], [0.05, -0.13], [-0.05, 0.13], [0.05, 0.13]])  # hole centres, xy

@@ -21,68 +21,25 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from mmhub.datasets.format import (
+    EPISODE_INFO,
+    JOURNAL,
+    META_BACKUP,
+    SUITE_INFO,
+    WORK_DIR,
+    payload_files,
+    read_episode_info,
+    read_suite_info,
+    write_json_atomic,
+)
 from mmhub.schema import SuiteSchema
 from mmhub.suite import Episode
 
-WORK_DIR = ".mmhub"  # recorder state inside a dataset root; never published
-JOURNAL = f"{WORK_DIR}/journal.json"
-META_BACKUP = f"{WORK_DIR}/meta_backup"
-SUITE_INFO = "meta/mmhub.json"
-EPISODE_INFO = "meta/mmhub_episodes.jsonl"
 DEFAULT_VCODEC = "libsvtav1"
 
 
 class DatasetExistsError(FileExistsError):
     pass
-
-
-def _write_json_atomic(path: Path, payload: Any) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(payload, indent=2, sort_keys=True))
-    os.replace(tmp, path)
-
-
-def _payload_files(root: Path) -> list[str]:
-    """Data and video files: what a transaction may add and a rollback must remove."""
-    return sorted(
-        str(p.relative_to(root)) for d in ("data", "videos") for p in (root / d).rglob("*") if p.is_file()
-    )
-
-
-def read_suite_info(root: Path) -> dict[str, Any]:
-    path = Path(root) / SUITE_INFO
-    if not path.exists():
-        raise FileNotFoundError(f"{root} is not an mmhub dataset: {SUITE_INFO} is missing")
-    return json.loads(path.read_text())
-
-
-def read_episode_info(root: Path) -> list[dict[str, Any]]:
-    """Per-episode metadata (suite, seed, modality, variation, expert success, ...)."""
-    path = Path(root) / EPISODE_INFO
-    if not path.exists():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-
-
-def _same_tree(a: Path, b: Path) -> bool:
-    files_a = {p.relative_to(a): p for p in a.rglob("*") if p.is_file()}
-    files_b = {p.relative_to(b): p for p in b.rglob("*") if p.is_file()}
-    return files_a.keys() == files_b.keys() and all(
-        files_a[k].read_bytes() == files_b[k].read_bytes() for k in files_a
-    )
-
-
-def interrupted_write(root: Path) -> str | None:
-    """State of an episode whose write did not finish: None if there is none; "leftovers" if the
-    finished dataset is untouched (metadata as before, no new data or video file; only LeRobot's
-    temporary frame images), so it reads exactly as before; "partial" otherwise (run `recover`)."""
-    root = Path(root)
-    if not (root / JOURNAL).exists():
-        return None
-    backup = root / META_BACKUP
-    journal = json.loads((root / JOURNAL).read_text())
-    untouched = backup.exists() and _same_tree(root / "meta", backup)
-    return "leftovers" if untouched and _payload_files(root) == journal["files"] else "partial"
 
 
 def recover(root: Path) -> bool:
@@ -93,7 +50,7 @@ def recover(root: Path) -> bool:
         return False
     journal = json.loads(journal_path.read_text())
     kept = set(journal["files"])
-    for rel in _payload_files(root):
+    for rel in payload_files(root):
         if rel not in kept:
             (root / rel).unlink()
     shutil.rmtree(root / "images", ignore_errors=True)  # LeRobot's temporary frame PNGs
@@ -144,7 +101,7 @@ class DatasetRecorder:
         batches = self.collect_config.setdefault("appended", [])
         batches.append({"from_episode": first_episode, "seed": seed, "options": options})
         info = read_suite_info(self.root)
-        _write_json_atomic(self.root / SUITE_INFO, {**info, "collect": self.collect_config})
+        write_json_atomic(self.root / SUITE_INFO, {**info, "collect": self.collect_config})
 
     @property
     def _staging(self) -> Path:
@@ -187,7 +144,7 @@ class DatasetRecorder:
         )
         self._add_and_save(dataset, frames)
         suite_info = {"suite": self.schema.suite, "schema_version": 1, "collect": self.collect_config}
-        _write_json_atomic(staging / SUITE_INFO, suite_info)
+        write_json_atomic(staging / SUITE_INFO, suite_info)
         (staging / EPISODE_INFO).write_text(json.dumps(record, sort_keys=True) + "\n")
         os.rename(staging, self.root)  # the commit point of the first episode
 
@@ -198,9 +155,9 @@ class DatasetRecorder:
         work.mkdir(exist_ok=True)
         shutil.rmtree(self.root / META_BACKUP, ignore_errors=True)
         shutil.copytree(self.root / "meta", self.root / META_BACKUP)
-        _write_json_atomic(
+        write_json_atomic(
             self.root / JOURNAL,
-            {"episode_index": record["episode_index"], "files": _payload_files(self.root)},
+            {"episode_index": record["episode_index"], "files": payload_files(self.root)},
         )
         dataset = LeRobotDataset(self.repo_id, root=self.root, vcodec=self.vcodec, video_backend="pyav")
         self._add_and_save(dataset, frames)

@@ -9,8 +9,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from .ik import rotation_error
-from .insertion_scene import (
+from ..common.ik import rotation_error
+from ..common.world import ARMS, GRIPPER_CLOSED, GRIPPER_OPEN, TABLE_TOP, TOOL_DOWN, DualArmWorld
+from .scene import (
     BRACKET_MASS,
     GRASP,
     GROMMETS,
@@ -21,7 +22,6 @@ from .insertion_scene import (
     make_pegs,
     peg_positions,
 )
-from .world import ARMS, GRIPPER_CLOSED, GRIPPER_OPEN, TABLE_TOP, TOOL_DOWN, DualArmWorld
 
 VARIATION = 0.03  # start pose varied uniformly within +-3 cm in x and y
 SEATED_HEIGHT = TABLE_TOP[2] + PLATE_THICKNESS / 2  # bracket centre resting on the table

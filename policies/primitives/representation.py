@@ -141,9 +141,5 @@ class Representation:
 
 def episode_arrays(dataset, keys: list[str]) -> list[dict[str, np.ndarray]]:
     """Every episode of a WindowedDataset as full-length numpy arrays of `keys`."""
-    table = dataset.table
-    demos = []
-    for episode in dataset.episodes:
-        frames = table.episode_frames(episode)
-        demos.append({k: table.columns[k][frames.start : frames.stop].double().numpy() for k in keys})
-    return demos
+    per_key = {k: dataset.episode_values(k) for k in keys}
+    return [{k: per_key[k][i].double().numpy() for k in keys} for i in range(len(dataset.episodes))]

@@ -1,4 +1,4 @@
-"""Publishing mmhub datasets to a Hugging Face Hub, pulling them back, and their dataset cards.
+"""Publishing mmhub datasets to a Hugging Face Hub, pulling them back, and resolving a path or repo id.
 
 A published repo holds the LeRobot dataset as recorded (`meta/`, `data/`, `videos/`), a dataset
 card as `README.md` and the tag `v3.0` (LeRobot's CODEBASE_VERSION) on the commit that finished
@@ -10,33 +10,26 @@ already in that folder if there is one.
 
 from __future__ import annotations
 
-import importlib.resources
-import string
-from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
 
 import requests
 from huggingface_hub import HfApi, snapshot_download
 from huggingface_hub import constants as hub_constants
 from huggingface_hub.errors import HfHubHTTPError, RepositoryNotFoundError, RevisionNotFoundError
 from huggingface_hub.utils import validate_repo_id
-from lerobot.datasets.lerobot_dataset import CODEBASE_VERSION, LeRobotDatasetMetadata
+from lerobot.datasets.lerobot_dataset import CODEBASE_VERSION
 from lerobot.utils import constants as lerobot_constants
 
-from mmhub.datasets import REPO_ID, DatasetError
-from mmhub.inspect import dataset_info, validate_dataset
-from mmhub.recorder import WORK_DIR, interrupted_write, read_episode_info, read_suite_info
-from mmhub.schema import LEROBOT_DEFAULT_KEYS, VISUAL_DTYPES
+from mmhub.datasets.card import render_card
+from mmhub.datasets.format import REPO_ID, WORK_DIR, DatasetError, interrupted_write, local_dataset
+from mmhub.datasets.validation import validate_dataset
 
 # the recorder's private state and LeRobot's temporary frames are not part of a dataset
 IGNORE_PATTERNS = [f"{WORK_DIR}/**", "images/**", "*.tmp"]
 # what a dataset owns on the Hub: remote files there that the local dataset lacks are deleted
 PAYLOAD_PATTERNS = ["meta/**", "data/**", "videos/**"]
-SUMMARY_MAX_VALUES = 10  # episode metadata keys with more distinct values are not summarised
-STATS_DIMS = 4  # dimensions of each statistic shown in the card
 
 
 def _check_repo_id(repo_id: str) -> None:
@@ -157,75 +150,12 @@ def pull_dataset(
     return path
 
 
-def render_card(root: str | Path, repo_id: str | None = None) -> str:
-    """The dataset card of `root`: its suite's template filled with the dataset's numbers."""
-    root = Path(root)
-    suite = read_suite_info(root)["suite"]
-    template = importlib.resources.files("mmhub.dataset_cards") / f"{suite}.md"
-    if not template.is_file():
-        raise FileNotFoundError(f"suite {suite!r} has no dataset card: add dataset_cards/{suite}.md")
-    info = dataset_info(root)
-    meta = LeRobotDatasetMetadata(f"local/{root.name}", root=root)
-    values = {
-        "repo_id": repo_id or f"local/{root.name}",
-        "suite": suite,
-        "fps": info["fps"],
-        "episodes": info["episodes"],
-        "frames": info["frames"],
-        "tasks": info["tasks"],
-        "codebase_version": info["codebase_version"],
-        "features_table": _features_table(meta.features),
-        "stats_table": _stats_table(meta.features, meta.stats or {}),
-        "episode_summary": _episode_summary(read_episode_info(root)),
-    }
-    try:
-        return string.Template(template.read_text()).substitute(values)
-    except (KeyError, ValueError) as error:  # a typo in a template must not publish a broken card
-        raise ValueError(f"dataset_cards/{suite}.md: bad placeholder {error}") from error
-
-
-def _features_table(features: dict[str, dict[str, Any]]) -> str:
-    rows = ["| feature | dtype | shape | names |", "|---|---|---|---|"]
-    for key, feature in features.items():
-        names = ", ".join(map(str, feature.get("names") or []))
-        rows.append(f"| `{key}` | {feature['dtype']} | {tuple(feature['shape'])} | {names} |")
-    return "\n".join(rows)
-
-
-def _summarise(values: Any) -> str:
-    flat = [float(v) for v in _flatten(values)]
-    shown = ", ".join(f"{v:.4g}" for v in flat[:STATS_DIMS])
-    return shown + (f", … ({len(flat)} dims)" if len(flat) > STATS_DIMS else "")
-
-
-def _flatten(values: Any) -> list[Any]:
-    if hasattr(values, "tolist"):
-        values = values.tolist()
-    if isinstance(values, list | tuple):
-        return [v for item in values for v in _flatten(item)]
-    return [values]
-
-
-def _stats_table(features: dict[str, dict[str, Any]], stats: dict[str, dict[str, Any]]) -> str:
-    rows = ["| feature | mean | std | min | max |", "|---|---|---|---|---|"]
-    for key, feature in features.items():
-        # images are summarised by their videos; LeRobot's bookkeeping columns say nothing
-        if feature["dtype"] in VISUAL_DTYPES or key in LEROBOT_DEFAULT_KEYS or key not in stats:
-            continue
-        cells = " | ".join(_summarise(stats[key][s]) for s in ("mean", "std", "min", "max"))
-        rows.append(f"| `{key}` | {cells} |")
-    return "\n".join(rows)
-
-
-def _episode_summary(episodes: list[dict[str, Any]]) -> str:
-    """Counts of each value of the categorical per-episode metadata (class, success, ...)."""
-    lines = []
-    for key in sorted({k for e in episodes for k in e} - {"episode_index", "suite"}):
-        values = [e.get(key) for e in episodes]
-        # numbers (seeds, amplitudes) are not categories; bools are
-        if not all(isinstance(v, str | bool) for v in values):
-            continue
-        counts = Counter(str(v).lower() if isinstance(v, bool) else v for v in values)
-        if len(counts) <= SUMMARY_MAX_VALUES:
-            lines.append(f"- **{key}**: " + ", ".join(f"{v}: {n}" for v, n in sorted(counts.items())))
-    return "\n".join(lines) if lines else "(no per-episode metadata)"
+def resolve_dataset(source: str | Path, endpoint: str | None = None) -> Path:
+    """A local dataset folder for `source`: a path as it is, or a Hub repo id pulled to the cache."""
+    path = Path(source).expanduser()
+    if path.exists():
+        return local_dataset(path)
+    org = str(source).split("/")[0]
+    if REPO_ID.fullmatch(str(source)) and not Path(org).exists():  # `data/ds` with a local data/ is a path
+        return pull_dataset(str(source), endpoint=endpoint)
+    raise DatasetError(f"dataset {source!r} not found: no such folder, and not an ORG/NAME repo id")

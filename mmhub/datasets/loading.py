@@ -9,7 +9,6 @@ past and future frames by pure indexing. Stock LeRobot access keeps working on t
 from __future__ import annotations
 
 import copy
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,35 +18,18 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from mmhub.recorder import interrupted_write, read_episode_info, read_suite_info
+from mmhub.datasets.format import (
+    VIDEO_BACKEND,
+    DatasetError,
+    data_files,
+    lerobot_metadata,
+    read_episode_info,
+    read_suite_info,
+    video_file,
+)
+from mmhub.datasets.hub import resolve_dataset
 
-REPO_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*/[A-Za-z0-9][A-Za-z0-9._-]*")  # ORG/NAME on a Hub
-VIDEO_BACKEND = "pyav"  # decodes without system FFmpeg libraries (torchcodec needs them)
 SPLITS = ("train", "val", "test")
-
-
-class DatasetError(RuntimeError):
-    pass
-
-
-def resolve_dataset(source: str | Path, endpoint: str | None = None) -> Path:
-    """A local dataset folder for `source`: a path as it is, or a Hub repo id pulled to the cache."""
-    path = Path(source).expanduser()
-    if path.exists():
-        if not (path / "meta" / "info.json").exists():
-            raise DatasetError(f"{path} is not a LeRobot dataset: meta/info.json is missing")
-        if interrupted_write(path) == "partial":
-            raise DatasetError(
-                f"{path}: the recording stopped while committing an episode; "
-                "run `mmhub validate --repair` or `mmhub collect ... --resume` on it first"
-            )
-        return path
-    org = str(source).split("/")[0]
-    if REPO_ID.fullmatch(str(source)) and not Path(org).exists():  # `data/ds` with a local data/ is a path
-        from mmhub.hub import pull_dataset
-
-        return pull_dataset(str(source), endpoint=endpoint)
-    raise DatasetError(f"dataset {source!r} not found: no such folder, and not an ORG/NAME repo id")
 
 
 def open_lerobot(root: str | Path, **kwargs: Any):
@@ -99,17 +81,6 @@ def _column_to_numpy(column, shape: tuple[int, ...]) -> np.ndarray:
     return values.to_numpy(zero_copy_only=False).reshape(len(column), *shape)
 
 
-def data_files(root: Path, meta) -> list[Path]:
-    """The parquet files the episode index refers to (an unfinished episode's file is not one)."""
-    pairs = sorted(
-        {
-            (int(c), int(f))
-            for c, f in zip(meta.episodes["data/chunk_index"], meta.episodes["data/file_index"], strict=True)
-        }
-    )
-    return [root / meta.data_path.format(chunk_index=c, file_index=f) for c, f in pairs]
-
-
 def _decode_images(column) -> torch.Tensor:
     """PNG images stored in parquet, decoded once: uint8 (N, 3, H, W)."""
     import io
@@ -131,10 +102,8 @@ class FrameTable:
     once per episode (lazily, then cached), tasks as strings."""
 
     def __init__(self, root: str | Path, keys: Sequence[str] | None = None) -> None:
-        from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
-
         self.root = resolve_dataset(root)
-        self.meta = LeRobotDatasetMetadata(f"local/{self.root.name}", root=self.root)
+        self.meta = lerobot_metadata(self.root)
         self.suite = read_suite_info(self.root)["suite"]
         self.episode_info = read_episode_info(self.root)
         self.fps = self.meta.fps
@@ -183,6 +152,11 @@ class FrameTable:
     def episode_frames(self, episode: int) -> range:
         return range(int(self.bounds.start[episode]), int(self.bounds.end[episode]))
 
+    def episode_values(self, key: str, episode: int) -> torch.Tensor:
+        """Every frame of one episode's low-dimensional feature `key`: (T, *shape)."""
+        frames = self.episode_frames(episode)
+        return self.columns[key][frames.start : frames.stop]
+
     def task(self, frame: int) -> str:
         return self.tasks[int(self.columns["task_index"][frame])]
 
@@ -193,11 +167,7 @@ class FrameTable:
             from lerobot.datasets.video_utils import decode_video_frames
 
             ep = self._episodes[episode]
-            path = self.root / self.meta.video_path.format(
-                video_key=key,
-                chunk_index=ep[f"videos/{key}/chunk_index"],
-                file_index=ep[f"videos/{key}/file_index"],
-            )
+            path = video_file(self.root, self.meta, ep, key)
             start = ep[f"videos/{key}/from_timestamp"]
             length = int(self.bounds.end[episode] - self.bounds.start[episode])
             timestamps = [start + i / self.fps for i in range(length)]
@@ -246,6 +216,14 @@ class WindowedDataset(Dataset):
 
     def __len__(self) -> int:
         return len(self.frames)
+
+    def current_values(self, key: str) -> torch.Tensor:
+        """The low-dimensional feature `key` at each sample's current frame: (len(self), *shape)."""
+        return self.table.columns[key][self.frames]
+
+    def episode_values(self, key: str) -> list[torch.Tensor]:
+        """`key` over every frame of each episode of this dataset, episode by episode."""
+        return [self.table.episode_values(key, episode) for episode in self.episodes]
 
     def subset(self, rows: torch.Tensor) -> WindowedDataset:
         """The same windows on a selection of this dataset's samples (rows index `frames`)."""

@@ -1,11 +1,15 @@
-"""Schema features every dual-UR5e suite records the same way: joints and the fingertip tactile array."""
+"""Schema features every dual-UR5e suite records the same way: joints and the fingertip tactile array.
+
+Pure declarations (no simulator import), so a suite's schema can be read without MuJoCo.
+"""
 
 from __future__ import annotations
 
 from mmhub.schema import Feature
 
-from .tactile import TAXELS
-from .world import ARMS
+ARMS = ("left", "right")  # robot0 stands at -y, robot1 at +y
+TAXEL_ROWS, TAXEL_COLS = 7, 4  # along the finger, across it
+TAXELS = TAXEL_ROWS * TAXEL_COLS
 
 ARM_JOINTS = tuple(
     f"{a}_{j}"

@@ -25,10 +25,10 @@ from robosuite.environments.manipulation.two_arm_env import TwoArmEnv
 from robosuite.models.arenas import TableArena
 from robosuite.models.tasks import ManipulationTask
 
+from .features import ARMS
 from .ik import ArmIK
 from .tactile import GripperTactile
 
-ARMS = ("left", "right")  # robot0 stands at -y, robot1 at +y
 TABLE_SIZE = (0.8, 0.8, 0.05)
 TABLE_TOP = np.array([0.0, 0.0, 0.8])
 # the tool pointing straight down, fingers closing along world x

@@ -6,16 +6,22 @@ import json
 from pathlib import Path
 from typing import Any
 
-from mmhub.recorder import JOURNAL, interrupted_write, read_episode_info, read_suite_info
+from mmhub.datasets.format import (
+    JOURNAL,
+    data_files,
+    interrupted_write,
+    lerobot_metadata,
+    local_dataset,
+    read_episode_info,
+    read_suite_info,
+    video_file,
+)
 
 
 def dataset_info(root: str | Path) -> dict[str, Any]:
-    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
-
-    from mmhub.datasets import resolve_dataset
-
-    root = resolve_dataset(root)
-    meta = LeRobotDatasetMetadata(f"local/{root.name}", root=root)
+    """What a local dataset holds: suite, fps, counts and features."""
+    root = local_dataset(Path(root))
+    meta = lerobot_metadata(root)
     suite = read_suite_info(root)
     episodes = read_episode_info(root)
     return {
@@ -59,9 +65,7 @@ def validate_dataset(root: str | Path) -> list[str]:
         ]
     problems: list[str] = []
     try:
-        from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
-
-        meta = LeRobotDatasetMetadata(f"local/{root.name}", root=root)
+        meta = lerobot_metadata(root)
         suite = read_suite_info(root)
     except Exception as error:  # any failure to read metadata makes the dataset unusable
         return [f"{root}: metadata cannot be read: {type(error).__name__}: {error}"]
@@ -72,8 +76,6 @@ def validate_dataset(root: str | Path) -> list[str]:
             f"{root}: info.json says {meta.total_episodes} episodes, meta/episodes has "
             f"{len(episodes)}, mmhub episode metadata has {len(recorded)}"
         )
-    from mmhub.datasets import data_files
-
     frames = 0
     for path in data_files(root, meta):
         try:
@@ -89,11 +91,7 @@ def validate_dataset(root: str | Path) -> list[str]:
                 f"{root}: episode {ep['episode_index']} spans {length} frames, length says {ep['length']}"
             )
         for key in meta.video_keys:
-            path = root / meta.video_path.format(
-                video_key=key,
-                chunk_index=ep[f"videos/{key}/chunk_index"],
-                file_index=ep[f"videos/{key}/file_index"],
-            )
+            path = video_file(root, meta, ep, key)
             if not path.exists():
                 problems.append(f"{path}: missing video of episode {ep['episode_index']} ({key})")
     from mmhub.registry import SUITES

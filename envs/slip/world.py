@@ -26,8 +26,8 @@ import mujoco
 import numpy as np
 from robosuite.models.objects import CompositeObject
 
-from .slip_objects import SlipObject
-from .world import TOOL_DOWN, DualArmWorld
+from ..common.world import TOOL_DOWN, DualArmWorld
+from .objects import SlipObject
 
 GRASP_TCP = np.array([0.1, 0.0, 1.0])  # where the object is taken, then lifted by LIFT
 LIFT = 0.1

@@ -11,8 +11,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-ROWS, COLS = 7, 4  # along the finger, across it
-TAXELS = ROWS * COLS
+from .features import TAXEL_COLS as COLS
+from .features import TAXEL_ROWS as ROWS
+from .features import TAXELS
 
 
 class PadArray:

@@ -4,7 +4,7 @@ Mass, radius and deformability follow the research's Table 2.1; the first two ar
 objects. Every object is held across two ridges 2 x its radius apart, with its centre of mass
 above the grip, so gravity turns it about the grip axis once the grip is loose enough.
 The loosening (how many gripper units to open after a full grasp) is measured by the grid search
-of `mmhub.envs.slip.calibrate_loosening` and stored in `slip_calibration.json`
+of `mmhub.envs.slip.env.calibrate_loosening` and stored in `calibration.json`
 (`python scripts/calibrate_slip.py` rewrites it).
 """
 
@@ -14,7 +14,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-CALIBRATION_FILE = Path(__file__).with_name("slip_calibration.json")
+CALIBRATION_FILE = Path(__file__).with_name("calibration.json")
 
 
 @dataclass(frozen=True)

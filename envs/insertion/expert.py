@@ -18,9 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .insertion_scene import PEG_CENTRE, PEG_HEIGHT
-from .insertion_world import SEATED_HEIGHT, BracketRelay, InsertionWorld, spring
-from .world import GRIPPER_CLOSED, GRIPPER_OPEN
+from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN
+from .scene import PEG_CENTRE, PEG_HEIGHT
+from .world import SEATED_HEIGHT, BracketRelay, InsertionWorld, spring
 
 HOVER_BASE = SEATED_HEIGHT + PEG_HEIGHT  # bracket centre with the plate's underside at the peg tops
 CONTACT_FORCE = 2.5  # N of upward force on the sensors that the operator reads as "stuck on a peg"

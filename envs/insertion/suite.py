@@ -1,0 +1,105 @@
+"""`insertion`: both arms carry a bracket with four grommets onto four pegs (bimanual insertion).
+
+As in the research: the arms start holding the bracket lifted above the table (a predefined
+grasp and lift, after which the F/T sensors are zeroed); demonstrations come from a space-mouse
+operator (`teleop`) or a demonstrator guiding the bracket by hand (`kinesthetic`); the start pose
+is fixed or varied within +-3 cm in x and y. Success: all four grommets down on their pegs and
+both grippers open.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from mmhub.envs.common.features import ARM_JOINTS, ARMS, POSE, WRENCH, joint_features, tactile_feature
+
+from mmhub.schema import Feature, SuiteSchema
+from mmhub.suite import Episode, Suite, SuiteOptions, option
+
+MODALITIES = ("teleop", "kinesthetic")  # the experts of `expert.EXPERTS`
+CAMERA_SIZES = {"agentview": (96, 128), "wrist_left": (64, 64), "wrist_right": (64, 64)}
+TEMPLATES = [
+    "insert the bracket onto the four pegs",
+    "{put|place|lower|set} the bracket {onto|on|down on} the {four|} pegs",
+    "{fit|slide} the {bracket's|} {grommets|holes} over the {four|} pegs",
+    "{mount|seat} the bracket on the pegs",
+]
+SCHEMA = SuiteSchema(
+    suite="insertion",
+    fps=20,
+    robot_type="dual_ur5e",
+    description="two UR5e arms carry a bracket with four grommets onto four pegs (robosuite, MuJoCo)",
+    features=(
+        *joint_features(),
+        Feature(
+            "observation.tcp",
+            "float32",
+            (14,),
+            tuple(f"{a}_{p}" for a in ARMS for p in POSE),
+            "tool centre points, world frame: xyz (m) + quaternion wxyz, left then right",
+        ),
+        Feature(
+            "observation.environment_state",
+            "float32",
+            (7,),
+            tuple(f"bracket_{p}" for p in POSE),
+            "bracket pose, world frame",
+        ),
+        Feature(
+            "observation.wrench",
+            "float32",
+            (12,),
+            WRENCH,
+            "wrist F/T sensors in their own frames (N, N m), zeroed after the lift",
+        ),
+        tactile_feature(),
+        *(
+            Feature(f"observation.images.{name}", "video", (*size, 3), None, f"{name} camera")
+            for name, size in CAMERA_SIZES.items()
+        ),
+        Feature(
+            "action",
+            "float32",
+            (14,),
+            ARM_JOINTS + ("left_gripper", "right_gripper"),
+            "absolute arm joint targets (rad), then gripper commands (-1 open, 1 close)",
+        ),
+        Feature("annotation.phase", "float32", (1,), ("phase",), "0 at the first frame, 1 at the last"),
+    ),
+    episode_metadata={
+        "seed": "the episode's seed",
+        "teaching_modality": "teleop (space mouse) or kinesthetic (hand guiding)",
+        "variation": "whether the start pose was varied within +-3 cm in x and y",
+        "expert_success": "all four grommets seated and both grippers open at the end",
+        "attempts": "lowering attempts (a demo that lands on a peg top backs off and tries again)",
+        "aim_error_mm": "the demonstrator's initial misalignment",
+        "start_xy": "bracket centre at the start (m, world frame)",
+    },
+    runtime_keys={"task": "the instruction, drawn from the templates by the episode seed"},
+)
+
+
+@dataclass(frozen=True)
+class InsertionOptions(SuiteOptions):
+    suite = "insertion"
+    modality: str = option(
+        "teleop", "teaching modality of the demonstrations", MODALITIES, "collect", "teaching modality"
+    )
+    variation: bool = option(False, "vary the start pose within +-3 cm in x and y")
+
+
+class InsertionSuite(Suite):
+    name = "insertion"
+    schema = SCHEMA
+    options_class = InsertionOptions
+    max_steps = 600  # teleop demonstrations take about 210 steps, kinesthetic 110
+
+    def build_env(self, options: InsertionOptions, render: bool):
+        from .env import InsertionEnv
+
+        return InsertionEnv(render=render, variation=options.variation)
+
+    def run_expert(self, seed: int, options: InsertionOptions) -> Episode:
+        from .env import record_demonstration
+
+        return record_demonstration(seed, options.modality, options.variation)
