@@ -47,8 +47,24 @@ def frame_factory():
 
 
 @pytest.fixture(scope="session")
-def mountaincar_dataset(tmp_path_factory):
-    """Four recorded mountaincar episodes (seed 0: intended middle, middle, top, bottom)."""
+def recorded(tmp_path_factory):
+    """Factory of expert datasets: `recorded(suite, episodes, **options)` collects once per session
+    (one worker, seed 0) and hands every later caller the same folder; treat it as read-only."""
     from mmhub.collect import collect
 
-    return collect("mountaincar", 4, tmp_path_factory.mktemp("mc") / "ds", workers=1, progress=False)
+    cache = {}
+
+    def make(suite: str, episodes: int, **options):
+        key = (suite, episodes, tuple(sorted(options.items())))
+        if key not in cache:
+            root = tmp_path_factory.mktemp(suite) / "ds"
+            cache[key] = collect(suite, episodes, root, workers=1, options=options, progress=False)
+        return cache[key]
+
+    return make
+
+
+@pytest.fixture(scope="session")
+def mountaincar_dataset(recorded):
+    """Four recorded mountaincar episodes (seed 0: intended middle, middle, top, bottom)."""
+    return recorded("mountaincar", 4)

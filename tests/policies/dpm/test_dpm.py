@@ -7,7 +7,6 @@ import pytest
 import torch
 
 from mmhub.cli import main
-from mmhub.collect import collect
 from mmhub.datasets import FrameTable, WindowedDataset
 from mmhub.evaluation import evaluate
 from mmhub.policy import Prediction, load_policy
@@ -17,9 +16,9 @@ TACTILE, ANGLE = "observation.tactile", "annotation.object_angle"
 
 
 @pytest.fixture(scope="module")
-def slip_dataset(tmp_path_factory):
+def slip_dataset(recorded):
     """Three demonstrations with the marker (object 5): about 900 frames at 100 Hz."""
-    return collect("slip", 3, tmp_path_factory.mktemp("slip") / "ds", options={"object": "5"}, progress=False)
+    return recorded("slip", 3, object="5")
 
 
 @pytest.fixture(scope="module")
