@@ -78,6 +78,8 @@ SCHEMA = SuiteSchema(
         "expert_success": "whether the trajectory landed in the intended class",
         "max_amplitude": "largest |position - valley| reached",
         "seed": "the episode's seed",
+        "teaching_modality": "scripted (a noisy scripted driver)",
+        "variation": "where the start state comes from (gymnasium's reset distribution)",
     },
     runtime_keys={"task": "a sentence describing the behaviour a rollout should show"},
 )
