@@ -1,3 +1,4 @@
+import re
 
 import numpy as np
 import pytest
@@ -29,10 +30,8 @@ def test_rollouts_are_asked_for_a_behaviour_and_judged_by_its_class():
         assert not drive(top, 0, pump=False)
         first = top.reset(5)["task"]
         assert first == top.reset(5)["task"]  # the instruction is the seed's, drawn from its own stream
-        words = {
-            w for template in TEMPLATES["top"] for w in template.replace("{", " ").replace("}", " ").split()
-        }
-        assert set(first.replace("|", " ").split()) <= words | {"|"}
+        words = {w for template in TEMPLATES["top"] for w in re.split(r"[{}|\s,]+", template) if w}
+        assert set(re.split(r"[\s,]+", first)) <= words  # a "top" sentence, as the default asks
     finally:
         top.close()
         bottom.close()
