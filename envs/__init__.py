@@ -20,6 +20,7 @@ from mmhub.suite import Suite, SuiteEnv  # noqa: E402
 SUITES.declare("insertion", "mmhub.envs.insertion.suite:InsertionSuite")
 SUITES.declare("mountaincar", "mmhub.envs.mountaincar.suite:MountainCarSuite")
 SUITES.declare("slip", "mmhub.envs.slip.suite:SlipSuite")
+SUITES.declare("tabletop", "mmhub.envs.tabletop.suite:TabletopSuite")
 
 
 def get_suite(name: str) -> Suite:

@@ -55,3 +55,32 @@ class ArmIK:
             jac = np.vstack([self._jac_pos[:, self.dof_index], self._jac_rot[:, self.dof_index]])
             q += jac.T @ np.linalg.solve(jac @ jac.T + self.damping * np.eye(6), error)
         return q
+
+    def solve_global(
+        self,
+        target_pos: np.ndarray,
+        target_mat: np.ndarray,
+        prefer,
+        seeds: int = 24,
+        tolerance: float = 1e-5,
+    ) -> np.ndarray | None:
+        """A reset-time solve from many seeds (fixed, so deterministic): the converged solution with
+        the lowest `prefer(q)` score, angles wrapped to [-pi, pi]; None if no seed converges."""
+        rng = np.random.default_rng(0)
+        best, best_score = None, np.inf
+        for seed in rng.uniform(-np.pi, np.pi, size=(seeds, len(self.qpos_index))):
+            q = self.solve(seed, target_pos, target_mat, iterations=300, tolerance=tolerance * 0.1)
+            q = (q + np.pi) % (2 * np.pi) - np.pi
+            pos, mat = self.site_pose(q)
+            if np.linalg.norm(pos - target_pos) > tolerance * 10 or np.linalg.norm(rotation_error(target_mat, mat)) > 1e-3:
+                continue
+            score = prefer(q)
+            if score < best_score:
+                best, best_score = q, score
+        return best
+
+    def body_height(self, q: np.ndarray, body_id: int) -> float:
+        """World height of a body of the arm at joint positions `q` (forward kinematics only)."""
+        self.data.qpos[self.qpos_index] = q
+        mujoco.mj_kinematics(self.model, self.data)
+        return float(self.data.xpos[body_id][2])

@@ -74,7 +74,10 @@ def joint_controller_config() -> dict:
 
 
 class DualArmWorld(TwoArmEnv):
-    """The shared scene; subclasses add objects (`_scene_objects`) and place them (`_place_objects`)."""
+    """The shared scene; subclasses add objects (`_scene_objects`) and place them (`_place_objects`),
+    and may add fixed cameras of their own (`extra_cameras`: name -> (position, point looked at))."""
+
+    extra_cameras: dict[str, tuple[tuple, tuple]] = {}
 
     def __init__(
         self,
@@ -86,9 +89,11 @@ class DualArmWorld(TwoArmEnv):
         gripper: str = "default",
     ) -> None:
         self.camera_sizes = dict(cameras or {})
-        unknown = set(self.camera_sizes) - set(CAMERAS)
+        known = {**CAMERAS, **{name: name for name in self.extra_cameras}}
+        unknown = set(self.camera_sizes) - set(known)
         if unknown:
-            raise ValueError(f"unknown camera(s) {sorted(unknown)}; known: {sorted(CAMERAS)}")
+            raise ValueError(f"unknown camera(s) {sorted(unknown)}; known: {sorted(known)}")
+        self.camera_ids = known
         self.reflections = reflections
         self.visual_meshes = visual_meshes
         self._pushes: dict[str, tuple[int, Wrench]] = {}
@@ -127,6 +132,8 @@ class DualArmWorld(TwoArmEnv):
         arena = TableArena(table_full_size=TABLE_SIZE, table_offset=TABLE_TOP)
         arena.set_origin([0, 0, 0])
         arena.set_camera("agentview", OVERVIEW["pos"], look_at(OVERVIEW["pos"], OVERVIEW["target"]))
+        for name, (pos, target) in self.extra_cameras.items():
+            arena.set_camera(name, pos, look_at(pos, target))
         self.model = ManipulationTask(
             mujoco_arena=arena,
             mujoco_robots=[r.robot_model for r in self.robots],
@@ -172,7 +179,7 @@ class DualArmWorld(TwoArmEnv):
                 m.geom_rgba[i] = m.geom_rgba[twin]
             elif name.startswith(("gripper", "robot0_gripper", "robot1_gripper")):
                 m.geom_rgba[i] = ROBOT_COLOURS["gripper"]
-            elif name.startswith(("robot", "mount")):
+            elif name.startswith(("robot", "mount", "fixed_mount")):
                 m.geom_rgba[i] = ROBOT_COLOURS["arm"]
             elif name == "table_collision":
                 m.geom_rgba[i] = TABLE_COLOUR
@@ -292,7 +299,7 @@ class DualArmWorld(TwoArmEnv):
             renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = self.reflections
             renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
             self._renderers[(height, width)] = renderer
-        renderer.update_scene(self.mj_data, camera=CAMERAS[camera], scene_option=self._scene_option)
+        renderer.update_scene(self.mj_data, camera=self.camera_ids[camera], scene_option=self._scene_option)
         return renderer.render().copy()
 
     def images(self) -> dict[str, np.ndarray]:

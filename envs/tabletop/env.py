@@ -1,0 +1,263 @@
+"""The tabletop environment (one sub-task per episode) and the recorded demonstration."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import mujoco
+import numpy as np
+from mmhub.envs.common.features import ARMS, TACTILE
+from mmhub.envs.common.world import GRIPPER_CLOSED, GRIPPER_OPEN
+
+from mmhub.language import instruction_rng
+from mmhub.suite import Episode, StepResult, SuiteEnv
+
+from .expert import TabletopExpert, side_grasp_frame
+from .language import Instruction, feature_label, pick_instruction, pour_instruction
+from .objects import ScenePlan, sample_scene
+from .success import EpisodeEvents, PourOutcome, pick_success, pour_outcome
+from .suite import IMAGE_SIZE, SLOTS
+from .world import Placement, TabletopWorld
+
+READY_REACH, READY_HEIGHT = 0.5, 0.2  # the neutral start: in front of the base, above the table
+PICK_DONE_STEPS = 3  # a pick ends once the target has been held and lifted this many steps
+POUR_TILTED_DEG, POUR_UPRIGHT_DEG = 60.0, 20.0  # a pour ends when the cup has tilted and is back up
+_READY_CACHE: dict[str, np.ndarray] = {}
+
+
+class TabletopEnv(SuiteEnv):
+    """A pick or a pour. The action is the acting arm's 6 joint targets and its gripper command."""
+
+    def __init__(
+        self,
+        render: bool = False,
+        subtask: str = "pick",
+        arm: str = "left",
+        lighting: str = "default",
+        words: str = "train",
+    ) -> None:
+        self.render, self.subtask, self.lighting, self.words = render, subtask, lighting, words
+        self.world = TabletopWorld(arm=arm, cameras={"overview": IMAGE_SIZE} if render else None)
+        self.other = next(a for a in ARMS if a != arm)
+        self.camera_sizes = {"overview": IMAGE_SIZE}
+
+    # --- reset --------------------------------------------------------------------------------
+    def reset(self, seed: int) -> dict[str, Any]:
+        world = self.world
+        rng = world.start(seed)
+        world.park_other_arm()
+        self.plan: ScenePlan = sample_scene(rng, world.base_xy(), np.zeros(2))
+        world.set_scene([Placement(k, xy, yaw) for k, xy, yaw in self.plan.objects])
+        world.set_lighting(rng if self.lighting == "random" else None)
+        self.parked = world.arm_joints(self.other)
+        self.joints = self.ready_joints()
+        world.set_arm_joints(world.acting, self.joints)
+        for _ in range(3):
+            self._act(self.joints, GRIPPER_OPEN)
+        world.zero_wrench()
+        words = instruction_rng(seed)  # the pick's sentence first, then the pour's: both episodes agree
+        kinds = world.kinds()
+        self.instructions = {
+            "pick": pick_instruction(self.plan.cup, kinds, words, self.words),
+            "pour": pour_instruction(self.plan.bowl, self.plan.amount, kinds, words, self.words),
+        }
+        self.expert_rng = np.random.default_rng([seed, 1])
+        if self.subtask == "pour":  # start where the expert's pick ends
+            expert = TabletopExpert(world, self.expert_rng)
+            for joints, grip in expert.pick(self.plan.cup):
+                self._act(joints, grip)
+            self.joints = expert.joints
+        self.events = EpisodeEvents(ball_left=np.zeros(len(world.balls(self.plan.cup.name)), dtype=bool))
+        self.steps, self._done_count, self._closed = 0, 0, self.subtask == "pour"
+        return self.observation()
+
+    def ready_joints(self) -> np.ndarray:
+        """The neutral start pose (tool horizontal, pointing at the table centre), solved once."""
+        arm = self.world.acting
+        if arm not in _READY_CACHE:
+            base = self.world.base_xy()
+            direction = -base / np.linalg.norm(base)
+            pos = np.array([*(base + READY_REACH * direction), 0.8 + READY_HEIGHT])
+            ik = self.world.ik[arm]
+            model = self.world.mj_model
+            bodies = [
+                mujoco.mj_name2id(
+                    model, mujoco.mjtObj.mjOBJ_BODY, f"{self.world.arm[arm].robot_model.naming_prefix}{n}"
+                )
+                for n in ("forearm_link", "wrist_1_link")
+            ]
+            q = ik.solve_global(
+                pos, side_grasp_frame(direction), lambda q: -sum(ik.body_height(q, b) for b in bodies)
+            )
+            if q is None:
+                raise RuntimeError(f"no IK solution for the {arm} arm's ready pose")
+            _READY_CACHE[arm] = q
+        return _READY_CACHE[arm].copy()
+
+    @property
+    def instruction(self) -> Instruction:
+        return self.instructions[self.subtask]
+
+    @property
+    def target(self) -> str:
+        return (self.plan.cup if self.subtask == "pick" else self.plan.bowl).name
+
+    # --- stepping -----------------------------------------------------------------------------
+    def _act(self, joints: np.ndarray, grip: float) -> None:
+        world = self.world
+        arms = {world.acting: (np.asarray(joints, float), grip), self.other: (self.parked, GRIPPER_OPEN)}
+        world.act(np.concatenate([arms[a][0] for a in ARMS]), np.array([arms[a][1] for a in ARMS]))
+
+    def step(self, action: np.ndarray) -> StepResult:
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        if action.shape != (7,) or not np.isfinite(action).all():
+            raise ValueError(
+                f"tabletop action must be 7 finite values (6 joints, gripper), got shape {action.shape}"
+            )
+        grip = GRIPPER_CLOSED if action[6] > 0 else GRIPPER_OPEN
+        if grip == GRIPPER_CLOSED and not self._closed:
+            self._closed = True
+            self.events.nearest_at_close = self.world.nearest_object(
+                self.world.tcp_pose(self.world.acting)[0]
+            )
+        self._act(action[:6], grip)
+        self.steps += 1
+        self._track_pour()
+        done = self._finished()
+        return StepResult(self.observation(), float(done and self.success()), done, self.info())
+
+    def _track_pour(self) -> None:
+        cup = self.plan.cup.name
+        axis = self.world.cup_pose(cup)[1][:, 2]
+        self.events.max_tilt_deg = max(
+            self.events.max_tilt_deg, float(np.degrees(np.arccos(np.clip(axis[2], -1, 1))))
+        )
+        left = ~self.world.balls_in_cup(cup)
+        if left.any() and not self.events.ball_left.any():  # the first drop
+            first = self.world.balls(cup)[np.flatnonzero(left)[0]]
+            self.events.first_drop_bowl = self.world.nearest_object(first, kind="bowl")
+        self.events.ball_left |= left
+
+    def _finished(self) -> bool:
+        cup = self.plan.cup.name
+        if self.subtask == "pick":
+            ok = self.world.cup_held(cup) and self.world.cup_lifted(cup, 0.1)
+            self._done_count = self._done_count + 1 if ok else 0
+            return self._done_count >= PICK_DONE_STEPS
+        axis = self.world.cup_pose(cup)[1][:, 2]
+        upright = np.degrees(np.arccos(np.clip(axis[2], -1, 1))) < POUR_UPRIGHT_DEG
+        return bool(self.events.max_tilt_deg > POUR_TILTED_DEG and upright)
+
+    # --- outcome --------------------------------------------------------------------------------
+    def pour_result(self) -> PourOutcome:
+        cup = self.plan.cup.name
+        left = self.events.ball_left & ~self.world.balls_in_cup(cup)
+        return pour_outcome(
+            self.plan.bowl.name, left, self.world.bowls_holding(self.world.balls(cup)), self.events
+        )
+
+    def success(self) -> bool:
+        cup = self.plan.cup.name
+        if self.subtask == "pick":
+            return pick_success(cup, self.world.cup_held(cup), self.world.cup_lifted(cup), self.events)
+        return self.pour_result().success
+
+    def info(self) -> dict[str, Any]:
+        info: dict[str, Any] = {
+            "subtask": self.subtask,
+            "target": self.target,
+            "features": feature_label(self.instruction.features),
+            "nearest_at_close": self.events.nearest_at_close,
+        }
+        if self.subtask == "pour":
+            outcome = self.pour_result()
+            info.update(
+                amount=self.plan.amount,
+                delivered_fraction=outcome.delivered_fraction,
+                fraction_in_target=outcome.fraction_in_target,
+                amount_delivered=outcome.amount_delivered,
+                first_drop_bowl=outcome.first_drop_bowl,
+            )
+        return info
+
+    # --- observations ---------------------------------------------------------------------------
+    def observation(self) -> dict[str, Any]:
+        world = self.world
+        readings = world.observe()
+        arm = ARMS.index(world.acting)
+        state = np.concatenate(
+            [readings["joints"][6 * arm : 6 * arm + 6], readings["joints"][12 + arm : 13 + arm]]
+        )
+        poses = np.zeros((SLOTS, 7))
+        for i, (_, pose) in enumerate(world.object_poses()):
+            poses[i] = pose
+        objects = np.zeros((SLOTS, 5))
+        for i, box in enumerate(world.image_boxes()):
+            objects[i] = box
+        obs: dict[str, Any] = {
+            "observation.state": state,
+            "observation.joints": readings["joints"],
+            "observation.tcp": readings["tcp"],
+            "observation.wrench": readings["wrench"],
+            "observation.tactile": readings["tactile"][58 * arm : 58 * arm + len(TACTILE)],
+            "observation.environment_state": poses.reshape(-1),
+            "annotation.objects": objects.reshape(-1),
+        }
+        obs = {k: np.asarray(v, dtype=np.float32) for k, v in obs.items()}
+        obs["annotation.target"] = np.array(
+            [[p.kind.name for p in world.placements].index(self.target)], np.int64
+        )
+        if self.render:
+            obs["observation.images.overview"] = world.render("overview")
+        obs["task"] = self.instruction.text
+        return obs
+
+    def close(self) -> None:
+        self.world.close()
+
+
+def record_demonstration(seed: int, options) -> Episode:
+    """The expert's pick or pour of the scene `seed`, as a recorded episode."""
+    env = TabletopEnv(render=True, **options.to_dict("env"))
+    try:
+        obs = env.reset(seed)
+        expert = TabletopExpert(env.world, env.expert_rng)
+        if env.subtask == "pour":
+            expert.joints = env.joints
+            plan = expert.pour(env.plan.cup, env.plan.bowl, env.plan.amount)
+        else:
+            plan = expert.pick(env.plan.cup)
+        observations, actions = [], []
+        for joints, grip in plan:
+            action = np.concatenate([joints, [grip]]).astype(np.float32)
+            observations.append(obs)
+            actions.append(action)
+            obs = env.step(action).observation
+        success, info = env.success(), env.info()
+    finally:
+        env.close()
+    n = len(observations)
+    frames = [
+        {**o, "action": a, "annotation.phase": np.array([i / max(n - 1, 1)], dtype=np.float32)}
+        for i, (o, a) in enumerate(zip(observations, actions, strict=True))
+    ]
+    metadata = {
+        "seed": seed,
+        "scene_seed": seed,
+        "subtask": env.subtask,
+        "target": env.target,
+        "target_class": next(p.kind.class_id for p in env.world.placements if p.kind.name == env.target),
+        "cup": env.plan.cup.name,
+        "amount": env.plan.amount if env.subtask == "pour" else None,
+        "features": feature_label(env.instruction.features),
+        "objects": [p.kind.name for p in env.world.placements],
+        "words": env.words,
+        "lighting": env.lighting,
+        "arm": env.world.acting,
+        "template": env.instruction.template,
+        "expert_success": bool(success),
+        "delivered_fraction": info.get("delivered_fraction"),
+        "fraction_in_target": info.get("fraction_in_target"),
+        "teaching_modality": "scripted",
+    }
+    return Episode(frames, metadata)

@@ -1,0 +1,117 @@
+"""The scripted demonstrator of the tabletop suite: pick a cup with a side grasp, then pour from it.
+
+Pick: from the neutral ready pose, swing to a pre-grasp pose behind the cup (tool horizontal,
+pointing from the arm's base at the cup, fingers closing across it), approach, close, lift.
+Pour: carry the cup over the bowl, then turn the wrist about the tool axis while keeping the cup's
+mouth above the bowl's centre - part of the way for "a little", all the way for "everything" -
+hold, and turn back. Each demonstration varies its speed, the path's via point, the grasp
+height and a small lateral grasp offset, as a person's would.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN, TABLE_TOP
+from .objects import APPROACH, CUP_HEIGHT, ObjectKind
+from .world import TabletopWorld
+
+GRASP_HEIGHT = 0.065  # tool centre above the table when grasping (the cup is 0.10 m tall)
+LIFT = 0.15
+POUR_CLEARANCE = 0.11  # cup mouth above the bowl's rim while upright over it
+TILT_DEG = {"little": 95.0, "everything": 170.0}  # wrist rotation; calibrated in scripts/bench_tabletop.py
+CLOSE_STEPS, HOLD_STEPS = 12, 15
+
+
+@dataclass
+class Style:
+    speed: float  # scales every segment's duration (1 = nominal)
+    via: float  # lateral offset of the pre-grasp (m): the approach path bends
+    grasp_dz: float  # grasp height offset (m)
+    grasp_dy: float  # grasp offset across the approach (m)
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator) -> Style:
+        return cls(
+            speed=float(rng.uniform(0.8, 1.25)),
+            via=float(rng.uniform(-0.04, 0.04)),
+            grasp_dz=float(rng.uniform(-0.008, 0.008)),
+            grasp_dy=float(rng.uniform(-0.003, 0.003)),
+        )
+
+
+def side_grasp_frame(direction_xy: np.ndarray) -> np.ndarray:
+    """Tool frame pointing horizontally along `direction_xy`; fingers close across it, horizontally."""
+    z = np.array([*direction_xy, 0.0]) / np.linalg.norm(direction_xy)
+    x = np.array([-z[1], z[0], 0.0])
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+class TabletopExpert:
+    """Joint targets for the acting arm, one control step at a time (`pick`, then `pour`)."""
+
+    def __init__(self, world: TabletopWorld, rng: np.random.Generator) -> None:
+        self.world = world
+        self.arm = world.acting
+        self.ik = world.ik[self.arm]
+        self.style = Style.sample(rng)
+        self.joints = world.arm_joints(self.arm)
+        self.base_xy = world.base_xy()
+
+    # --- motion primitives ------------------------------------------------------------------
+    def _move(self, pos: np.ndarray, mat: np.ndarray, seconds: float, grip: float) -> Iterator[tuple]:
+        """Smooth (cosine-profiled) straight-line motion with slerped orientation to a tool pose."""
+        p0, m0 = self.ik.site_pose(self.joints)
+        turn = Slerp([0, 1], Rotation.from_matrix([m0, mat]))
+        steps = max(2, int(round(seconds * self.style.speed * 20)))
+        for i in range(1, steps + 1):
+            s = 0.5 - 0.5 * np.cos(np.pi * i / steps)
+            self.joints = self.ik.solve(self.joints, p0 + (pos - p0) * s, turn(s).as_matrix(), iterations=5)
+            yield self.joints.copy(), grip
+
+    def _hold(self, steps: int, grip: float) -> Iterator[tuple]:
+        for _ in range(steps):
+            yield self.joints.copy(), grip
+
+    # --- the two sub-tasks ------------------------------------------------------------------
+    def pick(self, cup: ObjectKind) -> Iterator[tuple]:
+        cup_xy = self.world.object_position(cup.name)[:2]
+        direction = (cup_xy - self.base_xy) / np.linalg.norm(cup_xy - self.base_xy)
+        across = np.array([-direction[1], direction[0]])
+        frame = side_grasp_frame(direction)
+        grasp = np.array(
+            [*(cup_xy + self.style.grasp_dy * across), TABLE_TOP[2] + GRASP_HEIGHT + self.style.grasp_dz]
+        )
+        pre = grasp - APPROACH * np.array([*direction, 0.0]) + np.array([*(self.style.via * across), 0.03])
+        yield from self._move(pre, frame, 1.8, GRIPPER_OPEN)
+        yield from self._move(grasp, frame, 1.0, GRIPPER_OPEN)
+        yield from self._hold(CLOSE_STEPS, GRIPPER_CLOSED)
+        yield from self._move(grasp + np.array([0, 0, LIFT]), frame, 1.0, GRIPPER_CLOSED)
+
+    def pour(self, cup: ObjectKind, bowl: ObjectKind, amount: str) -> Iterator[tuple]:
+        tool_pos, tool_mat = self.world.tcp_pose(self.arm)
+        cup_pos, cup_mat = self.world.cup_pose(cup.name)
+        mouth_in_tool = tool_mat.T @ (cup_pos + cup_mat @ np.array([0, 0, CUP_HEIGHT / 2]) - tool_pos)
+        bowl_xy = self.world.object_position(bowl.name)[:2]
+        direction = (bowl_xy - self.base_xy) / np.linalg.norm(bowl_xy - self.base_xy)
+        frame = side_grasp_frame(direction)
+        mouth = np.array([*bowl_xy, TABLE_TOP[2] + bowl.height + POUR_CLEARANCE])
+
+        def tool_for(tilt_deg: float, lower: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+            mat = frame @ Rotation.from_rotvec([0, 0, np.radians(tilt_deg)]).as_matrix()
+            return mouth - np.array([0, 0, lower]) - mat @ mouth_in_tool, mat
+
+        yield from self._move(*tool_for(0.0), 1.8, GRIPPER_CLOSED)
+        tilt = TILT_DEG[amount]
+        steps = max(2, int(round(1.4 * self.style.speed * 20)))
+        for i in range(1, steps + 1):  # turn about the mouth, lowering it a little toward the bowl
+            s = 0.5 - 0.5 * np.cos(np.pi * i / steps)
+            self.joints = self.ik.solve(self.joints, *tool_for(tilt * s, 0.03 * s), iterations=5)
+            yield self.joints.copy(), GRIPPER_CLOSED
+        yield from self._hold(HOLD_STEPS, GRIPPER_CLOSED)
+        yield from self._move(*tool_for(0.0), 1.0, GRIPPER_CLOSED)
+        yield from self._hold(5, GRIPPER_CLOSED)

@@ -1,0 +1,195 @@
+"""Tabletop instructions: templates, the research's synonyms and test words, and its description rules.
+
+A cup is named by colour only when the scene holds more than one cup; a bowl by the minimal set of
+features (colour, size, shape) that makes it unique among the scene's bowls, ties broken at random,
+spoken as "size shape colour bowl". Training instructions use the training synonyms; with
+`words="test"` every word that has a test synonym (../shared/reference/tabletop_language.md) uses
+it instead, so evaluation sentences hold words no training sentence had. Deterministic from the
+generator it is given.
+"""
+
+from __future__ import annotations
+
+import itertools
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .objects import ObjectKind
+
+FEATURES = ("colour", "size", "shape")  # the order a bowl's description speaks them: size shape colour
+SPOKEN_ORDER = ("size", "shape", "colour")
+WORD_SETS = ("train", "test")
+AMOUNTS = {"little": 110.0, "everything": 180.0}  # wrist rotation (deg) of the research's pour
+
+TRAIN = {
+    "round": ["round", "curved"],
+    "square": ["square", "rectangular"],
+    "small": ["small", "tiny", "smallest", "petite", "meager"],
+    "large": ["large", "largest", "big", "biggest", "giant", "grand"],
+    "red": ["red", "ruby", "cardinal", "crimson", "maroon", "carmine"],
+    "green": ["green", "olive", "jade"],
+    "blue": ["blue", "azure", "cobalt", "indigo"],
+    "yellow": ["yellow", "amber", "bisque", "blond", "gold", "golden"],
+    "pink": ["pink", "salmon", "rose"],
+    "cup": ["cup", "container", "grail", "stein"],
+    "bowl": ["bowl", "basin", "dish", "pot"],
+    "pick": ["pick up", "gather", "take up", "grasp", "elevate", "lift", "raise", "lift up", "grab"],
+    "pour": ["pour", "spill", "fill"],
+    "little": ["a little", "some", "a small amount"],
+    "everything": ["everything", "all of it", "a lot"],
+}
+# never in training; the research has none for the nouns, so test sentences keep those
+TEST = {
+    "round": ["circular"],
+    "square": ["quadrilateral"],
+    "small": ["little"],
+    "large": ["huge"],
+    "red": ["scarlet"],
+    "green": ["emerald"],
+    "blue": ["beryl"],
+    "yellow": ["lemon"],
+    "pink": ["rosy"],
+    "pick": ["collect"],
+    "pour": ["transfer"],
+    "little": ["a bit"],
+    "everything": ["all"],
+}
+PARTICLES = ("up",)  # "pick up the cup" may become "pick the cup up"
+
+PICK_TEMPLATES = (
+    "<pick> the <cup>",
+    "please <pick> the <cup>",
+    "<pick> the <cup> from the table",
+    "i want you to <pick> the <cup>",
+    "go ahead and <pick> the <cup>",
+    "could you <pick> the <cup>",
+)
+POUR_TEMPLATES = (
+    "<pour> <amount> into the <bowl>",
+    "<pour> <amount> in the <bowl>",
+    "now <pour> <amount> into the <bowl>",
+    "<pour> <amount> from the cup into the <bowl>",
+    "i want you to <pour> <amount> into the <bowl>",
+    "please <pour> <amount> into the <bowl>",
+)
+
+
+class InstructionError(ValueError):
+    """An instruction the generator cannot fill (its target is not in the scene, a bad amount...)."""
+
+
+@dataclass(frozen=True)
+class Instruction:
+    text: str
+    subtask: str  # "pick" or "pour"
+    features: tuple[str, ...]  # which of colour / size / shape the sentence names for its target
+    template: int  # index into PICK_TEMPLATES / POUR_TEMPLATES
+
+
+def synonyms(word: str, words: str) -> list[str]:
+    if words not in WORD_SETS:
+        raise InstructionError(f"unknown word set {words!r}; choose from {WORD_SETS}")
+    return TEST.get(word, TRAIN[word]) if words == "test" else TRAIN[word]
+
+
+def unique_features(
+    target: ObjectKind, others: Sequence[ObjectKind], rng: np.random.Generator
+) -> tuple[str, ...]:
+    """The smallest set of the target's features that no other object shares, a random one of the
+    smallest sets when several tie (the research's rule)."""
+    for count in range(len(FEATURES) + 1):
+        unique = [
+            combo
+            for combo in itertools.combinations(FEATURES, count)
+            if not any(all(getattr(o, f) == getattr(target, f) for f in combo) for o in others)
+        ]
+        if unique:
+            return unique[int(rng.integers(len(unique)))]
+    raise InstructionError(
+        f"{target.name} cannot be told apart from the other objects {[o.name for o in others]}"
+    )
+
+
+def describe_cup(cup: ObjectKind, cups: Sequence[ObjectKind], rng: np.random.Generator, words: str):
+    """("[colour] cup-noun", features): colour only when the scene holds more than one cup."""
+    features = ("colour",) if len(cups) > 1 else ()
+    parts = [_choice(synonyms(cup.colour, words), rng)] if features else []
+    return " ".join([*parts, _choice(synonyms("cup", words), rng)]), features
+
+
+def describe_bowl(bowl: ObjectKind, bowls: Sequence[ObjectKind], rng: np.random.Generator, words: str):
+    """("[size] [shape] [colour] bowl-noun", features): the minimal unique features."""
+    others = [b for b in bowls if b != bowl]
+    features = unique_features(bowl, others, rng)
+    parts = [_choice(synonyms(getattr(bowl, f), words), rng) for f in SPOKEN_ORDER if f in features]
+    return " ".join([*parts, _choice(synonyms("bowl", words), rng)]), tuple(
+        f for f in FEATURES if f in features
+    )
+
+
+def pick_instruction(
+    cup: ObjectKind, scene: Sequence[ObjectKind], rng: np.random.Generator, words: str = "train"
+) -> Instruction:
+    cups = [o for o in scene if o.kind == "cup"]
+    if cup not in cups:
+        raise InstructionError(
+            f"cannot ask to pick the {cup.name}: the scene's cups are {[c.name for c in cups]}"
+        )
+    template = int(rng.integers(len(PICK_TEMPLATES)))
+    noun, features = describe_cup(cup, cups, rng, words)
+    verb = _choice(synonyms("pick", words), rng)
+    text = PICK_TEMPLATES[template].replace("<cup>", noun)
+    head, _, particle = verb.partition(" ")
+    if particle in PARTICLES and rng.random() < 0.5:  # "pick the red cup up"
+        text = text.replace("<pick> the " + noun, f"{head} the {noun} {particle}")
+    return Instruction(_clean(text.replace("<pick>", verb)), "pick", features, template)
+
+
+def pour_instruction(
+    bowl: ObjectKind, amount: str, scene: Sequence[ObjectKind], rng: np.random.Generator, words: str = "train"
+) -> Instruction:
+    bowls = [o for o in scene if o.kind == "bowl"]
+    if bowl not in bowls:
+        raise InstructionError(f"cannot ask to pour into the {bowl.name}: it is not in the scene")
+    if amount not in AMOUNTS:
+        raise InstructionError(f"unknown amount {amount!r}; choose from {tuple(AMOUNTS)}")
+    template = int(rng.integers(len(POUR_TEMPLATES)))
+    noun, features = describe_bowl(bowl, bowls, rng, words)
+    text = (
+        POUR_TEMPLATES[template]
+        .replace("<bowl>", noun)
+        .replace("<pour>", _choice(synonyms("pour", words), rng))
+        .replace("<amount>", _choice(synonyms(amount, words), rng))
+    )
+    return Instruction(_clean(text), "pour", features, template)
+
+
+def vocabulary(words: str) -> set[str]:
+    """Every word the generator can use with a word set (templates included)."""
+    found = set()
+    for template in PICK_TEMPLATES + POUR_TEMPLATES:
+        found |= set(re.sub(r"<\w+>", " ", template).split())
+    table = TRAIN if words == "train" else {**TRAIN, **TEST}
+    for word, options in table.items():
+        if words == "test" and word in TEST:
+            options = TEST[word]
+        for option in options:
+            found |= set(option.split())
+    return found
+
+
+def feature_label(features: Sequence[str]) -> str:
+    """The research's column names for the features a description used: None, C, S, F, C+S, ..."""
+    letters = {"colour": "C", "size": "S", "shape": "F"}
+    return "+".join(letters[f] for f in FEATURES if f in features) or "None"
+
+
+def _choice(options: Sequence[str], rng: np.random.Generator) -> str:
+    return options[int(rng.integers(len(options)))]
+
+
+def _clean(text: str) -> str:
+    return re.sub(r"\s+", " ", text).strip().lower()

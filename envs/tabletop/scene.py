@@ -1,0 +1,116 @@
+"""The tabletop objects as MuJoCo bodies: static bowls (round or square, small or large) and cups
+with free joints, each holding a few balls (the pouring medium: MuJoCo has no granular material).
+
+Bowls never move during an episode, so they have no joint: a scene places the ones it uses by
+moving their bodies (`model.body_pos`) and parks the rest under the table, out of sight and out of
+contact. Cups are hollow cylinders of box staves around a disk base.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from robosuite.models.objects import BallObject, CompositeObject
+
+from .objects import BOWLS, CUP_HEIGHT, CUP_RADIUS, CUPS, RGBA, ObjectKind
+
+WALL = 0.006  # thickness of bowl and cup walls and bases
+ROUND_STAVES, CUP_STAVES = 16, 12  # box staves approximating a round wall
+NUM_BALLS = 6  # per cup; measured in scripts/bench_tabletop.py (cost grows with the number)
+BALL_RADIUS = 0.0085
+BALL_MASS = 0.004
+CUP_MASS = 0.12
+BALL_RGBA = (0.55, 0.35, 0.2, 1.0)  # brown, like coffee beans
+FRICTION = (1.0, 0.005, 0.0001)
+
+
+def _staves(radius: float, height: float, count: int, z0: float) -> list[tuple[tuple, tuple, tuple]]:
+    """Box staves (centre, half-size, quaternion wxyz) standing on a circle of `radius`."""
+    staves = []
+    half_length = radius * np.tan(np.pi / count) + WALL / 2  # neighbours overlap: no gap at the joints
+    for k in range(count):
+        angle = 2 * np.pi * k / count
+        centre = (radius * np.cos(angle), radius * np.sin(angle), z0 + height / 2)
+        quat = (np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2))
+        staves.append((centre, (WALL / 2, half_length, height / 2), quat))
+    return staves
+
+
+def bowl_geoms(kind: ObjectKind) -> list[tuple[str, tuple, tuple, tuple]]:
+    """(type, centre, size, quaternion) of a bowl's base and walls, in its frame (base at z=0)."""
+    r, h = kind.half_width, kind.height
+    geoms = []
+    if kind.shape == "round":
+        geoms.append(("cylinder", (0.0, 0.0, WALL / 2), (r, WALL / 2), (1.0, 0, 0, 0)))
+        geoms += [("box", c, s, q) for c, s, q in _staves(r - WALL / 2, h, ROUND_STAVES, WALL)]
+    else:
+        geoms.append(("box", (0.0, 0.0, WALL / 2), (r, r, WALL / 2), (1.0, 0, 0, 0)))
+        for axis in (0, 1):
+            for sign in (-1, 1):
+                centre = [0.0, 0.0, WALL + h / 2]
+                centre[axis] = sign * (r - WALL / 2)
+                size = [r, r, h / 2]
+                size[axis] = WALL / 2
+                geoms.append(("box", tuple(centre), tuple(size), (1.0, 0, 0, 0)))
+    return geoms
+
+
+def make_bowl(kind: ObjectKind) -> CompositeObject:
+    geoms = bowl_geoms(kind)
+    return CompositeObject(
+        name=kind.name,
+        total_size=(kind.half_width, kind.half_width, kind.height / 2 + WALL),
+        geom_types=[g[0] for g in geoms],
+        geom_sizes=[g[2] for g in geoms],
+        geom_locations=[g[1] for g in geoms],
+        geom_quats=[g[3] for g in geoms],
+        geom_names=[f"part{i}" for i in range(len(geoms))],
+        geom_rgbas=[RGBA[kind.colour]] * len(geoms),
+        geom_frictions=[FRICTION] * len(geoms),
+        locations_relative_to_center=True,
+        joints=None,
+    )
+
+
+def make_cup(kind: ObjectKind) -> CompositeObject:
+    staves = _staves(CUP_RADIUS - WALL / 2, CUP_HEIGHT - WALL, CUP_STAVES, WALL - CUP_HEIGHT / 2)
+    geoms = [("cylinder", (0.0, 0.0, WALL / 2 - CUP_HEIGHT / 2), (CUP_RADIUS, WALL / 2), (1.0, 0, 0, 0))]
+    geoms += [("box", c, s, q) for c, s, q in staves]
+    volume = sum(np.pi * s[0] ** 2 * 2 * s[1] if t == "cylinder" else 8 * np.prod(s) for t, _, s, _ in geoms)
+    return CompositeObject(
+        name=kind.name,
+        total_size=(CUP_RADIUS, CUP_RADIUS, CUP_HEIGHT / 2),
+        geom_types=[g[0] for g in geoms],
+        geom_sizes=[g[2] for g in geoms],
+        geom_locations=[g[1] for g in geoms],
+        geom_quats=[g[3] for g in geoms],
+        geom_names=[f"part{i}" for i in range(len(geoms))],
+        geom_rgbas=[RGBA[kind.colour]] * len(geoms),
+        geom_frictions=[(1.5, 0.01, 0.001)] * len(geoms),
+        density=float(CUP_MASS / volume),
+        locations_relative_to_center=True,
+        joints="default",
+    )
+
+
+def make_balls(cup: ObjectKind) -> list[BallObject]:
+    return [
+        BallObject(
+            name=f"{cup.name}_ball{i}",
+            size=[BALL_RADIUS],
+            rgba=BALL_RGBA,
+            density=BALL_MASS / (4 / 3 * np.pi * BALL_RADIUS**3),
+            friction=(0.3, 0.005, 0.0001),
+            solref=(0.01, 1.0),
+            obj_type="collision",
+            duplicate_collision_geoms=False,
+        )
+        for i in range(NUM_BALLS)
+    ]
+
+
+def scene_objects() -> tuple[dict[str, CompositeObject], dict[str, CompositeObject], dict[str, list]]:
+    """All 20 bowls, all 3 cups and their balls, keyed by class name."""
+    bowls = {k.name: make_bowl(k) for k in BOWLS}
+    cups = {k.name: make_cup(k) for k in CUPS}
+    balls = {k.name: make_balls(k) for k in CUPS}
+    return bowls, cups, balls

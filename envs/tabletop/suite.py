@@ -1,0 +1,135 @@
+"""`tabletop`: pick one of up to two cups holding balls, then pour a little or everything into one
+of up to four bowls, as the instruction says (the research's instruction-following setting).
+
+A task is a pick followed by a pour from where the pick ended; each sub-task is its own episode
+with its own instruction, and consecutive episodes 2k (pick) and 2k+1 (pour) share scene k (its
+seed is in both episodes' metadata). One arm acts; the other is parked out of the camera's view.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from mmhub.envs.common.features import ARMS, POSE, WRENCH, joint_features, tactile_feature
+
+from mmhub.schema import Feature, SuiteSchema
+from mmhub.suite import Episode, Suite, SuiteOptions, option
+
+from .objects import NUM_CLASSES
+
+SLOTS = 6  # at most 6 objects in a scene; per-object features are padded to this many slots
+IMAGE_SIZE = (144, 256)  # overview camera (height, width); see scripts/bench_tabletop.py
+SUBTASKS = ("pick", "pour")
+ARM_STATE = tuple(f"{j}" for j in ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3"))
+
+SCHEMA = SuiteSchema(
+    suite="tabletop",
+    fps=20,
+    robot_type="dual_ur5e",
+    description="one UR5e picks the cup an instruction names and pours a little or everything into the "
+    "named bowl (20 bowls, 3 cups, balls; robosuite, MuJoCo)",
+    features=(
+        Feature(
+            "observation.state",
+            "float32",
+            (7,),
+            (*ARM_STATE, "gripper_opening"),
+            "the acting arm's 6 joint positions (rad) and its gripper opening (m)",
+        ),
+        joint_features()[1],
+        Feature(
+            "observation.tcp", "float32", (14,), tuple(f"{a}_{p}" for a in ARMS for p in POSE), "both TCPs"
+        ),
+        Feature(
+            "observation.wrench", "float32", (12,), WRENCH, "wrist F/T sensors, zeroed at reset (N, N m)"
+        ),
+        tactile_feature(),
+        Feature(
+            "observation.environment_state",
+            "float32",
+            (7 * SLOTS,),
+            tuple(f"slot{i}_{p}" for i in range(SLOTS) for p in POSE),
+            "object poses (xyz + quaternion wxyz) in scene-slot order, zeros for empty slots",
+        ),
+        Feature(
+            "observation.images.overview", "video", (*IMAGE_SIZE, 3), None, "overview camera above the table"
+        ),
+        Feature(
+            "action",
+            "float32",
+            (7,),
+            (*ARM_STATE, "gripper"),
+            "the acting arm's absolute joint targets (rad), then its gripper command (-1 open, 1 close)",
+        ),
+        Feature("annotation.phase", "float32", (1,), ("phase",), "0 at the first frame, 1 at the last"),
+        Feature(
+            "annotation.target", "int64", (1,), ("slot",), "scene slot of the object the instruction names"
+        ),
+        Feature(
+            "annotation.objects",
+            "float32",
+            (5 * SLOTS,),
+            tuple(f"slot{i}_{c}" for i in range(SLOTS) for c in ("class", "ymin", "xmin", "ymax", "xmax")),
+            f"ground truth in the overview image: class id 1..{NUM_CLASSES} (0 = empty slot) and box "
+            "(normalized image coordinates) per slot",
+        ),
+    ),
+    episode_metadata={
+        "seed": "the episode's seed",
+        "scene_seed": "the scene's seed: the pick and the pour of one task share it",
+        "subtask": "pick or pour",
+        "target": "class name of the object the instruction names",
+        "target_class": "its class id",
+        "cup": "the cup picked (and poured from)",
+        "amount": "pour: little or everything",
+        "features": "which of colour / size / shape the instruction names (C, S, F combination)",
+        "objects": "class names of the scene's objects, in slot order",
+        "words": "train or test vocabulary",
+        "lighting": "default or random",
+        "arm": "the acting arm",
+        "template": "index of the instruction's template",
+        "expert_success": "the sub-task's success predicate on the demonstration",
+        "delivered_fraction": "pour: fraction of the cup's balls that left it",
+        "fraction_in_target": "pour: fraction of the poured balls inside the target bowl",
+        "teaching_modality": "scripted",
+    },
+    runtime_keys={"task": "the instruction of the sub-task"},
+)
+
+
+@dataclass(frozen=True)
+class TabletopOptions(SuiteOptions):
+    suite = "tabletop"
+    subtask: str = option(
+        "pick",
+        "the sub-task (a pour starts where the expert's pick ended); collect alternates them",
+        SUBTASKS,
+    )
+    arm: str = option("left", "the arm that acts; the other parks", ARMS)
+    lighting: str = option(
+        "default", "random: light colour, direction, intensity per episode", ("default", "random")
+    )
+    words: str = option("train", "test: instructions use only the held-out test words", ("train", "test"))
+
+
+class TabletopSuite(Suite):
+    name = "tabletop"
+    schema = SCHEMA
+    options_class = TabletopOptions
+    max_steps = 300  # 1.5x the longest demonstrated sub-task (about 190 steps)
+
+    def build_env(self, options: TabletopOptions, render: bool):
+        from .env import TabletopEnv
+
+        return TabletopEnv(render=render, **options.to_dict("env"))
+
+    def episode_job(self, base_seed: int, index: int) -> tuple[int, dict]:
+        """Episodes 2k and 2k+1 are the pick and the pour of scene k (they share its seed)."""
+        from mmhub.collect import episode_seed
+
+        return episode_seed(base_seed, index // 2), {"subtask": SUBTASKS[index % 2]}
+
+    def run_expert(self, seed: int, options: TabletopOptions) -> Episode:
+        from .env import record_demonstration
+
+        return record_demonstration(seed, options)

@@ -1,0 +1,241 @@
+"""The dual-UR5e world with the tabletop objects: scene placement, the parked arm, lighting, the
+overview camera, ball bookkeeping, and the ground truth the success predicates and labels read.
+
+One arm acts; the other is parked folded back over its own base, out of the overview camera's
+view. All 20 bowls and 3 cups (with their balls) are in the model; a scene moves the ones it uses
+onto the table and parks the rest under it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ..common.features import ARMS
+from ..common.world import GRIPPER_OPEN, TABLE_TOP, DualArmWorld
+from .objects import CUP_HEIGHT, CUP_RADIUS, ObjectKind
+from .scene import BALL_RADIUS, NUM_BALLS, WALL, scene_objects
+
+OVERVIEW_CAMERA = {"overview": ((0.8, 0.0, 1.5), (-0.04, 0.0, 0.8))}  # above and in front of the table
+# folded up and back over its own base: out of the camera's view and of the acting arm's way
+PARKED_JOINTS = np.array([-np.pi / 2 - 0.47, -2.6, 2.4, -1.4, -1.59, 0.0])
+PARKED_HEIGHT = 0.1  # unused objects wait under the table's back half, hidden by its top
+SETTLE_STEPS = 5  # control steps for the balls to come to rest in their cups after placement
+DEFAULT_LIGHT = {"diffuse": (0.8, 0.8, 0.8), "dir": (0.0, 0.0, -1.0), "ambient": (0.1, 0.1, 0.1)}
+
+
+@dataclass(frozen=True)
+class Placement:
+    kind: ObjectKind
+    xy: tuple[float, float]
+    yaw: float = 0.0
+
+
+class TabletopWorld(DualArmWorld):
+    extra_cameras = OVERVIEW_CAMERA
+
+    def __init__(self, arm: str = "left", **world_options) -> None:
+        self.acting = arm
+        self.placements: list[Placement] = []
+        super().__init__(**world_options)
+
+    def _scene_objects(self) -> list:
+        self.bowl_models, self.cup_models, self.ball_models = scene_objects()
+        balls = [b for group in self.ball_models.values() for b in group]
+        return [*self.bowl_models.values(), *self.cup_models.values(), *balls]
+
+    def _setup_references(self) -> None:
+        super()._setup_references()
+        m = self.mj_model
+        self.body_id = {
+            name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, model.root_body)
+            for name, model in {**self.bowl_models, **self.cup_models}.items()
+        }
+        self.free_qpos = {}
+        for name, model in self.cup_models.items():
+            self.free_qpos[name] = self._qpos_address(model)
+        self.ball_ids, self.ball_qpos = [], []
+        for cup, balls in self.ball_models.items():
+            for ball in balls:
+                self.ball_ids.append(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, ball.root_body))
+                self.ball_qpos.append((cup, self._qpos_address(ball)))
+        self.ball_ids = np.array(self.ball_ids)
+        self.ball_cup = np.array([cup for cup, _ in self.ball_qpos])
+
+    def _qpos_address(self, model) -> tuple[int, int]:
+        joint = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_JOINT, model.joints[0])
+        return int(self.mj_model.jnt_qposadr[joint]), int(self.mj_model.jnt_dofadr[joint])
+
+    # --- scene ------------------------------------------------------------------------------
+    def set_scene(self, placements: list[Placement]) -> None:
+        """Move the scene's objects onto the table (cups upright with their balls), the rest under it."""
+        m, d = self.mj_model, self.mj_data
+        self.placements = list(placements)
+        used = {p.kind.name: p for p in placements}
+        for i, name in enumerate(self.bowl_models):
+            body = self.body_id[name]
+            if name in used:
+                p = used[name]
+                m.body_pos[body] = (*p.xy, TABLE_TOP[2])
+                m.body_quat[body] = (np.cos(p.yaw / 2), 0, 0, np.sin(p.yaw / 2))
+            else:
+                m.body_pos[body] = (-0.35 + 0.08 * (i % 4), -0.3 + 0.15 * (i // 4), PARKED_HEIGHT)
+        for i, (name, (qpos, qvel)) in enumerate(self.free_qpos.items()):
+            p = used.get(name)
+            xy = p.xy if p else (-0.3, -0.2 + 0.2 * i)  # on the floor under the table
+            z = TABLE_TOP[2] + CUP_HEIGHT / 2 if p else PARKED_HEIGHT + CUP_HEIGHT / 2
+            d.qpos[qpos : qpos + 7] = (*xy, z, 1.0, 0, 0, 0)
+            d.qvel[qvel : qvel + 6] = 0
+        for k, (cup, (qpos, qvel)) in enumerate(self.ball_qpos):
+            layer, slot = divmod(k % NUM_BALLS, 3)
+            angle = 2 * np.pi * slot / 3 + layer * np.pi / 3
+            centre = d.qpos[self.free_qpos[cup][0] : self.free_qpos[cup][0] + 3]
+            offset = 0.55 * (CUP_RADIUS - WALL - BALL_RADIUS)
+            d.qpos[qpos : qpos + 3] = centre + (
+                offset * np.cos(angle),
+                offset * np.sin(angle),
+                -CUP_HEIGHT / 2 + WALL + BALL_RADIUS * (1 + 2.1 * layer) + 0.002,
+            )
+            d.qpos[qpos + 3 : qpos + 7] = (1.0, 0, 0, 0)
+            d.qvel[qvel : qvel + 6] = 0
+        mujoco.mj_forward(m, d)
+
+    def base_xy(self, arm: str | None = None) -> np.ndarray:
+        """Where an arm (the acting one by default) stands, in the table plane."""
+        body = self.arm[arm or self.acting].robot_model.root_body
+        return self.mj_data.xpos[mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, body)][:2].copy()
+
+    def park_other_arm(self) -> None:
+        other = next(a for a in ARMS if a != self.acting)
+        self.set_arm_joints(other, PARKED_JOINTS)
+        self.arm[other].gripper["right"].current_action = np.full(1, GRIPPER_OPEN)
+
+    def set_lighting(self, rng: np.random.Generator | None) -> None:
+        """Random light colour, direction and intensity per episode (None: the default light)."""
+        m = self.mj_model
+        for light in range(m.nlight):
+            if rng is None:
+                m.light_diffuse[light], m.light_ambient[light] = (
+                    DEFAULT_LIGHT["diffuse"],
+                    DEFAULT_LIGHT["ambient"],
+                )
+                continue
+            colour = rng.uniform(0.4, 1.0, 3) * rng.uniform(0.5, 1.1)
+            m.light_diffuse[light] = np.clip(colour, 0, 1)
+            m.light_ambient[light] = np.clip(rng.uniform(0.0, 0.3, 3), 0, 1)
+            direction = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), -1.0])
+            m.light_dir[light] = direction / np.linalg.norm(direction)
+
+    # --- ground truth -----------------------------------------------------------------------
+    def object_position(self, name: str) -> np.ndarray:
+        return self.mj_data.xpos[self.body_id[name]].copy()
+
+    def cup_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        body = self.body_id[name]
+        return self.mj_data.xpos[body].copy(), self.mj_data.xmat[body].reshape(3, 3).copy()
+
+    def object_poses(self) -> list[tuple[str, np.ndarray]]:
+        """(name, xyz + quaternion wxyz) of every scene object, in placement order."""
+        d = self.mj_data
+        return [
+            (
+                p.kind.name,
+                np.concatenate([d.xpos[self.body_id[p.kind.name]], d.xquat[self.body_id[p.kind.name]]]),
+            )
+            for p in self.placements
+        ]
+
+    def balls(self, cup: str) -> np.ndarray:
+        """World positions of the balls that started in `cup`: (NUM_BALLS, 3)."""
+        return self.mj_data.xpos[self.ball_ids[self.ball_cup == cup]].copy()
+
+    def balls_in_cup(self, cup: str) -> np.ndarray:
+        """Which of `cup`'s balls are still inside it (in its own frame: within the wall and rim)."""
+        pos, mat = self.cup_pose(cup)
+        local = (self.balls(cup) - pos) @ mat
+        radial = np.linalg.norm(local[:, :2], axis=1)
+        return (
+            (radial < CUP_RADIUS)
+            & (local[:, 2] > -CUP_HEIGHT / 2 - BALL_RADIUS)
+            & (local[:, 2] < CUP_HEIGHT / 2)
+        )
+
+    def bowls_holding(self, points: np.ndarray) -> list[str | None]:
+        """For each point, the scene bowl it lies inside (within the walls, below the rim), or None."""
+        found = []
+        for point in points:
+            inside = None
+            for p in self.placements:
+                if p.kind.kind != "bowl":
+                    continue
+                body = self.body_id[p.kind.name]
+                local = (point - self.mj_data.xpos[body]) @ self.mj_data.xmat[body].reshape(3, 3)
+                half = p.kind.half_width
+                within = (
+                    np.linalg.norm(local[:2]) < half
+                    if p.kind.shape == "round"
+                    else np.abs(local[:2]).max() < half
+                )
+                if within and -0.01 < local[2] < p.kind.height + WALL + BALL_RADIUS:
+                    inside = p.kind.name
+            found.append(inside)
+        return found
+
+    def nearest_object(self, point: np.ndarray, kind: str | None = None) -> str:
+        """The scene object (of `kind`, if given) whose body origin is nearest to `point` in xy."""
+        candidates = [p.kind.name for p in self.placements if kind is None or p.kind.kind == kind]
+        return min(candidates, key=lambda n: float(np.linalg.norm(self.object_position(n)[:2] - point[:2])))
+
+    def cup_lifted(self, cup: str, height: float = 0.05) -> bool:
+        return bool(self.cup_pose(cup)[0][2] - CUP_HEIGHT / 2 > TABLE_TOP[2] + height)
+
+    def cup_held(self, cup: str) -> bool:
+        """Both finger pads of the acting arm touch the cup."""
+        m, d = self.mj_model, self.mj_data
+        cup_body = self.body_id[cup]
+        touching = set()
+        for c in d.contact[: d.ncon]:
+            for pad, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                if pad in self.pad_geoms[self.acting] and m.geom_bodyid[other] == cup_body:
+                    touching.add(pad)
+        return len(touching) == 2
+
+    def cups(self) -> list[str]:
+        return [p.kind.name for p in self.placements if p.kind.kind == "cup"]
+
+    def kinds(self) -> list[ObjectKind]:
+        return [p.kind for p in self.placements]
+
+    # --- labels for the detector: boxes projected from the geometry -----------------------------
+    def image_boxes(self, camera: str = "overview") -> list[tuple[int, float, float, float, float]]:
+        """(class id, ymin, xmin, ymax, xmax) of each scene object in the camera image, normalized to
+        [0, 1], from the object's outline (rim and base circles, or the square's corners)."""
+        height, width = self.camera_sizes.get(camera, (1, 1))
+        cam = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_CAMERA, self.camera_ids[camera])
+        cam_pos, cam_mat = self.mj_data.cam_xpos[cam], self.mj_data.cam_xmat[cam].reshape(3, 3)
+        focal = 0.5 * height / np.tan(np.radians(self.mj_model.cam_fovy[cam]) / 2)
+        boxes = []
+        for p in self.placements:
+            body = self.body_id[p.kind.name]
+            points = outline(p.kind) @ self.mj_data.xmat[body].reshape(3, 3).T + self.mj_data.xpos[body]
+            local = (points - cam_pos) @ cam_mat  # camera frame: x right, y up, looking along -z
+            u = width / 2 + focal * local[:, 0] / -local[:, 2]
+            v = height / 2 - focal * local[:, 1] / -local[:, 2]
+            ymin, ymax = np.clip([v.min() / height, v.max() / height], 0, 1)
+            xmin, xmax = np.clip([u.min() / width, u.max() / width], 0, 1)
+            boxes.append((p.kind.class_id, float(ymin), float(xmin), float(ymax), float(xmax)))
+        return boxes
+
+
+def outline(kind: ObjectKind, points: int = 16) -> np.ndarray:
+    """Points on an object's outer surface in its body frame (cups: centred; bowls: base at z=0)."""
+    r = kind.half_width
+    if kind.kind == "bowl" and kind.shape == "square":
+        ring = np.array([[sx * r, sy * r] for sx in (-1, 1) for sy in (-1, 1)])
+    else:
+        angles = np.linspace(0, 2 * np.pi, points, endpoint=False)
+        ring = r * np.column_stack([np.cos(angles), np.sin(angles)])
+    z0, z1 = (-CUP_HEIGHT / 2, CUP_HEIGHT / 2) if kind.kind == "cup" else (0.0, kind.height + WALL)
+    return np.vstack([np.column_stack([ring, np.full(len(ring), z)]) for z in (z0, z1)])

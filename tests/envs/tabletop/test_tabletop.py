@@ -1,0 +1,127 @@
+import numpy as np
+import pytest
+from mmhub.envs import get_suite, make_env
+from mmhub.envs.tabletop.objects import BY_NAME, sample_scene
+from mmhub.envs.tabletop.success import EpisodeEvents, pick_success, pour_outcome
+
+from mmhub.suite import OptionError
+
+TARGET, OTHER = "small_round_red_bowl", "large_square_blue_bowl"
+
+
+def test_pick_needs_the_target_nearest_at_closing():
+    events = EpisodeEvents(nearest_at_close="red_cup")
+    assert pick_success("red_cup", held=True, lifted=True, events=events)
+    assert not pick_success("red_cup", held=True, lifted=False, events=events)
+    assert not pick_success("blue_cup", held=True, lifted=True, events=events)  # closed next to another
+
+
+def test_a_pour_into_the_wrong_bowl_fails():
+    left = np.array([True, True, True, True, False, False])
+    holders = [TARGET, TARGET, TARGET, None, None, None]
+    good = pour_outcome(TARGET, left, holders, EpisodeEvents(first_drop_bowl=TARGET))
+    assert good.success and good.fraction_in_target == 0.75 and good.amount_delivered == "little"
+    assert good.delivered_fraction == pytest.approx(4 / 6)
+    wrong = pour_outcome(OTHER, left, holders, EpisodeEvents(first_drop_bowl=TARGET))
+    assert not wrong.success and wrong.fraction_in_target == 0.0
+    spilled = pour_outcome(
+        TARGET, left, [TARGET, None, None, None, None, None], EpisodeEvents(first_drop_bowl=TARGET)
+    )
+    assert not spilled.success  # only 1 of 4 poured balls landed in a bowl
+    everything = pour_outcome(TARGET, np.ones(6, bool), [TARGET] * 6, EpisodeEvents(first_drop_bowl=TARGET))
+    assert everything.amount_delivered == "everything"
+
+
+def test_scenes_are_seeded_hold_one_to_two_cups_and_two_to_four_bowls_without_overlap():
+    base = np.array([0.0, -0.56])
+    for seed in range(30):
+        plan = sample_scene(np.random.default_rng(seed), base, np.zeros(2))
+        assert plan == sample_scene(np.random.default_rng(seed), base, np.zeros(2))
+        kinds = [k for k, _, _ in plan.objects]
+        cups = [k for k in kinds if k.kind == "cup"]
+        assert 1 <= len(cups) <= 2 and 2 <= len(kinds) - len(cups) <= 4 and len(set(kinds)) == len(kinds)
+        assert plan.cup in cups and plan.bowl in kinds
+        xy = np.array([p for _, p, _ in plan.objects])
+        gaps = np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.eye(len(xy))
+        assert gaps.min() > 0.09  # two small footprints and the clearance
+        assert np.abs(xy).max() < 0.4
+
+
+def test_boxes_are_projected_from_the_geometry():
+    env = make_env("tabletop", render=True)
+    try:
+        obs = env.reset(seed=2)
+        world = env.world
+        boxes = world.image_boxes()
+        assert len(boxes) == len(world.placements)
+        slots = obs["annotation.objects"].reshape(6, 5)
+        np.testing.assert_allclose(slots[: len(boxes)], np.array(boxes, dtype=np.float32), atol=1e-6)
+        assert (slots[len(boxes) :] == 0).all()
+        image = obs["observation.images.overview"].astype(float)
+        height, width = image.shape[:2]
+        for kind, (cls, ymin, xmin, ymax, xmax) in zip(world.kinds(), boxes, strict=True):
+            assert cls == kind.class_id and 0 <= ymin < ymax <= 1 and 0 <= xmin < xmax <= 1
+            # the object's colour dominates the middle of its box (it is really there, not the table)
+            y, x = int((ymin + ymax) / 2 * height), int((xmin + xmax) / 2 * width)
+            patch = image[max(y - 2, 0) : y + 3, max(x - 2, 0) : x + 3].reshape(-1, 3).mean(0)
+            table = image[-3:, width // 2]
+            assert np.abs(patch - table.mean(0)).sum() > 30, kind.name
+        assert obs["annotation.target"][0] == [k.name for k in world.kinds()].index(env.target)
+    finally:
+        env.close()
+
+
+def test_bad_options_and_actions_are_refused_by_name():
+    with pytest.raises(OptionError, match="unknown lighting 'dim' for tabletop"):
+        make_env("tabletop", lighting="dim")
+    with pytest.raises(OptionError, match="unknown words 'secret'"):
+        get_suite("tabletop").record_episode(0, words="secret")
+    env = make_env("tabletop")
+    try:
+        env.reset(0)
+        with pytest.raises(ValueError, match="7 finite values"):
+            env.step(np.zeros(6))
+    finally:
+        env.close()
+
+
+@pytest.mark.slow
+def test_the_expert_pours_into_the_named_bowl_and_a_wrong_bowl_fails():
+    from mmhub.envs.tabletop.expert import TabletopExpert
+
+    results = {}
+    for which in ("target", "other"):
+        env = make_env("tabletop", subtask="pour")
+        try:
+            env.reset(seed=1)
+            bowl = env.plan.bowl
+            if which == "other":
+                bowl = next(k for k in env.world.kinds() if k.kind == "bowl" and k != env.plan.bowl)
+            expert = TabletopExpert(env.world, env.expert_rng)
+            expert.joints = env.joints
+            for joints, grip in expert.pour(env.plan.cup, bowl, "everything"):
+                env.step(np.concatenate([joints, [grip]]))
+            results[which] = (env.success(), env.info())
+        finally:
+            env.close()
+    assert results["target"][0] and results["target"][1]["fraction_in_target"] > 0.5
+    assert not results["other"][0] and results["other"][1]["fraction_in_target"] < 0.5
+
+
+@pytest.mark.slow
+def test_collect_writes_linked_pick_and_pour_episodes_stock_lerobot_opens(tmp_path):
+    from mmhub.collect import collect
+    from mmhub.datasets import open_lerobot, read_episode_info
+
+    root = collect("tabletop", 2, tmp_path / "ds", workers=1, progress=False)
+    info = read_episode_info(root)
+    assert [e["subtask"] for e in info] == ["pick", "pour"]
+    assert info[0]["scene_seed"] == info[1]["scene_seed"] and info[0]["objects"] == info[1]["objects"]
+    assert info[0]["target"] == info[1]["cup"] and info[1]["target"] in info[1]["objects"]
+    dataset = open_lerobot(root)
+    frame = dataset[0]
+    assert frame["observation.images.overview"].shape == (3, 144, 256)
+    assert frame["observation.state"].shape == (7,) and frame["annotation.objects"].shape == (30,)
+    tasks = {dataset[i]["task"] for i in (0, len(dataset) - 1)}
+    assert len(tasks) == 2 and all(t.strip() for t in tasks)
+    assert BY_NAME[info[1]["target"]].kind == "bowl"

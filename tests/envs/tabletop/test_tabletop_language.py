@@ -1,0 +1,125 @@
+import numpy as np
+import pytest
+from mmhub.envs.tabletop.language import (
+    TEST,
+    TRAIN,
+    InstructionError,
+    feature_label,
+    pick_instruction,
+    pour_instruction,
+    unique_features,
+)
+from mmhub.envs.tabletop.objects import BY_NAME, CLASSES, NUM_CLASSES, get_class
+
+RED_CUP, BLUE_CUP = BY_NAME["red_cup"], BY_NAME["blue_cup"]
+
+
+def bowl(size, shape, colour):
+    return BY_NAME[f"{size}_{shape}_{colour}_bowl"]
+
+
+def test_the_23_classes_follow_the_research_numbering():
+    assert len(CLASSES) == NUM_CLASSES == 23
+    assert get_class(1).name == "small_round_yellow_bowl" and get_class(11).shape == "square"
+    assert [get_class(i).name for i in (21, 22, 23)] == ["red_cup", "green_cup", "blue_cup"]
+    with pytest.raises(ValueError, match="1..23"):
+        get_class(24)
+
+
+@pytest.mark.parametrize(
+    "target, others, expected",
+    [
+        (bowl("small", "round", "red"), [], ()),  # the only bowl: no description
+        (bowl("small", "round", "red"), [bowl("small", "round", "blue")], ("colour",)),
+        (bowl("small", "round", "red"), [bowl("large", "round", "red")], ("size",)),
+        (bowl("small", "round", "red"), [bowl("small", "square", "red")], ("shape",)),
+        # red is shared with one, small with the other: two features; only size+shape tells it apart
+        (
+            bowl("small", "round", "red"),
+            [bowl("large", "round", "red"), bowl("small", "square", "red")],
+            ("size", "shape"),
+        ),
+        (
+            bowl("small", "round", "red"),
+            [bowl("large", "round", "red"), bowl("small", "square", "red"), bowl("small", "round", "blue")],
+            ("colour", "size", "shape"),
+        ),
+    ],
+)
+def test_a_bowl_is_named_by_its_minimal_unique_features(target, others, expected):
+    assert unique_features(target, others, np.random.default_rng(0)) == expected
+
+
+def test_ties_between_minimal_sets_are_broken_at_random():
+    target, other = bowl("small", "round", "red"), bowl("large", "square", "blue")
+    chosen = {unique_features(target, [other], np.random.default_rng(s)) for s in range(40)}
+    assert chosen == {("colour",), ("size",), ("shape",)}
+
+
+def test_a_cup_gets_its_colour_only_when_there_are_two():
+    bowls = [bowl("small", "round", "red"), bowl("large", "round", "green")]
+    for seed in range(20):
+        one = pick_instruction(RED_CUP, [RED_CUP, *bowls], np.random.default_rng(seed))
+        two = pick_instruction(RED_CUP, [RED_CUP, BLUE_CUP, *bowls], np.random.default_rng(seed))
+        assert one.features == () and not set(one.text.split()) & set(TRAIN["red"])
+        assert two.features == ("colour",) and set(two.text.split()) & set(TRAIN["red"])
+
+
+def test_sentences_speak_size_shape_colour_and_are_deterministic():
+    # only size + shape tells the target apart here, so both are spoken, size first
+    scene = [
+        RED_CUP,
+        bowl("small", "round", "red"),
+        bowl("large", "round", "red"),
+        bowl("small", "square", "red"),
+    ]
+    target = bowl("small", "round", "red")
+    first = pour_instruction(target, "little", scene, np.random.default_rng(3))
+    assert first == pour_instruction(target, "little", scene, np.random.default_rng(3))
+    texts = {pour_instruction(target, "everything", scene, np.random.default_rng(s)).text for s in range(50)}
+    assert len(texts) > 20  # templates x synonyms
+    for text in texts:
+        assert text == text.lower() and "  " not in text
+        words = text.split()
+        size = next(i for i, w in enumerate(words) if w in TRAIN["small"])
+        shape = next(i for i, w in enumerate(words) if w in TRAIN["round"])
+        assert size + 1 == shape and not set(words) & set(TRAIN["red"])
+
+
+def test_test_words_never_appear_in_training_sentences():
+    test_phrases = {p for options in TEST.values() for p in options}
+    assert not test_phrases & {p for options in TRAIN.values() for p in options}
+    scene = [RED_CUP, BLUE_CUP, bowl("small", "round", "red"), bowl("large", "square", "pink")]
+    train, test = [], []
+    for seed in range(200):
+        for words, out in (("train", train), ("test", test)):
+            rng = np.random.default_rng(seed)
+            out.append(pick_instruction(BLUE_CUP, scene, rng, words).text)
+            out.append(
+                pour_instruction(bowl("large", "square", "pink"), "everything", scene, rng, words).text
+            )
+    for phrase in test_phrases - {"little", "all"}:  # "a little", "all of it" are training amounts
+        assert not any(f" {phrase} " in f" {t} " for t in train), phrase
+    assert (
+        any("beryl" in t for t in test)
+        and any("collect" in t for t in test)
+        and any("transfer" in t for t in test)
+    )
+
+
+def test_instructions_that_cannot_be_filled_are_refused():
+    scene = [RED_CUP, bowl("small", "round", "red")]
+    with pytest.raises(InstructionError, match="blue_cup"):
+        pick_instruction(BLUE_CUP, scene, np.random.default_rng(0))
+    with pytest.raises(InstructionError, match="not in the scene"):
+        pour_instruction(bowl("large", "round", "red"), "little", scene, np.random.default_rng(0))
+    with pytest.raises(InstructionError, match="unknown amount 'half'"):
+        pour_instruction(bowl("small", "round", "red"), "half", scene, np.random.default_rng(0))
+    with pytest.raises(InstructionError, match="unknown word set"):
+        pick_instruction(RED_CUP, scene, np.random.default_rng(0), words="holdout")
+
+
+def test_feature_labels_are_the_research_columns():
+    assert feature_label(()) == "None"
+    assert feature_label(("size", "colour")) == "C+S"
+    assert feature_label(("colour", "size", "shape")) == "C+S+F"
