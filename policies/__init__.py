@@ -6,5 +6,6 @@ from mmhub.registry import POLICIES
 
 POLICIES.declare("bc", "mmhub.policies.bc.modeling_bc:BCPolicy")
 POLICIES.declare("bip", "mmhub.policies.bip.modeling_bip:BIPPolicy")
+POLICIES.declare("detector", "mmhub.policies.detector.modeling_detector:DetectorPolicy")
 POLICIES.declare("dpm", "mmhub.policies.dpm.modeling_dpm:DPMPolicy")
 POLICIES.declare("promp", "mmhub.policies.promp.modeling_promp:ProMPPolicy")

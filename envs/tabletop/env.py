@@ -15,6 +15,7 @@ from mmhub.suite import Episode, StepResult, SuiteEnv
 from .expert import TabletopExpert, side_grasp_frame
 from .language import Instruction, feature_label, pick_instruction, pour_instruction
 from .objects import ScenePlan, sample_scene
+from .scene import NUM_BALLS
 from .success import EpisodeEvents, PourOutcome, pick_success, pour_outcome
 from .suite import IMAGE_SIZE, SLOTS
 from .world import Placement, TabletopWorld
@@ -35,11 +36,12 @@ class TabletopEnv(SuiteEnv):
         arm: str = "left",
         lighting: str = "default",
         words: str = "train",
+        balls_per_cup: int = NUM_BALLS,
     ) -> None:
         self.render, self.subtask, self.lighting, self.words = render, subtask, lighting, words
-        self.world = TabletopWorld(arm=arm, cameras={"overview": IMAGE_SIZE} if render else None)
+        cameras = {"overview": IMAGE_SIZE} if render else None
+        self.world = TabletopWorld(arm=arm, cameras=cameras, balls_per_cup=balls_per_cup)
         self.other = next(a for a in ARMS if a != arm)
-        self.camera_sizes = {"overview": IMAGE_SIZE}
 
     # --- reset --------------------------------------------------------------------------------
     def reset(self, seed: int) -> dict[str, Any]:
@@ -192,7 +194,7 @@ class TabletopEnv(SuiteEnv):
         for i, (_, pose) in enumerate(world.object_poses()):
             poses[i] = pose
         objects = np.zeros((SLOTS, 5))
-        for i, box in enumerate(world.image_boxes()):
+        for i, box in enumerate(world.image_boxes(IMAGE_SIZE)):
             objects[i] = box
         obs: dict[str, Any] = {
             "observation.state": state,
@@ -216,23 +218,29 @@ class TabletopEnv(SuiteEnv):
         self.world.close()
 
 
+def run_expert(env: TabletopEnv, seed: int) -> tuple[list, list]:
+    """Reset `env` on scene `seed` and let the expert do its sub-task: the (observations, actions)."""
+    obs = env.reset(seed)
+    expert = TabletopExpert(env.world, env.expert_rng)
+    if env.subtask == "pour":
+        expert.joints = env.joints
+        plan = expert.pour(env.plan.cup, env.plan.bowl, env.plan.amount)
+    else:
+        plan = expert.pick(env.plan.cup)
+    observations, actions = [], []
+    for joints, grip in plan:
+        action = np.concatenate([joints, [grip]]).astype(np.float32)
+        observations.append(obs)
+        actions.append(action)
+        obs = env.step(action).observation
+    return observations, actions
+
+
 def record_demonstration(seed: int, options) -> Episode:
     """The expert's pick or pour of the scene `seed`, as a recorded episode."""
     env = TabletopEnv(render=True, **options.to_dict("env"))
     try:
-        obs = env.reset(seed)
-        expert = TabletopExpert(env.world, env.expert_rng)
-        if env.subtask == "pour":
-            expert.joints = env.joints
-            plan = expert.pour(env.plan.cup, env.plan.bowl, env.plan.amount)
-        else:
-            plan = expert.pick(env.plan.cup)
-        observations, actions = [], []
-        for joints, grip in plan:
-            action = np.concatenate([joints, [grip]]).astype(np.float32)
-            observations.append(obs)
-            actions.append(action)
-            obs = env.step(action).observation
+        observations, actions = run_expert(env, seed)
         success, info = env.success(), env.info()
     finally:
         env.close()

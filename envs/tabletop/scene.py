@@ -92,7 +92,7 @@ def make_cup(kind: ObjectKind) -> CompositeObject:
     )
 
 
-def make_balls(cup: ObjectKind) -> list[BallObject]:
+def make_balls(cup: ObjectKind, count: int = NUM_BALLS) -> list[BallObject]:
     return [
         BallObject(
             name=f"{cup.name}_ball{i}",
@@ -104,13 +104,13 @@ def make_balls(cup: ObjectKind) -> list[BallObject]:
             obj_type="collision",
             duplicate_collision_geoms=False,
         )
-        for i in range(NUM_BALLS)
+        for i in range(count)
     ]
 
 
-def scene_objects() -> tuple[dict[str, CompositeObject], dict[str, CompositeObject], dict[str, list]]:
+def scene_objects(balls_per_cup: int = NUM_BALLS) -> tuple[dict, dict, dict[str, list]]:
     """All 20 bowls, all 3 cups and their balls, keyed by class name."""
     bowls = {k.name: make_bowl(k) for k in BOWLS}
     cups = {k.name: make_cup(k) for k in CUPS}
-    balls = {k.name: make_balls(k) for k in CUPS}
+    balls = {k.name: make_balls(k, balls_per_cup) for k in CUPS}
     return bowls, cups, balls

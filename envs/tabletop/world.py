@@ -36,13 +36,14 @@ class Placement:
 class TabletopWorld(DualArmWorld):
     extra_cameras = OVERVIEW_CAMERA
 
-    def __init__(self, arm: str = "left", **world_options) -> None:
+    def __init__(self, arm: str = "left", balls_per_cup: int = NUM_BALLS, **world_options) -> None:
         self.acting = arm
+        self.balls_per_cup = balls_per_cup
         self.placements: list[Placement] = []
         super().__init__(**world_options)
 
     def _scene_objects(self) -> list:
-        self.bowl_models, self.cup_models, self.ball_models = scene_objects()
+        self.bowl_models, self.cup_models, self.ball_models = scene_objects(self.balls_per_cup)
         balls = [b for group in self.ball_models.values() for b in group]
         return [*self.bowl_models.values(), *self.cup_models.values(), *balls]
 
@@ -61,7 +62,7 @@ class TabletopWorld(DualArmWorld):
             for ball in balls:
                 self.ball_ids.append(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, ball.root_body))
                 self.ball_qpos.append((cup, self._qpos_address(ball)))
-        self.ball_ids = np.array(self.ball_ids)
+        self.ball_ids = np.array(self.ball_ids, dtype=int)
         self.ball_cup = np.array([cup for cup, _ in self.ball_qpos])
 
     def _qpos_address(self, model) -> tuple[int, int]:
@@ -89,7 +90,7 @@ class TabletopWorld(DualArmWorld):
             d.qpos[qpos : qpos + 7] = (*xy, z, 1.0, 0, 0, 0)
             d.qvel[qvel : qvel + 6] = 0
         for k, (cup, (qpos, qvel)) in enumerate(self.ball_qpos):
-            layer, slot = divmod(k % NUM_BALLS, 3)
+            layer, slot = divmod(k % self.balls_per_cup, 3)
             angle = 2 * np.pi * slot / 3 + layer * np.pi / 3
             centre = d.qpos[self.free_qpos[cup][0] : self.free_qpos[cup][0] + 3]
             offset = 0.55 * (CUP_RADIUS - WALL - BALL_RADIUS)
@@ -148,7 +149,7 @@ class TabletopWorld(DualArmWorld):
         ]
 
     def balls(self, cup: str) -> np.ndarray:
-        """World positions of the balls that started in `cup`: (NUM_BALLS, 3)."""
+        """World positions of the balls that started in `cup`: (balls per cup, 3)."""
         return self.mj_data.xpos[self.ball_ids[self.ball_cup == cup]].copy()
 
     def balls_in_cup(self, cup: str) -> np.ndarray:
@@ -209,10 +210,12 @@ class TabletopWorld(DualArmWorld):
         return [p.kind for p in self.placements]
 
     # --- labels for the detector: boxes projected from the geometry -----------------------------
-    def image_boxes(self, camera: str = "overview") -> list[tuple[int, float, float, float, float]]:
-        """(class id, ymin, xmin, ymax, xmax) of each scene object in the camera image, normalized to
-        [0, 1], from the object's outline (rim and base circles, or the square's corners)."""
-        height, width = self.camera_sizes.get(camera, (1, 1))
+    def image_boxes(
+        self, size: tuple[int, int], camera: str = "overview"
+    ) -> list[tuple[int, float, float, float, float]]:
+        """(class id, ymin, xmin, ymax, xmax) of each scene object in a (height, width) image of the
+        camera, normalized to [0, 1], from the object's outline (rim and base circles, or corners)."""
+        height, width = size
         cam = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_CAMERA, self.camera_ids[camera])
         cam_pos, cam_mat = self.mj_data.cam_xpos[cam], self.mj_data.cam_xmat[cam].reshape(3, 3)
         focal = 0.5 * height / np.tan(np.radians(self.mj_model.cam_fovy[cam]) / 2)

@@ -1,0 +1,32 @@
+"""The tabletop object detector: every hyper-parameter with its default and a one-line reason."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from mmhub.policy import PolicyConfig
+
+IMAGE = "observation.images.overview"
+LABELS = "annotation.objects"  # per slot: class id (0 = empty), ymin, xmin, ymax, xmax (normalized)
+
+
+@dataclass
+class DetectorConfig(PolicyConfig):
+    type: ClassVar[str] = "detector"
+    input_features: list[str] = field(default_factory=lambda: [IMAGE])
+    output_features: list[str] = field(default_factory=lambda: [LABELS])
+    num_classes: int = 23  # the research's classes: 20 bowls and 3 cups
+    slots: int = 6  # ground-truth objects per frame (the suite's fixed layout)
+    channels: list[int] = field(default_factory=lambda: [32, 64, 96])  # backbone widths at strides 2, 4, 8
+    feature_dim: int = 64  # width of the stride-4 map: each detection's region feature
+    top_k: int = 6  # detections returned per image (the research's 6; the captioner asks for more)
+    score_threshold: float = 0.5  # the research zeroed a detection's class below this score
+    size_weight: float = 5.0  # L1 on the box size (normalized units) against the heatmap's focal loss
+    offset_weight: float = 1.0  # L1 on the sub-cell centre offset
+    frame_stride: int = 5  # train on every 5th frame: neighbours in an episode look alike
+    steps: int = 3000
+    batch_size: int = 32
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    eval_every: int = 250

@@ -1,0 +1,118 @@
+"""Expert success on the tabletop suite: pick and pour of N scenes, through the suite's own success
+predicates (no cameras: the predicates read the simulator), in parallel workers; writes
+metrics.json and report.md/html with the table and the delivered fraction per amount:
+
+    .venv/bin/python scripts/eval_tabletop_expert.py --scenes 100 --out outputs/tabletop_expert
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mmhub.collect import episode_seed
+from mmhub.parallel import progress_map
+from mmhub.reports import Report, Table, plt, write_report
+
+SEED = 3_000_000  # scenes far from collection (0...) and rollout (1,000,000...) seeds
+
+
+def expert_trial(job: tuple[int, str, str]) -> dict:
+    from mmhub.envs.tabletop.env import TabletopEnv, run_expert
+
+    seed, subtask, lighting = job
+    env = TabletopEnv(subtask=subtask, lighting=lighting)
+    try:
+        start = time.perf_counter()
+        _, actions = run_expert(env, seed)
+        return {
+            "seed": seed,
+            "subtask": subtask,
+            "success": env.success(),
+            "steps": len(actions),
+            "seconds": time.perf_counter() - start,
+            **{k: v for k, v in env.info().items() if isinstance(v, int | float | str | type(None))},
+        }
+    finally:
+        env.close()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenes", type=int, default=100)
+    parser.add_argument("--out", default="outputs/tabletop_expert")
+    parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--smoke", action="store_true", help="2 scenes: the code path in seconds")
+    args = parser.parse_args()
+    scenes = 2 if args.smoke else args.scenes
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [
+        (episode_seed(SEED, k), subtask, "default") for k in range(scenes) for subtask in ("pick", "pour")
+    ]
+    results = progress_map(expert_trial, jobs, args.workers, "expert tabletop")
+    report = Report("Tabletop expert: success of the scripted pick and pour (suite predicates)")
+    rows = []
+    for subtask, goal in (("pick", 98.0), ("pour", 95.0)):
+        runs = [r for r in results if r["subtask"] == subtask]
+        rate = 100.0 * np.mean([r["success"] for r in runs])
+        rows.append(
+            [
+                subtask,
+                len(runs),
+                f"{sum(r['success'] for r in runs)}/{len(runs)}",
+                rate,
+                goal,
+                float(np.mean([r["steps"] for r in runs])),
+            ]
+        )
+        report.metrics[f"{subtask}_success_rate"] = rate / 100
+    report.tables.append(
+        Table(
+            f"Expert success on {scenes} scenes (seeds from {SEED})",
+            ["sub-task", "episodes", "successes", "success %", "goal %", "mean steps"],
+            rows,
+        )
+    )
+    pours = [r for r in results if r["subtask"] == "pour"]
+    amount_rows = []
+    figure, axis = plt.subplots(figsize=(6, 3.5))
+    for amount in ("little", "everything"):
+        delivered = np.array([r["delivered_fraction"] for r in pours if r["amount"] == amount])
+        in_target = np.array([r["fraction_in_target"] for r in pours if r["amount"] == amount])
+        right = (
+            np.mean([r["amount_delivered"] == amount for r in pours if r["amount"] == amount])
+            if len(delivered)
+            else 0
+        )
+        amount_rows.append(
+            [
+                amount,
+                len(delivered),
+                float(delivered.mean()) if len(delivered) else 0.0,
+                float(in_target.mean()) if len(in_target) else 0.0,
+                100.0 * right,
+            ]
+        )
+        axis.hist(delivered, bins=np.linspace(0, 1, 8), alpha=0.6, label=amount)
+    axis.set_xlabel("delivered fraction of the balls")
+    axis.set_ylabel("pours")
+    axis.legend()
+    report.add_figure(out, "delivered.png", "Delivered fraction per amount asked for", figure)
+    report.tables.append(
+        Table(
+            "Pour quantity",
+            ["amount", "pours", "mean delivered", "mean in target", "quantity right %"],
+            amount_rows,
+        )
+    )
+    seconds = np.mean([r["seconds"] for r in results])
+    report.metrics.update({"results": results, "mean_seconds_per_subtask_no_camera": float(seconds)})
+    print(write_report(report, out))
+
+
+if __name__ == "__main__":
+    main()

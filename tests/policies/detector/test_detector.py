@@ -1,0 +1,101 @@
+import numpy as np
+import pytest
+import torch
+from mmhub.policies.detector.configuration_detector import IMAGE, LABELS, DetectorConfig
+from mmhub.policies.detector.evaluation_detector import average_precision, iou
+from mmhub.policies.detector.modeling_detector import DetectorPolicy
+from mmhub.policies.detector.processor_detector import heatmap_targets, peaks
+
+from mmhub.policy import load_policy
+
+H, W = 48, 64
+COLOURS = {1: (1.0, 0.0, 0.0), 2: (0.0, 0.0, 1.0)}
+
+
+def scenes(n: int, rng: np.random.Generator):
+    """Images with one red (class 1) and one blue (class 2) square on grey, and their labels."""
+    images = np.full((n, 3, H, W), 0.5, np.float32)
+    labels = np.zeros((n, 30), np.float32)
+    for i in range(n):
+        for slot, cls in enumerate((1, 2)):
+            size = 12
+            y = rng.integers(0, H - size) if slot == 0 else rng.integers(0, H - size)
+            x = rng.integers(0, W // 2 - size) + slot * W // 2
+            images[i, :, y : y + size, x : x + size] = np.array(COLOURS[cls])[:, None, None]
+            labels[i, 5 * slot : 5 * slot + 5] = (cls, y / H, x / W, (y + size) / H, (x + size) / W)
+    return torch.from_numpy(images), torch.from_numpy(labels)
+
+
+def small_detector(**overrides) -> DetectorPolicy:
+    torch.manual_seed(0)
+    config = DetectorConfig(
+        feature_shapes={IMAGE: [3, H, W], LABELS: [30]},
+        num_classes=2,
+        channels=[8, 16, 16],
+        feature_dim=16,
+        **overrides,
+    )
+    return DetectorPolicy(config)
+
+
+def test_heatmap_targets_put_a_peak_at_each_object_centre():
+    labels = torch.zeros(1, 30)
+    labels[0, :5] = torch.tensor([2, 0.25, 0.5, 0.5, 0.75])  # centre (0.375, 0.625)
+    heat, cells, size, offset, mask = heatmap_targets(labels, 2, (12, 16))
+    assert mask.tolist() == [[True, False, False, False, False, False]]
+    assert heat[0, 1].max() == 1 and heat[0, 0].max() == 0
+    assert int(cells[0, 0]) == int(0.375 * 12) * 16 + int(0.625 * 16)
+    torch.testing.assert_close(size[0, 0], torch.tensor([0.25, 0.25]))
+    scores, classes, where = peaks(torch.logit(heat.clamp(1e-4, 1 - 1e-4)), 1)
+    assert int(classes[0, 0]) == 1 and int(where[0, 0]) == int(cells[0, 0])
+
+
+def test_iou_and_average_precision():
+    a = np.array([[0, 0, 1, 1]], float)
+    assert iou(a, np.array([[0, 0, 1, 1], [0.5, 0, 1, 1], [2, 2, 3, 3]], float)).round(3).tolist() == [
+        [1.0, 0.5, 0.0]
+    ]
+    assert average_precision(np.array([0.9, 0.8]), np.array([1.0, 1.0]), 2) == 1.0
+    assert average_precision(np.array([0.9, 0.8]), np.array([0.0, 1.0]), 2) == pytest.approx(0.25)
+
+
+def test_a_few_hundred_steps_learn_to_find_the_squares_and_a_round_trip_keeps_it(tmp_path):
+    rng = np.random.default_rng(0)
+    images, labels = scenes(64, rng)
+    policy = small_detector()
+    optimizer = torch.optim.Adam(policy.parameters(), lr=3e-3)
+    first = None
+    for _ in range(150):
+        rows = torch.as_tensor(rng.choice(64, 16, replace=False))
+        policy.train()
+        loss = policy({IMAGE: images[rows], LABELS: labels[rows]})["loss"]
+        first = first if first is not None else float(loss)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    assert float(loss) < 0.3 * first
+    test_images, test_labels = scenes(8, np.random.default_rng(1))
+    found = policy.detect(test_images, top_k=2)
+    for b in range(8):
+        truth = test_labels[b].reshape(6, 5)[:2]
+        for cls in (1, 2):
+            hit = found["classes"][b] == cls
+            assert hit.any(), (b, cls)
+            box = found["boxes"][b][hit][0].numpy()
+            assert iou(box[None], truth[cls - 1 : cls, 1:].numpy())[0, 0] > 0.5
+    assert found["features"].shape == (8, 2, 16)
+    policy.save_pretrained(tmp_path)
+    loaded = load_policy(tmp_path)
+    again = loaded.detect(test_images, top_k=2)
+    for key in found:
+        torch.testing.assert_close(again[key], found[key])
+    prediction = loaded.predict(
+        {IMAGE: (test_images[0].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)}
+    )
+    assert prediction.mean.shape == (6, 5)
+
+
+def test_an_image_of_another_size_is_refused():
+    policy = small_detector()
+    with pytest.raises(ValueError, match=f"trained on {H}x{W} RGB images, got shape"):
+        policy.detect(torch.zeros(1, 3, H + 8, W))
