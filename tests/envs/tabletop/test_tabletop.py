@@ -52,7 +52,7 @@ def test_boxes_are_projected_from_the_geometry():
     try:
         obs = env.reset(seed=2)
         world = env.world
-        boxes = world.image_boxes()
+        boxes = world.image_boxes((144, 256))
         assert len(boxes) == len(world.placements)
         slots = obs["annotation.objects"].reshape(6, 5)
         np.testing.assert_allclose(slots[: len(boxes)], np.array(boxes, dtype=np.float32), atol=1e-6)
