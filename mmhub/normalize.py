@@ -6,6 +6,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from mmhub.errors import DatasetError
+
 EPS = 1e-6
 
 
@@ -19,12 +21,7 @@ class Normalizer(nn.Module):
             mean = torch.zeros(shapes[key])
             std = torch.ones(shapes[key])
             if stats is not None:
-                if key not in stats:
-                    raise KeyError(f"dataset stats have no entry for {key!r}")
-                mean = torch.as_tensor(np.asarray(stats[key]["mean"]), dtype=torch.float32).reshape(
-                    mean.shape
-                )
-                std = torch.as_tensor(np.asarray(stats[key]["std"]), dtype=torch.float32).reshape(std.shape)
+                mean, std = (_statistic(stats, key, name, mean.shape) for name in ("mean", "std"))
             self.register_buffer(self._name(key, "mean"), mean)
             self.register_buffer(self._name(key, "std"), std.clamp_min(EPS))
 
@@ -42,3 +39,15 @@ class Normalizer(nn.Module):
     def unnormalize(self, key: str, value: torch.Tensor) -> torch.Tensor:
         mean, std = self._stats(key)
         return value * std + mean
+
+
+def _statistic(stats: dict, key: str, name: str, shape: torch.Size) -> torch.Tensor:
+    """One statistic of a feature, shaped like it; a DatasetError when the dataset lacks it."""
+    if name not in stats.get(key, {}):
+        raise DatasetError(f"the dataset's statistics (meta/stats.json) have no {name} for {key!r}")
+    value = torch.as_tensor(np.asarray(stats[key][name]), dtype=torch.float32)
+    if value.numel() != shape.numel():
+        raise DatasetError(
+            f"the dataset's {name} of {key!r} has {value.numel()} values, the feature has {shape.numel()}"
+        )
+    return value.reshape(shape)

@@ -2,9 +2,9 @@
 
 One job per module, imports pointing one way (format <- validation <- card <- hub <- loading;
 format <- recorder):
-- `format`: paths and mmhub's own metadata readers, the state of an interrupted write;
-- `recorder`: crash-safe episode writing through LeRobot's own writer;
-- `validation`: `mmhub info` / `mmhub validate`;
+- `format`: paths and mmhub's own metadata readers, what an interrupted write leaves;
+- `recorder`: crash-safe episode writing through LeRobot's own writer (staged, swapped in whole);
+- `validation`: `mmhub info` / `mmhub validate`, and the same checks for the loaders;
 - `card`: the dataset card from `dataset_cards/<suite>.md`;
 - `hub`: publish, pull, and resolving a path or an ORG/NAME repo id;
 - `loading`: stock LeRobot access, episode splits, and the fast in-memory windowed path.

@@ -1,8 +1,10 @@
 """The on-disk format of an mmhub dataset: where things are, and the readers of mmhub's own files.
 
-An mmhub dataset is a LeRobot v3.0 dataset plus `meta/mmhub.json` (suite, collection config),
-`meta/mmhub_episodes.jsonl` (per-episode metadata) and the recorder's private `.mmhub/` folder
-(journal and metadata backup of an episode being written; never published).
+An mmhub dataset is a LeRobot v3.0 dataset plus `meta/mmhub.json` (suite, collection config) and
+`meta/mmhub_episodes.jsonl` (per-episode metadata). The recorder writes each episode into the
+sibling folder `<root>.recording/` and swaps it in whole at its commit point (see
+`mmhub.datasets.recorder`), so an interrupted write leaves nothing inside the dataset: its only
+trace is that sibling (and `<root>.previous/` where the filesystem cannot swap two folders).
 """
 
 from __future__ import annotations
@@ -17,11 +19,16 @@ from mmhub.errors import DatasetError  # noqa: F401  (re-exported: datasets rais
 
 REPO_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*/[A-Za-z0-9][A-Za-z0-9._-]*")  # ORG/NAME on a Hub
 VIDEO_BACKEND = "pyav"  # decodes without system FFmpeg libraries (torchcodec needs them)
-WORK_DIR = ".mmhub"  # recorder state inside a dataset root; never published
-JOURNAL = f"{WORK_DIR}/journal.json"
-META_BACKUP = f"{WORK_DIR}/meta_backup"
+WORK_DIR = ".mmhub"  # private state in a dataset root (older recorders kept a journal); never published
+STAGING_SUFFIX = ".recording"  # <root>.recording: the next version of a dataset, being written
+PREVIOUS_SUFFIX = ".previous"  # <root>.previous: the last version, between two renames of a commit
 SUITE_INFO = "meta/mmhub.json"
 EPISODE_INFO = "meta/mmhub_episodes.jsonl"
+INFO = "meta/info.json"
+STATS = "meta/stats.json"
+TASKS = "meta/tasks.parquet"
+EPISODES_DIR = "meta/episodes"
+RESERVED_EPISODE_KEYS = ("episode_index", "suite")  # the recorder sets these; metadata may not
 
 
 def write_json_atomic(path: Path, payload: Any) -> None:
@@ -30,70 +37,106 @@ def write_json_atomic(path: Path, payload: Any) -> None:
     os.replace(tmp, path)
 
 
-def payload_files(root: Path) -> list[str]:
-    """Data and video files: what a transaction may add and a rollback must remove."""
-    return sorted(
-        str(p.relative_to(root)) for d in ("data", "videos") for p in (root / d).rglob("*") if p.is_file()
-    )
+def read_json(path: Path) -> Any:
+    """A JSON file's content, or a DatasetError naming the file and what is wrong with it."""
+    if not path.is_file():
+        raise DatasetError(f"{path} is missing")
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise DatasetError(f"{path} is not valid JSON ({error})") from error
 
 
 def read_suite_info(root: Path) -> dict[str, Any]:
     path = Path(root) / SUITE_INFO
     if not path.exists():
-        raise FileNotFoundError(f"{root} is not an mmhub dataset: {SUITE_INFO} is missing")
-    return json.loads(path.read_text())
+        raise DatasetError(f"{root} is not an mmhub dataset: {SUITE_INFO} is missing")
+    info = read_json(path)
+    if not isinstance(info, dict) or not isinstance(info.get("suite"), str):
+        raise DatasetError(f"{path} does not name the dataset's suite (no 'suite' string)")
+    return info
 
 
 def read_episode_info(root: Path) -> list[dict[str, Any]]:
-    """Per-episode metadata (suite, seed, modality, variation, expert success, ...)."""
+    """Per-episode metadata (suite, seed, modality, variation, expert success, ...), one record per
+    episode in episode order; a DatasetError names the line of a record that is not."""
     path = Path(root) / EPISODE_INFO
     if not path.exists():
         return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    records = []
+    for number, line in enumerate(path.read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError as error:
+            raise DatasetError(f"{path}, line {number}: not valid JSON ({error})") from error
+        if not isinstance(record, dict) or record.get("episode_index") != len(records):
+            found = record.get("episode_index") if isinstance(record, dict) else record
+            raise DatasetError(
+                f"{path}, line {number}: episode_index is {found!r}, expected {len(records)} "
+                "(one record per episode, in order)"
+            )
+        records.append(record)
+    return records
 
 
-def _same_tree(a: Path, b: Path) -> bool:
-    files_a = {p.relative_to(a): p for p in a.rglob("*") if p.is_file()}
-    files_b = {p.relative_to(b): p for p in b.rglob("*") if p.is_file()}
-    return files_a.keys() == files_b.keys() and all(
-        files_a[k].read_bytes() == files_b[k].read_bytes() for k in files_a
-    )
+def staging_dir(root: Path) -> Path:
+    return Path(root).with_name(Path(root).name + STAGING_SUFFIX)
 
 
-def interrupted_write(root: Path) -> str | None:
-    """State of an episode whose write did not finish: None if there is none; "leftovers" if the
-    finished dataset is untouched (metadata as before, no new data or video file; only LeRobot's
-    temporary frame images), so it reads exactly as before; "partial" otherwise (run `recover`)."""
-    root = Path(root)
-    if not (root / JOURNAL).exists():
-        return None
-    backup = root / META_BACKUP
-    journal = json.loads((root / JOURNAL).read_text())
-    untouched = backup.exists() and _same_tree(root / "meta", backup)
-    return "leftovers" if untouched and payload_files(root) == journal["files"] else "partial"
+def previous_dir(root: Path) -> Path:
+    return Path(root).with_name(Path(root).name + PREVIOUS_SUFFIX)
+
+
+def unfinished_write(root: Path) -> Path | None:
+    """The folder an episode whose write did not finish left next to `root`, if there is one.
+    The dataset itself is complete either way; `recorder.recover` removes it."""
+    for leftover in (staging_dir(root), previous_dir(root)):
+        if leftover.exists():
+            return leftover
+    return None
 
 
 def local_dataset(path: Path) -> Path:
-    """`path` if it is a readable LeRobot dataset folder, else a DatasetError saying why not."""
-    if not (path / "meta" / "info.json").exists():
-        raise DatasetError(f"{path} is not a LeRobot dataset: meta/info.json is missing")
-    if interrupted_write(path) == "partial":
-        raise DatasetError(
-            f"{path}: the recording stopped while committing an episode; "
-            "run `mmhub validate --repair` or `mmhub collect ... --resume` on it first"
-        )
+    """`path` if it is a LeRobot dataset folder, else a DatasetError saying why not."""
+    if not (path / INFO).exists():
+        if previous_dir(path).exists():  # a commit without an atomic swap stopped between its renames
+            raise DatasetError(
+                f"{path} is missing while {previous_dir(path).name} holds its last version; "
+                "run `mmhub validate --repair` or `mmhub collect ... --resume` on it"
+            )
+        raise DatasetError(f"{path} is not a LeRobot dataset: {INFO} is missing")
     return path
 
 
 def lerobot_metadata(root: Path):
-    """LeRobot's own metadata reader on a local dataset."""
+    """LeRobot's own metadata reader on a local dataset; a DatasetError names what it cannot read.
+
+    LeRobot falls back to downloading from the Hub when a metadata file is missing, so the files it
+    needs are checked here first: a damaged local folder must never turn into a Hub request."""
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
-    return LeRobotDatasetMetadata(f"local/{Path(root).name}", root=root)
+    root = Path(root)
+    info = read_json(root / INFO)
+    if not isinstance(info, dict) or not isinstance(info.get("features"), dict):
+        raise DatasetError(f"{root / INFO} has no 'features' table; it is not LeRobot dataset info")
+    if (root / STATS).exists():
+        read_json(root / STATS)
+    if not (root / TASKS).is_file():
+        raise DatasetError(f"{root}: {TASKS} is missing")
+    if not any((root / EPISODES_DIR).glob("*/*.parquet")):
+        raise DatasetError(f"{root}: {EPISODES_DIR}/ holds no episode index (no parquet file)")
+    try:
+        return LeRobotDatasetMetadata(f"local/{root.name}", root=root)
+    except Exception as error:  # LeRobot's readers raise anything from KeyError to ArrowInvalid
+        raise DatasetError(
+            f"{root}: LeRobot cannot read its metadata ({type(error).__name__}: {error})"
+        ) from error
 
 
 def data_files(root: Path, meta) -> list[Path]:
-    """The parquet files the episode index refers to (an unfinished episode's file is not one)."""
+    """The parquet files the episode index refers to."""
     pairs = sorted(
         {
             (int(c), int(f))

@@ -17,13 +17,25 @@ from pathlib import Path
 import requests
 from huggingface_hub import HfApi, snapshot_download
 from huggingface_hub import constants as hub_constants
-from huggingface_hub.errors import HfHubHTTPError, RepositoryNotFoundError, RevisionNotFoundError
+from huggingface_hub.errors import (
+    HfHubHTTPError,
+    OfflineModeIsEnabled,
+    RepositoryNotFoundError,
+    RevisionNotFoundError,
+)
 from huggingface_hub.utils import validate_repo_id
 from lerobot.datasets.lerobot_dataset import CODEBASE_VERSION
 from lerobot.utils import constants as lerobot_constants
 
 from mmhub.datasets.card import render_card
-from mmhub.datasets.format import REPO_ID, WORK_DIR, DatasetError, interrupted_write, local_dataset
+from mmhub.datasets.format import (
+    REPO_ID,
+    WORK_DIR,
+    DatasetError,
+    local_dataset,
+    previous_dir,
+    unfinished_write,
+)
 from mmhub.datasets.validation import validate_dataset
 
 # the recorder's private state and LeRobot's temporary frames are not part of a dataset
@@ -56,10 +68,12 @@ def publish_dataset(
     root = Path(root)
     _check_repo_id(repo_id)
     problems = validate_dataset(root)
-    if not problems and interrupted_write(root) is not None:
-        # a journal means a recording may be writing to it right now: publish a settled dataset
+    leftover = unfinished_write(root)
+    if not problems and leftover is not None:
+        # a recording may be committing to it right now: publish a settled dataset
         problems.append(
-            f"{root}: an unfinished episode left files behind; run `mmhub validate --repair` on it first"
+            f"{leftover} holds an episode being written (or one a crash left); let the recording finish, "
+            "or run `mmhub validate --repair` on it first"
         )
     if problems:
         raise ValueError(f"refusing to publish {root}, it is damaged:\n  " + "\n  ".join(problems))
@@ -87,6 +101,10 @@ def publish_dataset(
                 commit_message="Dataset card",
             )
             _tag(api, repo_id, commit.oid)
+    except OfflineModeIsEnabled as error:  # a ConnectionError, not a requests exception
+        raise DatasetError(
+            f"cannot publish {repo_id} to {_endpoint(endpoint)}: HF_HUB_OFFLINE is set; unset it to publish"
+        ) from error
     except requests.RequestException as error:  # HfHubHTTPError and connection errors alike
         raise DatasetError(f"cannot publish {repo_id} to {_endpoint(endpoint)}: {error}") from error
     return str(url)
@@ -141,7 +159,7 @@ def pull_dataset(
         raise DatasetError(
             f"cannot pull {where}: it has no revision {revision!r}; `mmhub publish` tags {CODEBASE_VERSION}"
         ) from error
-    except requests.RequestException as error:  # unreachable endpoint, offline mode, HTTP errors
+    except (requests.RequestException, OfflineModeIsEnabled) as error:  # unreachable, offline, HTTP errors
         reason = error.__cause__ or error  # snapshot_download wraps the connection error
         raise DatasetError(f"cannot pull {where}: {reason}") from error
     path = Path(path)
@@ -153,7 +171,7 @@ def pull_dataset(
 def resolve_dataset(source: str | Path, endpoint: str | None = None) -> Path:
     """A local dataset folder for `source`: a path as it is, or a Hub repo id pulled to the cache."""
     path = Path(source).expanduser()
-    if path.exists():
+    if path.exists() or previous_dir(path).exists():  # the latter: a commit stopped between renames
         return local_dataset(path)
     org = str(source).split("/")[0]
     if REPO_ID.fullmatch(str(source)) and not Path(org).exists():  # `data/ds` with a local data/ is a path

@@ -22,21 +22,23 @@ from mmhub.datasets.format import (
     VIDEO_BACKEND,
     DatasetError,
     data_files,
-    lerobot_metadata,
     read_episode_info,
     read_suite_info,
     video_file,
 )
 from mmhub.datasets.hub import resolve_dataset
+from mmhub.datasets.validation import check_dataset
 
 SPLITS = ("train", "val", "test")
 
 
 def open_lerobot(root: str | Path, **kwargs: Any):
-    """Stock `LeRobotDataset` on a local mmhub dataset (PyAV video decoding by default)."""
+    """Stock `LeRobotDataset` on a local mmhub dataset (PyAV video decoding by default); a dataset
+    `mmhub validate` refuses is refused here too (DatasetError)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     root = resolve_dataset(root)
+    check_dataset(root)
     kwargs.setdefault("video_backend", VIDEO_BACKEND)
     return LeRobotDataset(f"local/{root.name}", root=root, **kwargs)
 
@@ -99,11 +101,12 @@ class EpisodeBounds:
 
 class FrameTable:
     """Every frame of a dataset in memory: low-dimensional features as tensors, videos decoded
-    once per episode (lazily, then cached), tasks as strings."""
+    once per episode (lazily, then cached), tasks as strings. A dataset `mmhub validate` refuses is
+    refused here too (DatasetError), whichever features are asked for."""
 
     def __init__(self, root: str | Path, keys: Sequence[str] | None = None) -> None:
         self.root = resolve_dataset(root)
-        self.meta = lerobot_metadata(self.root)
+        self.meta = check_dataset(self.root)
         self.suite = read_suite_info(self.root)["suite"]
         self.episode_info = read_episode_info(self.root)
         self.fps = self.meta.fps
@@ -131,7 +134,10 @@ class FrameTable:
             raise DatasetError(f"{self.root}: no data files under data/")
         base = ["index", "episode_index", "frame_index", "task_index"]
         columns = list(dict.fromkeys(base + keys))
-        table = pa.concat_tables([pq.read_table(f, columns=columns) for f in files])
+        try:
+            table = pa.concat_tables([pq.read_table(f, columns=columns) for f in files])
+        except (OSError, pa.ArrowException) as error:  # validated a moment ago: changed since
+            raise DatasetError(f"{self.root}: cannot read its data files ({error})") from error
         table = table.sort_by("index")
         self.columns: dict[str, torch.Tensor] = {}
         for key in columns:

@@ -1,20 +1,30 @@
 """Crash-safe episode recording through LeRobot's own `LeRobotDataset` writer.
 
-LeRobot 0.4.4 leaves a dataset unreadable until `finalize()` writes the parquet footers, so a
-recording killed mid-way would lose everything. The recorder makes every episode its own
-transaction instead:
+LeRobot 0.4.4 writes parquet and video files at their final paths and a parquet file has no footer
+until `finalize()`; stock `LeRobotDataset` reads every `data/*/*.parquet`, so one half-written file
+makes the whole dataset unreadable. LeRobot therefore never writes into the live dataset. Every
+episode is one transaction on the sibling folder `<root>.recording/`:
 
-- the first episode is written to a sibling folder and renamed into place (atomic);
-- each later episode reopens the finalized dataset (LeRobot's resume path, which starts new
-  data/video/meta files and never rewrites old ones), adds its frames, saves and finalizes;
-  before it starts, a journal lists the files on disk and a copy of `meta/` is kept, so an
-  interrupted save is rolled back by `recover()` to the last finished episode.
+1. stage: the sibling becomes a copy of the dataset: hard links to its data, video and
+   episode-index files (LeRobot's resume path starts new ones and never opens those again), real
+   copies of everything else (LeRobot rewrites info.json, stats.json and tasks.parquet in place,
+   which through a hard link would write into the live dataset);
+2. write: LeRobot reopens the copy, adds the frames, saves and finalizes; the episode's mmhub
+   metadata (and the collection config, when a batch starts) is written there too;
+3. commit: the copy and `root` swap places in one atomic rename (RENAME_EXCHANGE), then the
+   previous version, now at the sibling's path, is deleted.
 
-Between transactions the dataset on disk is always a valid, finalized LeRobot dataset.
+So at every moment `root` is a finalized LeRobot dataset holding exactly the committed episodes,
+and a killed write leaves nothing but the sibling, which `recover()` deletes. The first episode is
+written into a fresh sibling and renamed onto `root` (absent or an empty folder). Where the
+filesystem cannot swap two folders, a commit is two renames (root -> `<root>.previous`, sibling ->
+root): between them `root` is absent for an instant, and `recover()` puts the previous version back.
 """
 
 from __future__ import annotations
 
+import ctypes
+import errno
 import json
 import os
 import shutil
@@ -23,44 +33,105 @@ from typing import Any
 
 from mmhub.datasets.format import (
     EPISODE_INFO,
-    JOURNAL,
-    META_BACKUP,
+    EPISODES_DIR,
+    INFO,
+    RESERVED_EPISODE_KEYS,
     SUITE_INFO,
+    VIDEO_BACKEND,
     WORK_DIR,
-    payload_files,
+    previous_dir,
     read_episode_info,
     read_suite_info,
+    staging_dir,
     write_json_atomic,
 )
 from mmhub.schema import SuiteSchema
 from mmhub.suite import Episode
 
 DEFAULT_VCODEC = "libsvtav1"
+LINKED = ("data", "videos", EPISODES_DIR)  # files LeRobot never reopens for writing: hard-linked
+SCRATCH = ("images", WORK_DIR)  # LeRobot's temporary frame images, private state: never staged
+RENAME_EXCHANGE, AT_FDCWD = 2, -100  # from <linux/fs.h>, <fcntl.h>
 
 
 class DatasetExistsError(FileExistsError):
     pass
 
 
-def recover(root: Path) -> bool:
-    """Roll an interrupted episode back; return True if there was one to roll back."""
-    root = Path(root)
-    journal_path = root / JOURNAL
-    if not journal_path.exists():
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths in one atomic step (Linux renameat2); False where the system cannot."""
+    try:
+        renameat2 = ctypes.CDLL(None, use_errno=True).renameat2
+    except (AttributeError, OSError):  # not Linux, or a C library older than glibc 2.28
         return False
-    journal = json.loads(journal_path.read_text())
-    kept = set(journal["files"])
-    for rel in payload_files(root):
-        if rel not in kept:
-            (root / rel).unlink()
-    shutil.rmtree(root / "images", ignore_errors=True)  # LeRobot's temporary frame PNGs
-    backup = root / META_BACKUP
-    if backup.exists():
-        shutil.rmtree(root / "meta", ignore_errors=True)
-        shutil.copytree(backup, root / "meta")
-        shutil.rmtree(backup)
-    journal_path.unlink()
-    return True
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    if renameat2(AT_FDCWD, os.fsencode(a), AT_FDCWD, os.fsencode(b), RENAME_EXCHANGE) == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP, errno.ENOTSUP):
+        return False
+    raise OSError(code, os.strerror(code), str(a), None, str(b))
+
+
+def recover(root: Path) -> bool:
+    """Undo an episode write that did not finish: put the last version back if a commit stopped
+    between its two renames, and delete the staged copy. True if there was anything to undo."""
+    root = Path(root)
+    found = False
+    previous = previous_dir(root)
+    if previous.exists():
+        if (root / INFO).exists():  # the commit finished; only its clean-up did not
+            shutil.rmtree(previous)
+        else:
+            os.rename(previous, root)  # onto an absent root (or an empty folder), never a dataset
+        found = True
+    staging = staging_dir(root)
+    if staging.exists():
+        shutil.rmtree(staging)
+        found = True
+    return found
+
+
+def _holds_files(path: Path) -> bool:
+    return path.exists() and (not path.is_dir() or any(path.iterdir()))
+
+
+def _stage(root: Path, staging: Path) -> None:
+    """Make `staging` a copy of the dataset at `root` that LeRobot can append to (see module doc)."""
+    for folder, subfolders, files in os.walk(root):
+        here = Path(folder)
+        rel = here.relative_to(root)
+        if rel == Path("."):
+            subfolders[:] = [d for d in subfolders if d not in SCRATCH]
+        (staging / rel).mkdir(parents=True, exist_ok=True)
+        linked = any(rel.as_posix() == p or rel.as_posix().startswith(p + "/") for p in LINKED)
+        for name in files:
+            if name.endswith(".tmp"):
+                continue
+            if linked:
+                try:
+                    os.link(here / name, staging / rel / name)
+                    continue
+                except OSError:  # a filesystem without hard links: copy
+                    pass
+            shutil.copy2(here / name, staging / rel / name)
+
+
+def _check_metadata(index: int, metadata: dict[str, Any]) -> None:
+    """Per-episode metadata must be JSON and may not set what the recorder sets."""
+    reserved = sorted(set(metadata) & set(RESERVED_EPISODE_KEYS))
+    if reserved:
+        raise ValueError(f"episode {index}: metadata keys {reserved} are reserved (the recorder sets them)")
+    for key, value in metadata.items():
+        if not isinstance(key, str):
+            raise ValueError(f"episode {index}: metadata key {key!r} is not a string")
+        try:
+            json.dumps(value, allow_nan=False)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"episode {index}: metadata {key!r} is a {type(value).__name__} ({str(value)[:60]}), "
+                "not a JSON value (str, finite number, bool, None, or a list/dict of them)"
+            ) from None
 
 
 class DatasetRecorder:
@@ -78,41 +149,39 @@ class DatasetRecorder:
         self.schema = schema
         self.vcodec = vcodec
         self.repo_id = f"local/{self.root.name}"
-        if self.root.exists():
+        if _holds_files(self.root) or previous_dir(self.root).exists():
             if not resume:
                 raise DatasetExistsError(
                     f"{self.root} already exists; pass --resume to continue it or choose another --root"
                 )
             recover(self.root)
-            info = read_suite_info(self.root)
-            if info["suite"] != schema.suite:
+            self.suite_info = read_suite_info(self.root)
+            if self.suite_info["suite"] != schema.suite:
                 raise ValueError(
-                    f"{self.root} holds suite {info['suite']!r}, cannot resume it as {schema.suite!r}"
+                    f"{self.root} holds suite {self.suite_info['suite']!r}, "
+                    f"cannot resume it as {schema.suite!r}"
                 )
-            self.collect_config = info.get("collect", {})
-        else:
+            self.collect_config = self.suite_info.get("collect", {})
+        else:  # absent or an empty folder: a new dataset
+            shutil.rmtree(staging_dir(self.root), ignore_errors=True)  # a first episode that never landed
             self.collect_config = dict(collect_config or {})
-        shutil.rmtree(self._staging, ignore_errors=True)  # a first episode that never landed
+            self.suite_info = {"suite": schema.suite, "schema_version": 1}
 
     def add_batch(self, first_episode: int, seed: int, options: dict[str, Any]) -> None:
-        """Record that episodes from `first_episode` on are collected with new seed and options."""
-        if not self.root.exists():
+        """Episodes from `first_episode` on are collected with new seed and options. The batch is
+        written with its first episode, so a batch that records nothing leaves no trace."""
+        if not (self.root / INFO).exists():
             raise FileNotFoundError(f"{self.root} does not exist; there is nothing to append to")
         batches = self.collect_config.setdefault("appended", [])
         batches.append({"from_episode": first_episode, "seed": seed, "options": options})
-        info = read_suite_info(self.root)
-        write_json_atomic(self.root / SUITE_INFO, {**info, "collect": self.collect_config})
-
-    @property
-    def _staging(self) -> Path:
-        return self.root.with_name(self.root.name + ".recording")
 
     @property
     def num_episodes(self) -> int:
         return len(read_episode_info(self.root)) if self.root.exists() else 0
 
     def append(self, episode: Episode) -> int:
-        """Validate every frame, then write the episode as one transaction; return its index."""
+        """Validate every frame and the metadata, then write the episode as one transaction; return
+        its index. Nothing is written when anything is refused."""
         index = self.num_episodes
         if not episode.frames:
             raise ValueError(f"episode {index} has no frames")
@@ -120,53 +189,49 @@ class DatasetRecorder:
             self.schema.validate_frame(frame, f"episode {index}, frame {i}")
             for i, frame in enumerate(episode.frames)
         ]
+        _check_metadata(index, episode.metadata)
         record = {"episode_index": index, "suite": self.schema.suite, **episode.metadata}
-        json.dumps(record)  # metadata must be JSON before anything is written
-        if index == 0:
-            self._write_first(frames, record)
-        else:
-            self._write_next(frames, record)
+        self._write(frames, record)
         return index
 
-    def _write_first(self, frames: list[dict], record: dict) -> None:
+    def _write(self, frames: list[dict], record: dict) -> None:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-        staging = self._staging
+        staging = staging_dir(self.root)
         shutil.rmtree(staging, ignore_errors=True)
-        dataset = LeRobotDataset.create(
-            repo_id=self.repo_id,
-            fps=self.schema.fps,
-            features=self.schema.lerobot_features(),
-            root=staging,
-            robot_type=self.schema.robot_type,
-            use_videos=True,
-            vcodec=self.vcodec,
-        )
+        first = not (self.root / INFO).exists()
+        if first:
+            dataset = LeRobotDataset.create(
+                repo_id=self.repo_id,
+                fps=self.schema.fps,
+                features=self.schema.lerobot_features(),
+                root=staging,
+                robot_type=self.schema.robot_type,
+                use_videos=True,
+                vcodec=self.vcodec,
+            )
+        else:
+            _stage(self.root, staging)
+            dataset = LeRobotDataset(
+                self.repo_id, root=staging, vcodec=self.vcodec, video_backend=VIDEO_BACKEND
+            )
         self._add_and_save(dataset, frames)
-        suite_info = {"suite": self.schema.suite, "schema_version": 1, "collect": self.collect_config}
-        write_json_atomic(staging / SUITE_INFO, suite_info)
-        (staging / EPISODE_INFO).write_text(json.dumps(record, sort_keys=True) + "\n")
-        os.rename(staging, self.root)  # the commit point of the first episode
-
-    def _write_next(self, frames: list[dict], record: dict) -> None:
-        from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-        work = self.root / WORK_DIR
-        work.mkdir(exist_ok=True)
-        shutil.rmtree(self.root / META_BACKUP, ignore_errors=True)
-        shutil.copytree(self.root / "meta", self.root / META_BACKUP)
-        write_json_atomic(
-            self.root / JOURNAL,
-            {"episode_index": record["episode_index"], "files": payload_files(self.root)},
-        )
-        dataset = LeRobotDataset(self.repo_id, root=self.root, vcodec=self.vcodec, video_backend="pyav")
-        self._add_and_save(dataset, frames)
-        with open(self.root / EPISODE_INFO, "a") as f:
+        write_json_atomic(staging / SUITE_INFO, {**self.suite_info, "collect": self.collect_config})
+        with open(staging / EPISODE_INFO, "a") as f:
             f.write(json.dumps(record, sort_keys=True) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        (self.root / JOURNAL).unlink()  # the commit point of this episode
-        shutil.rmtree(self.root / META_BACKUP, ignore_errors=True)
+        shutil.rmtree(staging / "images", ignore_errors=True)  # LeRobot's emptied frame folders
+        self._commit(staging, first)
+
+    def _commit(self, staging: Path, first: bool) -> None:
+        if first:
+            os.rename(staging, self.root)  # the commit point of the first episode
+            return
+        if not _exchange(staging, self.root):  # the commit point of this episode ...
+            previous = previous_dir(self.root)
+            os.rename(self.root, previous)
+            os.rename(staging, self.root)  # ... or, where folders cannot be swapped, this one
+            staging = previous
+        shutil.rmtree(staging)  # the version before this episode
 
     @staticmethod
     def _add_and_save(dataset, frames: list[dict]) -> None:

@@ -6,7 +6,8 @@ import pytest
 from conftest import ALL_MODALITIES, make_frame
 
 from mmhub.datasets import FrameTable, open_lerobot
-from mmhub.datasets.recorder import JOURNAL, DatasetExistsError, DatasetRecorder, read_episode_info, recover
+from mmhub.datasets.format import staging_dir, unfinished_write
+from mmhub.datasets.recorder import DatasetExistsError, DatasetRecorder, read_episode_info, recover
 from mmhub.datasets.validation import validate_dataset
 from mmhub.schema import FrameError
 from mmhub.suite import Episode
@@ -83,9 +84,10 @@ def test_existing_dataset_needs_resume(recorded):
         DatasetRecorder(recorded[0], ALL_MODALITIES)
 
 
-def test_interrupted_save_rolls_back_to_last_finished_episode(recorded, tmp_path, monkeypatch):
+def test_interrupted_save_leaves_the_dataset_as_it_was(recorded, tmp_path, monkeypatch):
     root = tmp_path / "copy"
     shutil.copytree(recorded[0], root)
+    before = {p: p.read_bytes() for p in root.rglob("*") if p.is_file()}
     recorder = DatasetRecorder(root, ALL_MODALITIES, resume=True)
 
     def die(dataset, frames):  # write part of the episode, then "crash" before finalize
@@ -97,11 +99,10 @@ def test_interrupted_save_rolls_back_to_last_finished_episode(recorded, tmp_path
     monkeypatch.setattr(DatasetRecorder, "_add_and_save", staticmethod(die))
     with pytest.raises(KeyboardInterrupt):
         recorder.append(_episode(3, 5, "insert"))
-    assert (root / JOURNAL).exists()
-    assert "stopped while writing episode 2" in validate_dataset(root)[0]
-    assert recover(root)
-    assert validate_dataset(root) == []
-    assert open_lerobot(root).num_episodes == 2
+    assert {p: p.read_bytes() for p in root.rglob("*") if p.is_file()} == before  # no repair needed
+    assert validate_dataset(root) == [] and open_lerobot(root).num_episodes == 2
+    assert unfinished_write(root) == staging_dir(root)  # the half-written copy, beside the dataset
+    assert recover(root) and unfinished_write(root) is None and not recover(root)
     monkeypatch.undo()
     DatasetRecorder(root, ALL_MODALITIES, resume=True).append(_episode(3, 5, "insert"))
     assert open_lerobot(root).num_episodes == 3
