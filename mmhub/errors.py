@@ -13,6 +13,14 @@ class CheckpointError(RuntimeError):
     """A policy folder that is missing, corrupt, or does not fit its config."""
 
 
+class ConfigError(ValueError):
+    """A policy config value of the wrong type or out of its field's range."""
+
+
+class TrainingError(RuntimeError):
+    """A training run that could not produce a policy (e.g. its validation loss was never finite)."""
+
+
 class UnknownNameError(KeyError):
     """A suite or family name that is not registered."""
 
@@ -20,11 +28,12 @@ class UnknownNameError(KeyError):
         return str(self.args[0])
 
 
-# ValueError covers bad frames (schema.FrameError) and bad options (suite.OptionError);
-# FileExistsError a dataset or run that is already there
+# ValueError covers bad frames (schema.FrameError), bad options (suite.OptionError) and bad config
+# values (ConfigError); FileExistsError a dataset or run that is already there
 USER_ERRORS: tuple[type[Exception], ...] = (
     DatasetError,
     CheckpointError,
+    TrainingError,
     UnknownNameError,
     FileNotFoundError,
     FileExistsError,

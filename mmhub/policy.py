@@ -1,6 +1,8 @@
 """The common policy interface every family implements (LeRobot-like names).
 
-- a config dataclass per family, serialised to `config.json` and registered by name;
+- a config dataclass per family, serialised to `config.json` and registered by name; every value
+  is checked against its field's type and range when a config is built (code, `--set`, a loaded
+  `config.json`), so a bad value is refused before anything runs;
 - `forward(batch) -> dict` with the training loss and its parts;
 - `select_action(observation)` + `reset()` for families that act;
 - `predict(observation, samples=N) -> Prediction` with mean and spread where supported;
@@ -12,10 +14,15 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
+import math
 import os
+import types
+import typing
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping
+from dataclasses import MISSING, dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -25,31 +32,64 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from mmhub.errors import CheckpointError
+from mmhub.errors import CheckpointError, ConfigError
 from mmhub.registry import POLICIES
 
 CONFIG_NAME = "config.json"
 WEIGHTS_NAME = "model.safetensors"
 
 
+def config_field(
+    default: Any = MISSING,
+    *,
+    factory: Callable[[], Any] | None = None,
+    minimum: float | None = None,
+    above: float | None = None,
+    check: Callable[[Any], str | None] | None = None,
+    resumable: bool = False,
+) -> Any:
+    """A config field with its range: `minimum` (value >= it), `above` (value > it), or `check`
+    (returns what is wrong, or None). `resumable` fields may change when a run is resumed
+    (`train --resume --set`). A family that redeclares the field with a new default keeps its range."""
+    metadata = {"minimum": minimum, "above": above, "check": check, "resumable": resumable}
+    return field(default=default, default_factory=factory or MISSING, metadata=metadata)
+
+
+def _fractions(value: list[float]) -> str | None:
+    if len(value) != 3 or any(not 0 <= v <= 1 for v in value) or abs(sum(value) - 1) > 1e-6:
+        return f"must be three fractions in [0, 1] (train, val, test) that sum to 1, got {value!r}"
+    return None
+
+
+def _not_empty(value: list) -> str | None:
+    return None if value else "must name at least one feature"
+
+
 @dataclass
 class PolicyConfig:
-    """Fields every family shares; families subclass it with their own hyper-parameters."""
+    """Fields every family shares; families subclass it with their own hyper-parameters (a
+    subclass that defines `__post_init__` calls this one's, which checks every field)."""
 
     type: ClassVar[str] = ""
-    input_features: list[str] = field(default_factory=lambda: ["observation.state"])
-    output_features: list[str] = field(default_factory=lambda: ["action"])
+    input_features: list[str] = config_field(factory=lambda: ["observation.state"], check=_not_empty)
+    output_features: list[str] = config_field(factory=lambda: ["action"], check=_not_empty)
     # filled from the dataset's features at training time, so the model is rebuilt from config alone
     feature_shapes: dict[str, list[int]] = field(default_factory=dict)
-    seed: int = 0  # seeds initialisation, batching and dropout
-    steps: int = 2000  # optimisation steps (gradient families)
-    batch_size: int = 256
-    lr: float = 1e-3
-    weight_decay: float = 0.0
-    eval_every: int = 200  # steps between validation passes and checkpoints
+    seed: int = config_field(0, minimum=0)  # seeds initialisation, batching and dropout
+    steps: int = config_field(2000, minimum=1, resumable=True)  # optimisation steps (gradient families)
+    batch_size: int = config_field(256, minimum=1)
+    lr: float = config_field(1e-3, above=0)
+    weight_decay: float = config_field(0.0, minimum=0)
+    # steps between validation passes and checkpoints
+    eval_every: int = config_field(200, minimum=1, resumable=True)
     closed_form: bool = False  # True for families trained by `fit` (BIP, ProMP)
-    split: list[float] = field(default_factory=lambda: [0.8, 0.1, 0.1])  # train/val/test episodes
+    # train/val/test episodes
+    split: list[float] = config_field(factory=lambda: [0.8, 0.1, 0.1], check=_fractions)
     pad_windows: bool = True  # False: only samples whose whole window lies inside one episode
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            setattr(self, f.name, checked_value(type(self), f.name, getattr(self, f.name)))
 
     def windows(self) -> dict[str, list[int]]:
         """Frame offsets per feature that one training sample holds (0 = the current frame)."""
@@ -57,6 +97,11 @@ class PolicyConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return {"type": self.type, **dataclasses.asdict(self)}
+
+    @classmethod
+    def resumable_fields(cls) -> list[str]:
+        """Fields a resumed run may change (`config_field(resumable=True)`)."""
+        return [f.name for f in dataclasses.fields(cls) if _field_spec(cls, f.name).get("resumable")]
 
     @classmethod
     def from_dict(cls, payload: dict[str, Any]) -> PolicyConfig:
@@ -69,21 +114,103 @@ class PolicyConfig:
         return cls(**payload)
 
     def with_overrides(self, overrides: dict[str, str]) -> PolicyConfig:
-        """A copy with `key=value` strings from the command line, parsed by each field's type."""
-        fields = {f.name: f for f in dataclasses.fields(self)}
+        """A copy with `key=value` strings from the command line, parsed as JSON (text for a str
+        field) and checked against each field's type and range."""
+        fields = {f.name for f in dataclasses.fields(self)}
         parsed = {}
         for key, text in overrides.items():
             if key not in fields:
-                raise ValueError(f"{self.type} config has no field {key!r}; it has {sorted(fields)}")
-            current = getattr(self, key)
+                raise ConfigError(f"{self.type} config has no field {key!r}; it has {sorted(fields)}")
             try:
-                value = json.loads(text) if not isinstance(current, str) else text
-            except json.JSONDecodeError as error:
-                raise ValueError(
-                    f"{key}={text!r} is not valid JSON for a {type(current).__name__}"
-                ) from error
-            parsed[key] = value
+                parsed[key] = checked_value(type(self), key, _parse(text, _hints(type(self))[key]))
+            except ConfigError as error:
+                raise ConfigError(f"--set {key}={text!r}: {error}") from None
         return dataclasses.replace(self, **parsed)
+
+
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _field_spec(cls: type, name: str) -> Mapping[str, Any]:
+    """The range of field `name`: from the nearest class that declared one (a subclass that only
+    changes a default keeps its base's range)."""
+    for klass in cls.__mro__:
+        declared = getattr(klass, "__dataclass_fields__", {}).get(name)
+        if declared is not None and declared.metadata:
+            return declared.metadata
+    return {}
+
+
+def _parse(text: str, kind: Any) -> Any:
+    """Command-line text for a field of type `kind`: JSON, except for a text field."""
+    union = typing.get_origin(kind) in (typing.Union, types.UnionType)
+    if kind is str or (union and str in typing.get_args(kind)):
+        return text
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text  # not JSON: the type check below says what was expected
+
+
+def checked_value(cls: type, name: str, value: Any) -> Any:
+    """`value` as field `name` of config class `cls` holds it (ints widened to float fields), or a
+    ConfigError saying which type or range it misses."""
+    value = _typed(value, _hints(cls)[name], name)
+    spec = _field_spec(cls, name)
+    if spec.get("minimum") is not None and value < spec["minimum"]:
+        raise ConfigError(f"{name} must be at least {spec['minimum']}, got {value!r}")
+    if spec.get("above") is not None and value <= spec["above"]:
+        raise ConfigError(f"{name} must be above {spec['above']}, got {value!r}")
+    problem = spec["check"](value) if spec.get("check") else None
+    if problem:
+        raise ConfigError(f"{name} {problem}")
+    return value
+
+
+def _typed(value: Any, kind: Any, name: str) -> Any:
+    origin, args = typing.get_origin(kind), typing.get_args(kind)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for option in (a for a in args if a is not type(None)):
+            try:
+                return _typed(value, option, name)
+            except ConfigError as error:
+                errors.append(str(error))
+        raise ConfigError(" or ".join(errors))
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name} must be true or false, got {value!r}")
+        return value
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int | float) or not float(value).is_integer():
+            raise ConfigError(f"{name} must be an integer, got {value!r}")
+        return int(value)
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise ConfigError(f"{name} must be a finite number, got {value!r}")
+        return float(value)
+    if kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{name} must be a string, got {value!r}")
+        return value
+    if kind is list or origin is list:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{name} must be a list, got {value!r}")
+        item = args[0] if args else Any
+        return [_typed(v, item, f"{name}[{i}]") for i, v in enumerate(value)]
+    if kind is dict or origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{name} must be a JSON object, got {value!r}")
+        key_kind, value_kind = args if args else (Any, Any)
+        return {
+            _typed(k, key_kind, f"a key of {name}"): _typed(v, value_kind, f"{name}[{k!r}]")
+            for k, v in value.items()
+        }
+    return value  # Any, or a type this check does not know: taken as it is
 
 
 @dataclass
@@ -172,10 +299,13 @@ def load_config(directory: str | Path) -> PolicyConfig:
         payload = json.loads(path.read_text())
     except json.JSONDecodeError as error:
         raise CheckpointError(f"{path} is not valid JSON: {error}") from error
-    family = payload.get("type")
+    family = payload.get("type") if isinstance(payload, dict) else None
     if not family:
         raise CheckpointError(f"{path} does not say which policy family it is (no 'type')")
-    return POLICIES.get(family).config_class.from_dict(payload)
+    try:
+        return POLICIES.get(family).config_class.from_dict(payload)
+    except ConfigError as error:
+        raise CheckpointError(f"{path}: {error}") from error
 
 
 def load_policy(directory: str | Path, overrides: dict[str, str] | None = None) -> Policy:

@@ -1,8 +1,10 @@
 """`mmhub train`: one loop for every gradient family, `fit` for the closed-form ones.
 
 Seeded; progress bar; metrics as JSON lines; checkpoints written to a fresh folder and then
-pointed to by an atomically replaced `latest` file; resume from `latest`; the policy with the best
-validation loss is exported to the run folder itself (`config.json` + `model.safetensors`).
+pointed to by an atomically replaced `latest` file; resume from `latest` with the run's own config
+(only its resumable fields, `steps` and `eval_every`, may change); the policy with the best
+validation loss is exported to the run folder itself (`config.json` + `model.safetensors`), and a
+run that could not export one ends in an error, never in a folder without a policy.
 """
 
 from __future__ import annotations
@@ -28,10 +30,19 @@ from mmhub.datasets.loading import (
     select_episodes,
     split_episodes,
 )
+from mmhub.errors import CheckpointError, ConfigError, DatasetError, TrainingError
 from mmhub.evaluation import evaluate_loss
-from mmhub.policy import CONFIG_NAME, Policy, PolicyConfig, load_config, load_policy
+from mmhub.policy import CONFIG_NAME, WEIGHTS_NAME, Policy, PolicyConfig, load_config, load_policy
 from mmhub.registry import POLICIES
-from mmhub.runs import CHECKPOINTS, LATEST, latest_checkpoint, log_metrics, read_run_info, write_run_info
+from mmhub.runs import (
+    CHECKPOINTS,
+    LATEST,
+    latest_checkpoint,
+    log_metrics,
+    read_metrics,
+    read_run_info,
+    write_run_info,
+)
 
 KEEP_CHECKPOINTS = 2
 
@@ -59,13 +70,38 @@ def _save_optimizer(optimizer: torch.optim.Optimizer, directory: Path) -> None:
 
 
 def _load_optimizer(optimizer: torch.optim.Optimizer, directory: Path) -> None:
-    tensors = load_file(str(directory / "optimizer.safetensors"))
-    payload = json.loads((directory / "optimizer.json").read_text())
-    state: dict[int, dict[str, Any]] = {}
-    for key, value in list(tensors.items()) + list(payload["scalars"].items()):
-        pid, name = key.split(".", 1)
-        state.setdefault(int(pid), {})[name] = value
-    optimizer.load_state_dict({"state": state, "param_groups": payload["param_groups"]})
+    try:
+        tensors = load_file(str(directory / "optimizer.safetensors"))
+        payload = json.loads((directory / "optimizer.json").read_text())
+        state: dict[int, dict[str, Any]] = {}
+        for key, value in list(tensors.items()) + list(payload["scalars"].items()):
+            pid, name = key.split(".", 1)
+            state.setdefault(int(pid), {})[name] = value
+        optimizer.load_state_dict({"state": state, "param_groups": payload["param_groups"]})
+    except Exception as error:  # missing, truncated or not this optimizer's: the checkpoint is damaged
+        message = f"{directory}: the optimizer state cannot be restored ({error}); {_OLDER}"
+        raise CheckpointError(message) from error
+
+
+_OLDER = "point checkpoints/latest at an older step-* folder, or start a new run"
+
+
+def _training_state(checkpoint: Path) -> dict[str, Any]:
+    """Step, best validation loss and RNG state of a checkpoint; a CheckpointError naming the file."""
+    path = checkpoint / "training_state.json"
+    try:
+        state = json.loads(path.read_text())
+        state = {
+            "step": int(state["step"]),
+            "best_val_loss": float(state["best_val_loss"]),
+            "torch_rng": torch.tensor(state["rng"]["torch"], dtype=torch.uint8),
+            "numpy_seed": int(state["rng"]["numpy_seed"]),
+        }
+        if state["torch_rng"].shape != torch.get_rng_state().shape:
+            raise ValueError(f"a torch RNG state of {state['torch_rng'].numel()} bytes")
+    except (OSError, ValueError, KeyError, TypeError, RuntimeError, OverflowError) as error:
+        raise CheckpointError(f"{path} is damaged ({type(error).__name__}: {error}); {_OLDER}") from error
+    return state
 
 
 def _save_checkpoint(run: Path, policy: Policy, optimizer, step: int, best: float) -> None:
@@ -112,21 +148,40 @@ def train(
     endpoint: str | None = None,
     progress: bool = True,
 ) -> Path:
-    """Train `family` on `dataset` into the run folder `out`; return `out`."""
+    """Train `family` on `dataset` into the run folder `out`; return `out`, which then holds a policy.
+
+    `resume` continues from the latest checkpoint with the run's config, episodes and split; of
+    `overrides`, only the config's resumable fields (`steps`, `eval_every`) may change then, and
+    anything else is refused (ConfigError) rather than ignored."""
     run = Path(out)
     policy_cls = POLICIES.get(family)
-    root = resolve_dataset(dataset, endpoint=endpoint)
+    checkpoint, splits, state = None, None, None
     if resume:
         checkpoint = latest_checkpoint(run)
         if checkpoint is None:
             raise FileNotFoundError(f"{run} has no checkpoint to resume from")
         config = load_config(checkpoint)
-        splits = read_run_info(run)["splits"]  # the run's own split, even if the dataset grew since
+        if config.type != family:
+            raise ConfigError(f"{run} is a {config.type} run; resume it with `mmhub train {config.type}`")
+        state = _training_state(checkpoint)
+        try:
+            info = read_run_info(run)
+        except ValueError as error:
+            raise CheckpointError(f"{run / 'run.json'} is not valid JSON ({error})") from error
+        splits = info.get("splits")  # the run's own split, even if the dataset grew since
+        if not splits:
+            raise CheckpointError(f"{run}: run.json has no episode split to resume with")
+        if where and where != (info.get("where") or {}):
+            raise ConfigError(
+                f"--resume continues {run} on the episodes it was started with "
+                f"(--where {info.get('where') or 'none'}); got --where {where}"
+            )
+        config = _resumed_config(run, config, overrides or {}, state["step"])
     else:
         if (run / CONFIG_NAME).exists() or latest_checkpoint(run) is not None:
             raise FileExistsError(f"{run} already holds a run; pass --resume or choose another --out")
         config: PolicyConfig = policy_cls.config_class().with_overrides(overrides or {})
-        checkpoint, splits = None, None
+    root = resolve_dataset(dataset, endpoint=endpoint)
     seed_everything(config.seed)
     keys = list(config.windows())
     table = FrameTable(root, keys=keys)
@@ -157,6 +212,11 @@ def train(
         )
         for name, eps in splits.items()
     }
+    if not len(data["train"]):
+        raise DatasetError(
+            f"no training samples: the {len(splits['train'])} training episodes of {root} hold no "
+            f"window of {config.windows()} (pad_windows={config.pad_windows})"
+        )
 
     if config.closed_form:
         metrics = policy.fit(data["train"])
@@ -169,10 +229,9 @@ def train(
     if checkpoint is not None:
         policy.load_state_dict(load_policy(checkpoint).state_dict())
         _load_optimizer(optimizer, checkpoint)
-        state = json.loads((checkpoint / "training_state.json").read_text())
         step, best = state["step"], state["best_val_loss"]
-        torch.set_rng_state(torch.tensor(state["rng"]["torch"], dtype=torch.uint8))
-        np.random.seed(state["rng"]["numpy_seed"])
+        torch.set_rng_state(state["torch_rng"])
+        np.random.seed(state["numpy_seed"])
     validation = data["val"] if len(data["val"]) else data["train"]
     bar = tqdm(total=config.steps, initial=step, desc=f"train {family}", unit="step", disable=not progress)
     epoch = step // max(1, -(-len(data["train"]) // config.batch_size))
@@ -202,4 +261,29 @@ def train(
                 break
         epoch += 1
     bar.close()
+    if not ((run / CONFIG_NAME).exists() and (run / WEIGHTS_NAME).exists()):
+        records = read_metrics(run)
+        last = records[-1] if records else {}
+        raise TrainingError(
+            f"{run}: no policy was written: the validation loss was never finite "
+            f"(last: {last.get('loss')} at step {last.get('step')}); try a smaller lr"
+        )
     return run
+
+
+def _resumed_config(run: Path, config: PolicyConfig, overrides: dict[str, str], step: int) -> PolicyConfig:
+    """The run's config with the overrides a resume may apply; the others are refused by name."""
+    allowed = config.resumable_fields()
+    fixed = sorted(set(overrides) - set(allowed))
+    if fixed:
+        started = ", ".join(f"{k}={getattr(config, k)!r}" for k in fixed if hasattr(config, k))
+        raise ConfigError(
+            f"--resume continues {run} with the config it was started with ({started or 'no such field'}); "
+            f"--set {', '.join(fixed)} cannot change on resume, only {', '.join(allowed)} can"
+        )
+    config = config.with_overrides(overrides)
+    if "steps" in overrides and config.steps <= step:
+        raise ConfigError(
+            f"--set steps={config.steps}: {run} is already at step {step}; give more steps to go on"
+        )
+    return config
