@@ -25,6 +25,17 @@ def _pairs(values: list[str] | None, flag: str) -> dict[str, str]:
     return pairs
 
 
+def _at_least_one(text: str) -> int:
+    """argparse type of a count that must be positive (a refusal exits with status 2)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
 # flags kept as short forms of `--option KEY=VALUE` (each suite's options dataclass checks them)
 OPTION_ALIASES = ("modality", "variation", "object", "target")
 
@@ -99,15 +110,26 @@ def cmd_info(args) -> str:
 
 
 def cmd_validate(args) -> str:
+    from mmhub.datasets.format import unfinished_write
     from mmhub.datasets.recorder import recover
-    from mmhub.datasets.validation import validate_dataset
+    from mmhub.datasets.validation import repair_stats, validate_dataset
 
-    if args.repair and recover(Path(args.dataset)):
-        print(f"rolled back the unfinished episode in {args.dataset}")
-    problems = validate_dataset(args.dataset)
+    root = Path(args.dataset)
+    if args.repair:
+        if recover(root):
+            print(f"removed the unfinished episode write next to {root} (every finished episode is kept)")
+        if repair_stats(root):
+            print(f"rebuilt {root}/meta/stats.json from the per-episode statistics in meta/episodes")
+    problems = validate_dataset(root)
     if problems:
         raise SystemExit("mmhub: dataset is damaged:\n  " + "\n  ".join(problems))
-    return f"{args.dataset} is a valid mmhub dataset"
+    leftover = unfinished_write(root)
+    if leftover is not None:
+        return (
+            f"{root} is a valid mmhub dataset; {leftover.name} next to it holds an unfinished episode "
+            "write (`--repair` or `collect --resume` removes it)"
+        )
+    return f"{root} is a valid mmhub dataset"
 
 
 def cmd_publish(args) -> str:
@@ -154,17 +176,37 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("collect", help="record expert demonstrations of a suite as a LeRobot dataset")
+    p = sub.add_parser(
+        "collect",
+        help="record expert demonstrations of a suite as a LeRobot dataset",
+        description="Record expert demonstrations as a LeRobot dataset, one crash-safe transaction per "
+        "episode: killed at any moment, the dataset holds every finished episode and nothing else.",
+    )
     p.add_argument("suite")
-    p.add_argument("--episodes", type=int, required=True, help="total episodes the dataset should hold")
-    p.add_argument("--root", required=True, help="dataset folder to create (or continue with --resume)")
-    p.add_argument("--workers", type=int, default=None, help="simulation processes (default: one per core)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--resume", action="store_true", help="continue after the last finished episode")
+    p.add_argument(
+        "--episodes", type=_at_least_one, required=True, help="total episodes the dataset should hold"
+    )
+    p.add_argument(
+        "--root",
+        required=True,
+        help="dataset folder to create (absent or empty), or to continue with --resume",
+    )
+    p.add_argument(
+        "--workers", type=_at_least_one, default=None, help="simulation processes (default: one per core)"
+    )
+    p.add_argument(
+        "--seed", type=int, default=None, help="base seed of a new dataset or --append batch (default 0)"
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue after the last finished episode with the seed and options the dataset was recorded "
+        "with; a different --seed or option is refused (use --append for new ones)",
+    )
     p.add_argument(
         "--append",
         action="store_true",
-        help="add episodes up to --episodes to an existing dataset, with these options",
+        help="add episodes up to --episodes to an existing dataset, as a new batch with these options",
     )
     p.add_argument("--modality", default=None, help="teaching modality, where a suite has several")
     p.add_argument("--variation", action="store_true", help="vary the start pose, where a suite can")
@@ -182,7 +224,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--where", action="append", metavar="KEY=VALUE", help="train on episodes whose metadata match"
     )
-    p.add_argument("--resume", action="store_true")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue from the latest checkpoint with the run's config, episodes and split; only "
+        "--set steps=N (more steps) and --set eval_every=N may change, other --set/--where are refused",
+    )
     p.add_argument("--endpoint", default=None, help="Hub endpoint for repo ids")
     p.set_defaults(handler=cmd_train)
 
@@ -190,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run")
     p.add_argument("--dataset", default=None)
     p.add_argument("--env", default=None, help="suite to roll out in")
-    p.add_argument("--episodes", "--trials", type=int, default=10, help="rollouts (per condition)")
+    p.add_argument("--episodes", "--trials", type=_at_least_one, default=10, help="rollouts (per condition)")
     p.add_argument("--variation", action="store_true", help="vary the start pose, where the suite can")
     p.add_argument("--object", default=None, help="only this object, where the suite has a set")
     p.add_argument("--target", type=float, default=None, help="target the policy must reach (slip: degrees)")
@@ -201,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--set", action="append", metavar="KEY=VALUE", help="override a config field for this evaluation only"
     )
     p.add_argument("--seed", type=int, default=EVAL_SEED, help=f"first rollout seed (default {EVAL_SEED})")
-    p.add_argument("--workers", type=int, default=1, help="rollout processes")
+    p.add_argument("--workers", type=_at_least_one, default=1, help="rollout processes")
     p.add_argument("--out", required=True)
     p.add_argument("--endpoint", default=None)
     p.set_defaults(handler=cmd_eval)
@@ -213,7 +260,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("validate", help="check a dataset is intact (non-zero exit if not)")
     p.add_argument("dataset")
-    p.add_argument("--repair", action="store_true", help="roll back an episode a crash left half-written")
+    p.add_argument(
+        "--repair",
+        action="store_true",
+        help="remove what an interrupted episode write left next to the dataset; rebuild missing statistics",
+    )
     p.set_defaults(handler=cmd_validate)
 
     p = sub.add_parser("publish", help="push a dataset and its card to a Hugging Face Hub")

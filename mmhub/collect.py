@@ -26,13 +26,19 @@ def episode_seed(base_seed: int, episode_index: int) -> int:
     return int(np.random.SeedSequence([base_seed, episode_index]).generate_state(1)[0])
 
 
-def batch_for(config: dict[str, Any], episode_index: int) -> tuple[int, dict[str, Any]]:
-    """The seed and options an episode was (or will be) recorded with, from the collect config."""
+def batch_settings(config: dict[str, Any], episode_index: int) -> tuple[int, dict[str, Any]]:
+    """The base seed and options of the batch episode `episode_index` belongs to."""
     seed, options = config.get("seed", 0), config.get("options", {})
     for batch in config.get("appended", []):
         if batch["from_episode"] <= episode_index:
             seed, options = batch["seed"], batch["options"]
-    return episode_seed(seed, episode_index), dict(options)
+    return seed, dict(options)
+
+
+def batch_for(config: dict[str, Any], episode_index: int) -> tuple[int, dict[str, Any]]:
+    """The seed and options an episode was (or will be) recorded with, from the collect config."""
+    seed, options = batch_settings(config, episode_index)
+    return episode_seed(seed, episode_index), options
 
 
 def _record(job: tuple[str, int, int, dict[str, Any]]) -> tuple[int, Episode]:
@@ -45,7 +51,7 @@ def collect(
     episodes: int,
     root: str | Path,
     *,
-    seed: int = 0,
+    seed: int | None = None,
     workers: int | None = None,
     resume: bool = False,
     append: bool = False,
@@ -54,18 +60,45 @@ def collect(
 ) -> Path:
     """Record expert episodes of `suite_name` at `root` until it holds `episodes`.
 
-    `resume` continues an interrupted collection with the seeds and options it was started with;
-    `append` adds the missing episodes to an existing dataset with new options (e.g. 10 demos from
-    a fixed start, then 7 with `variation`), and a later `resume` keeps each batch's options.
+    A new dataset starts from `seed` (default 0) and `options`. `resume` continues an interrupted
+    collection with the seed and options its last batch was recorded with: a `seed` or an option
+    that differs from those is refused (ValueError), never silently dropped. `append` adds the
+    missing episodes to an existing dataset as a new batch with these options (e.g. 10 demos from a
+    fixed start, then 7 with `variation`; the seed stays the dataset's unless given), and a later
+    `resume` keeps each batch's options. A refused call writes nothing; a batch is recorded in the
+    dataset together with its first episode.
     """
+    if episodes < 1:
+        raise ValueError(f"--episodes must be at least 1, got {episodes}")
     suite = SUITES.get(suite_name)()
     # typed and checked before anything is written; the dataset records every collection option
-    parsed = suite.options(options, "collect").to_dict("collect")
-    config = {"seed": seed, "options": parsed}
+    given = dict(options or {})
+    parsed = suite.options(given, "collect").to_dict("collect")
+    config = {"seed": 0 if seed is None else seed, "options": parsed}
     recorder = DatasetRecorder(root, suite.schema, collect_config=config, resume=resume or append)
     start = recorder.num_episodes
+    current_seed, current_options = batch_settings(recorder.collect_config, start)
     if append:
-        recorder.add_batch(start, seed, parsed)
+        if start >= episodes:
+            raise ValueError(
+                f"{recorder.root} already holds {start} episodes; --append records episodes up to "
+                f"--episodes, so give more than {start}"
+            )
+        recorder.add_batch(start, current_seed if seed is None else seed, parsed)
+    elif start:
+        conflicts = (
+            [f"--seed {seed} (recorded with {current_seed})"] if seed not in (None, current_seed) else []
+        )
+        conflicts += [
+            f"{key}={parsed[key]!r} (recorded with {current_options.get(key)!r})"
+            for key in given
+            if parsed[key] != current_options.get(key)
+        ]
+        if conflicts:
+            raise ValueError(
+                f"--resume continues {recorder.root} with the seed and options it was recorded with; "
+                f"got {', '.join(conflicts)}. Use --append to record further episodes with new ones"
+            )
     jobs = [(suite_name, i, *batch_for(recorder.collect_config, i)) for i in range(start, episodes)]
     bar = tqdm(total=episodes, initial=start, desc=f"collect {suite_name}", unit="ep", disable=not progress)
     try:
