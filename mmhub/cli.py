@@ -184,7 +184,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("suite")
     p.add_argument(
-        "--episodes", type=_at_least_one, required=True, help="total episodes the dataset should hold"
+        "--episodes",
+        type=_at_least_one,
+        required=True,
+        help="total episodes the dataset should hold (tabletop: sub-task episodes, the pick and the pour "
+        "of each scene alternating)",
     )
     p.add_argument(
         "--root",

@@ -35,10 +35,14 @@ def batch_settings(config: dict[str, Any], episode_index: int) -> tuple[int, dic
     return seed, dict(options)
 
 
-def batch_for(config: dict[str, Any], episode_index: int) -> tuple[int, dict[str, Any]]:
-    """The seed and options an episode was (or will be) recorded with, from the collect config."""
+def batch_for(config: dict[str, Any], episode_index: int, suite=None) -> tuple[int, dict[str, Any]]:
+    """The seed and options an episode was (or will be) recorded with, from the collect config
+    (and the suite's grouping of episodes, `Suite.episode_job`, when a suite is given)."""
     seed, options = batch_settings(config, episode_index)
-    return episode_seed(seed, episode_index), options
+    if suite is None:
+        return episode_seed(seed, episode_index), options
+    episode, overrides = suite.episode_job(seed, episode_index)
+    return episode, {**options, **overrides}
 
 
 def _record(job: tuple[str, int, int, dict[str, Any]]) -> tuple[int, Episode]:
@@ -99,7 +103,7 @@ def collect(
                 f"--resume continues {recorder.root} with the seed and options it was recorded with; "
                 f"got {', '.join(conflicts)}. Use --append to record further episodes with new ones"
             )
-    jobs = [(suite_name, i, *batch_for(recorder.collect_config, i)) for i in range(start, episodes)]
+    jobs = [(suite_name, i, *batch_for(recorder.collect_config, i, suite)) for i in range(start, episodes)]
     bar = tqdm(total=episodes, initial=start, desc=f"collect {suite_name}", unit="ep", disable=not progress)
     try:
         for index, episode in ordered_map(_record, jobs, workers):

@@ -23,7 +23,7 @@ from .world import TabletopWorld
 GRASP_HEIGHT = 0.065  # tool centre above the table when grasping (the cup is 0.10 m tall)
 LIFT = 0.15
 POUR_CLEARANCE = 0.11  # cup mouth above the bowl's rim while upright over it
-TILT_DEG = {"little": 95.0, "everything": 170.0}  # wrist rotation; calibrated in scripts/bench_tabletop.py
+TILT_DEG = {"little": 92.0, "everything": 170.0}  # wrist rotation (deg), chosen on tuning scenes
 CLOSE_STEPS, HOLD_STEPS = 12, 15
 
 
