@@ -9,7 +9,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from mmhub.datasets.format import lerobot_metadata, read_episode_info, read_suite_info
+from mmhub.datasets.format import lerobot_metadata, read_episode_info, read_suite_info, write_text_atomic
 from mmhub.datasets.validation import dataset_info
 from mmhub.schema import LEROBOT_DEFAULT_KEYS, VISUAL_DTYPES
 
@@ -93,4 +93,4 @@ def _episode_summary(episodes: list[dict[str, Any]]) -> str:
 
 def write_card(root: Path) -> None:
     """The dataset card (`README.md`) in the dataset folder, as `mmhub publish` would upload it."""
-    (Path(root) / "README.md").write_text(render_card(root))
+    write_text_atomic(Path(root) / "README.md", render_card(root))

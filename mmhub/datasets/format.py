@@ -31,10 +31,15 @@ EPISODES_DIR = "meta/episodes"
 RESERVED_EPISODE_KEYS = ("episode_index", "suite")  # the recorder sets these; metadata may not
 
 
-def write_json_atomic(path: Path, payload: Any) -> None:
+def write_text_atomic(path: Path, text: str) -> None:
+    """`path` holds its old text or `text`, never a part of it (`*.tmp` is never published)."""
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(payload, indent=2, sort_keys=True))
+    tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def write_json_atomic(path: Path, payload: Any) -> None:
+    write_text_atomic(path, json.dumps(payload, indent=2, sort_keys=True))
 
 
 def read_json(path: Path) -> Any:
