@@ -7,30 +7,26 @@ with the table, the phase tracking error on held-out demos, the temporal and spa
 plots and the filter-update timing against a dense-covariance reference:
 
     .venv/bin/python scripts/eval_insertion_table.py --attempts 30 --out outputs/bip
+    .venv/bin/python scripts/eval_insertion_table.py --smoke --out /tmp/table   # same path, minutes
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
-import time
+import tempfile
 from pathlib import Path
 
 import numpy as np
-from mmhub.envs import make_env
-from mmhub.envs.insertion.env import observation
-from tqdm import tqdm
+from mmhub.policies.bip.analysis import contact_wrench, filter_timing, phase_runs, spatial_samples
 
-from mmhub.collect import collect
-from mmhub.datasets.recorder import read_episode_info
-from mmhub.evaluation import EVAL_SEED, rollout
-from mmhub.parallel import default_workers
+from mmhub.collect import collect_batches
+from mmhub.evaluation import EVAL_SEED, RolloutResult, rollout
+from mmhub.parallel import progress_map, single_thread_torch
 from mmhub.policy import load_policy
 from mmhub.reports import Report, Table, plt, write_report
 from mmhub.training import train
 
-PULL_STIFFNESS = 200.0  # N/m toward the start: about 20 N at 10 cm, within what the grasp holds
 NO_FT = '["joints", "tcp", "object"]'
 BC_INPUTS = '["observation.joints", "observation.tcp", "observation.environment_state", "observation.wrench"]'
 # name: (family, dataset, where, overrides)
@@ -67,142 +63,76 @@ ROWS = [
     ("promp_teleop_ft_17", "teleop", True, "+7", True, 20.0),
     ("bc_teleop_ft_17", "teleop", True, "+7", True, 0.0),
 ]
-# dataset: [(modality, total episodes after this batch, varied, seed)]
+TELEOP, KINESTHETIC = {"modality": "teleop"}, {"modality": "kinesthetic"}
+# dataset: (seed, [(episodes once this batch is in, collect options)]), built by `collect_batches`
 DATASETS = {
-    "teleop17": [("teleop", 10, False, 0), ("teleop", 17, True, 0)],
-    "teleop13": [("teleop", 10, False, 0), ("teleop", 13, True, 0)],
-    "kin17": [("kinesthetic", 10, False, 0), ("kinesthetic", 17, True, 0)],
-    "heldout": [("teleop", 3, False, 7), ("teleop", 6, True, 7)],
+    "teleop17": (0, [(10, TELEOP), (17, {**TELEOP, "variation": True})]),
+    "teleop13": (0, [(10, TELEOP), (13, {**TELEOP, "variation": True})]),
+    "kin17": (0, [(10, KINESTHETIC), (17, {**KINESTHETIC, "variation": True})]),
+    "heldout": (7, [(3, TELEOP), (6, {**TELEOP, "variation": True})]),
 }
+# --smoke: every dataset is one of 2 fixed + 1 varied kinesthetic demos (the shortest), one
+# attempt per row cut off after a few steps, and short analyses: the whole pipeline in minutes
+SMOKE_BATCHES = [(2, KINESTHETIC), (3, {**KINESTHETIC, "variation": True})]
+SMOKE_ROWS = (2, 14, 16)  # the headline BIP row, a ProMP row and the BC row
+SMOKE_MAX_STEPS = 3
+SMOKE_TRAIN_STEPS = 20
+CHUNK = 10  # consecutive seeds per worker job: one policy load and one environment each
 
 
-def ensure_dataset(root: Path, batches) -> Path:
-    for i, (modality, total, varied, seed) in enumerate(batches):
-        have = len(read_episode_info(root)) if root.exists() else 0
-        if have < total:
-            options = {"modality": modality, **({"variation": True} if varied else {})}
-            collect("insertion", total, root, seed=seed, append=i > 0 and have > 0, options=options)
-    return root
-
-
-def attempts(job: tuple[str, bool, int, int]) -> list[tuple[str, bool, int, bool, int]]:
+def attempts(job: tuple[str, bool, int, int, int | None]) -> list[RolloutResult]:
     """A chunk of consecutive seeds of one row: one policy, one environment."""
-    import torch
-
-    torch.set_num_threads(1)  # one simulation per core; BC's MLP must not spread over both
-    run, varied, first_seed, count = job
-    results = rollout(load_policy(run), "insertion", count, seed=first_seed, progress=False, variation=varied)
-    return [(run, varied, r.seed, r.success, r.length) for r in results]
-
-
-def phase_runs(run: Path) -> dict[str, list[float]]:
-    """Estimated phase over time: undisturbed, held still at 60 %, pulled back toward the start."""
-    policy = load_policy(run)
-    traces = {}
-    for label in ("undisturbed", "held at 60% (40 steps)", "pulled back at 50% (30 steps)"):
-        env = make_env("insertion")
-        obs = env.reset(EVAL_SEED)
-        policy.reset()
-        phases, disturbed = [], False
-        for _ in range(450):
-            obs = env.step(policy.select_action(obs)).observation
-            phase = float(policy.filter.phase.mean())
-            phases.append(phase)
-            if not disturbed and label.startswith("held") and phase >= 0.6:
-                env.hold(steps=40)
-                disturbed = True
-            if not disturbed and label.startswith("pulled") and phase >= 0.5:
-                env.pull_back(steps=30, stiffness=PULL_STIFFNESS)
-                disturbed = True
-            if env.success():
-                break
-        traces[label] = phases
-        env.close()
-    return traces
-
-
-def contact_wrench(root: Path) -> np.ndarray:
-    """The wrench recorded at the hardest peg-top contact of the teleop demos (sensor frames)."""
-    from mmhub.datasets import FrameTable
-
-    wrench = FrameTable(root, keys=["observation.wrench"]).columns["observation.wrench"].numpy()
-    return wrench[np.argmax(np.abs(wrench[:, 2] + wrench[:, 8]))]
-
-
-def spatial_samples(run: Path, offset: np.ndarray | None, phase: float = 0.55) -> np.ndarray:
-    """200 predicted bracket trajectories from the belief at `phase` of a run, with the wrench
-    readings offset by `offset` (the contact a peg top would cause) or as they are."""
-    policy = load_policy(run)
-    env = make_env("insertion", variation=True)
-    obs = env.reset(EVAL_SEED + 7)
-    policy.reset()
-    while float(policy.filter.phase.mean()) < phase:
-        obs = env.step(policy.select_action(obs)).observation
-    if offset is not None:
-        env.offset_readings(wrench=offset)
-    prediction = policy.predict(observation(env.world, images=False), samples=200)
-    start, _ = prediction.extras["columns"]["object"]
-    env.close()
-    return prediction.samples.numpy()[:, :, start : start + 3]
-
-
-def filter_timing(run: Path, repeats: int = 200) -> dict[str, float]:
-    policy = load_policy(run)
-    policy.config.observed = ["joints", "tcp", "object", "wrench"]
-    policy._filter = None
-    env = make_env("insertion")
-    obs = env.reset(EVAL_SEED)
-    env.close()
-    policy.reset()
-    y = policy.observed_values(obs)
-    results = {}
-    for name, update in (
-        ("ensemble", lambda: policy.filter.update(y, policy.filter.members.copy())),
-        ("dense", lambda: policy.filter.dense_update(y)),
-    ):
-        update()
-        start = time.perf_counter()
-        for _ in range(repeats):
-            update()
-        results[name] = (time.perf_counter() - start) / repeats * 1000
-    results["members"] = float(len(policy.filter.members))
-    results["state_dims"] = float(policy.filter.members.shape[1])
-    results["observed_dims"] = float(len(y))
-    return results
+    run, varied, first_seed, count, max_steps = job
+    return rollout(
+        run, "insertion", count, seed=first_seed, max_steps=max_steps, progress=False, variation=varied
+    )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--attempts", type=int, default=30)
-    parser.add_argument("--out", default="outputs/bip")
+    parser.add_argument(
+        "--out", default=None, help="output folder (default outputs/bip; --smoke: a temp dir)"
+    )
     parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument(
+        "--smoke", action="store_true", help="the same pipeline on tiny data, 1 attempt a row, in minutes"
+    )
     args = parser.parse_args()
-    out = Path(args.out)
-    data = {name: ensure_dataset(out / "data" / name, batches) for name, batches in DATASETS.items()}
+    out = Path(args.out or (tempfile.mkdtemp(prefix="mmhub-table-") if args.smoke else "outputs/bip"))
+    if args.smoke:
+        args.attempts = 1
+        shared = collect_batches("insertion", out / "data" / "smoke", SMOKE_BATCHES, workers=args.workers)
+        data = dict.fromkeys(DATASETS, shared)
+    else:
+        data = {
+            name: collect_batches("insertion", out / "data" / name, batches, seed=seed, workers=args.workers)
+            for name, (seed, batches) in DATASETS.items()
+        }
     runs = {}
     for name, (family, dataset, where, overrides) in MODELS.items():
         runs[name] = out / "runs" / name
+        if args.smoke and "steps" in overrides:
+            overrides = {**overrides, "steps": str(SMOKE_TRAIN_STEPS)}
         if not (runs[name] / "model.safetensors").exists():
             train(family, data[dataset], runs[name], overrides=overrides, where=where)
 
-    cells = sorted({(str(runs[m]), varied) for m, _, _, _, varied, _ in ROWS})
-    chunk = 10
+    table_rows = [(i, row) for i, row in enumerate(ROWS, start=1) if not args.smoke or i in SMOKE_ROWS]
+    cells = sorted({(str(runs[m]), varied) for _, (m, _, _, _, varied, _) in table_rows})
+    max_steps = SMOKE_MAX_STEPS if args.smoke else None  # None: the suite's own limit
     jobs = [
-        (run, varied, EVAL_SEED + first, min(chunk, args.attempts - first))
-        for first in range(0, args.attempts, chunk)
+        (run, varied, EVAL_SEED + first, min(CHUNK, args.attempts - first), max_steps)
+        for first in range(0, args.attempts, CHUNK)
         for run, varied in cells
     ]
-    outcomes = []
-    with mp.get_context("spawn").Pool(args.workers or default_workers()) as pool:
-        for batch in tqdm(pool.imap_unordered(attempts, jobs), total=len(jobs), desc=f"attempts x{chunk}"):
-            outcomes += batch
+    chunks = progress_map(attempts, jobs, args.workers, f"attempts x{CHUNK}", initializer=single_thread_torch)
     success = {}
-    for run, varied, seed, ok, length in outcomes:
-        success.setdefault((run, varied), []).append((seed, ok, length))
+    for (run, varied, *_), results in zip(jobs, chunks, strict=True):
+        success.setdefault((run, varied), []).extend((r.seed, r.success, r.length) for r in results)
 
     report = Report("Bimanual insertion: BIP vs ProMP vs BC (closed loop, research Table 3.1)")
     rows, details = [], []
-    for i, (model, modality, ft, extended, varied, research) in enumerate(ROWS, start=1):
+    for i, (model, modality, ft, extended, varied, research) in table_rows:
         results = success[(str(runs[model]), varied)]
         wins = sum(ok for _, ok, _ in results)
         rate = 100.0 * wins / len(results)
@@ -230,11 +160,13 @@ def main() -> None:
         )
     report.tables.append(
         Table(
-            "Task success (30 attempts per row)",
+            f"Task success ({args.attempts} attempts per row)",
             ["#", "model", "teaching", "F/T", "extra demos", "start", "successes", "success %", "research %"],
             rows,
         )
     )
+    if args.smoke:
+        report.notes.append("--smoke: tiny data and cut-off rollouts; the numbers mean nothing")
     headline = next(d for d in details if d["row"] == 2)
     report.metrics.update({"success_rate": headline["success_rate"], "rows": details})
 
@@ -256,7 +188,7 @@ def main() -> None:
         )
     )
 
-    timing = filter_timing(runs["bip_teleop_ft_17"])
+    timing = filter_timing(load_policy(runs["bip_teleop_ft_17"]), repeats=5 if args.smoke else 200)
     report.metrics["filter_update_ms"] = timing
     report.tables.append(
         Table(
@@ -273,7 +205,7 @@ def main() -> None:
         )
     )
 
-    traces = phase_runs(runs["bip_teleop_ft_17"])
+    traces = phase_runs(load_policy(runs["bip_teleop_ft_17"]), steps=SMOKE_MAX_STEPS if args.smoke else 450)
     figure, axis = plt.subplots(figsize=(7, 4))
     for label, phases in traces.items():
         axis.plot(np.arange(len(phases)) / 20.0, phases, label=label)
@@ -283,6 +215,7 @@ def main() -> None:
     report.add_figure(out, "temporal_conditioning.png", "Temporal conditioning: estimated phase", figure)
     report.metrics["phase_traces"] = traces
 
+    phase, paths = (0.02, 20) if args.smoke else (0.55, 200)
     figure, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     contact = contact_wrench(data["teleop17"])
     cases = (
@@ -291,7 +224,7 @@ def main() -> None:
     )
     for axis, model in zip(axes, ("bip_teleop_ft_17", "bip_teleop_ft_17_wrench_x1"), strict=True):
         for offset, colour, label in cases:
-            samples = spatial_samples(runs[model], offset)
+            samples = spatial_samples(load_policy(runs[model]), offset, phase=phase, samples=paths)
             key = f"spatial_final_mean_{model}_{'contact' if offset is not None else 'plain'}"
             report.metrics[key] = samples[:, -1].mean(axis=0).tolist()
             for path in samples:
@@ -302,7 +235,8 @@ def main() -> None:
     axes[0].set_ylabel("bracket z (m)")
     axes[0].legend()
     caption = (
-        "Spatial conditioning: 200 predicted bracket trajectories from phase 0.55, with and without a contact"
+        f"Spatial conditioning: {paths} predicted bracket trajectories from phase {phase}, "
+        "with and without a contact"
     )
     report.add_figure(out, "spatial_conditioning.png", caption, figure)
     print(write_report(report, out))

@@ -47,7 +47,16 @@ class BIPPolicy(PrimitivePolicy):
         self._filter = None
         return super().fit(dataset)
 
-    def reset(self) -> None:
+    def reset(self, observed: list[str] | None = None) -> None:
+        """Start an episode: the ensemble back to the demonstrations, its noise re-seeded. With
+        `observed`, condition on those modalities from now on (a new filter, e.g. F/T added)."""
+        if observed is not None:
+            names = [m.name for m in self.modality_list]
+            unknown = [n for n in observed if n not in names]
+            if unknown:
+                raise ValueError(f"{self.name}: observed modalities {unknown} are not among {names}")
+            self.config.observed = list(observed)
+            self._filter = None
         super().reset()
         if self.config.num_demos:
             self.filter.reset()

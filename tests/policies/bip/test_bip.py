@@ -143,6 +143,20 @@ def test_bip_releases_after_the_phase_threshold_and_round_trips(tmp_path):
     assert prediction.samples.shape[0] == 200 and prediction.extras["phase"] > 0.9
 
 
+def test_bip_reset_can_change_the_observed_modalities():
+    policy = fitted()
+    motion = curve(np.linspace(0, 1, 80), 0.0)
+    policy.reset()
+    actions = [policy.select_action({"observation.joints": q}) for q in motion[:30]]
+    before = policy.filter
+    policy.reset(observed=["joints"])
+    assert policy.filter is not before and policy.filter.observed == ["joints"] == policy.config.observed
+    again = [policy.select_action({"observation.joints": q}) for q in motion[:30]]
+    np.testing.assert_array_equal(np.array(actions), np.array(again))  # a fresh filter, same behaviour
+    with pytest.raises(ValueError, match="not among"):
+        policy.reset(observed=["wrench"])
+
+
 def test_promp_conditions_on_observations_with_a_clock():
     policy = fitted(ProMPPolicy, ProMPConfig)
     motion = curve(np.linspace(0, 1, 80), 0.15)
