@@ -3,6 +3,7 @@
 Runs everything in one process on the same data and prints ratios against the stock baseline:
 
     .venv/bin/python scripts/bench_dataset.py [--episodes 8] [--stock-samples 400]
+    .venv/bin/python scripts/bench_dataset.py --smoke   # 2 episodes, 10 stock samples, 1 epoch: seconds
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ from mmhub.registry import SUITES  # noqa: E402
 from mmhub.suite import Episode  # noqa: E402
 
 PAST, FUTURE = range(-5, 1), range(0, 20)  # DPM-like windows: 5 past frames, 20 future ones
+EPOCHS = 5  # timed epochs of the fast loader
+SMOKE = {"episodes": 2, "stock_samples": 10, "epochs": 1}
 
 
 def record(root: Path, schema, episodes: list[Episode]) -> tuple[float, int]:
@@ -47,7 +50,7 @@ def stock_rate(root: Path, windows: dict, fps: int, samples: int) -> float:
     return samples / (time.perf_counter() - start)
 
 
-def fast_rate(root: Path, windows: dict, epochs: int = 5) -> tuple[float, float]:
+def fast_rate(root: Path, windows: dict, epochs: int = EPOCHS) -> tuple[float, float]:
     start = time.perf_counter()
     data = WindowedDataset(FrameTable(root, keys=list(windows)), windows)
     for _batch in iterate_batches(data, 256, shuffle=False, seed=0):  # first epoch decodes video once
@@ -64,12 +67,21 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=8)
     parser.add_argument("--stock-samples", type=int, default=400)
+    parser.add_argument("--smoke", action="store_true", help="the same measurements on tiny counts")
     args = parser.parse_args()
+    args.epochs = EPOCHS
+    if args.smoke:
+        vars(args).update(SMOKE)
     suite = SUITES.get("mountaincar")()
     print(f"simulating {args.episodes} mountaincar episodes ...")
     episodes = [suite.record_episode(episode_seed(0, i)) for i in range(args.episodes)]
     image_key = "observation.images.overview"
-    lowdim_schema = replace(suite.schema, features=tuple(f for f in suite.schema.features if not f.is_visual))
+    # a suite of its own name: checked as plain LeRobot, not against mountaincar's schema with its video
+    lowdim_schema = replace(
+        suite.schema,
+        suite=f"{suite.schema.suite}-lowdim",
+        features=tuple(f for f in suite.schema.features if not f.is_visual),
+    )
     lowdim_episodes = [
         Episode([{k: v for k, v in f.items() if k != image_key} for f in e.frames], e.metadata)
         for e in episodes
@@ -90,7 +102,7 @@ def main() -> None:
             ("windows + video frame", video_root, video_windows),
         ):
             stock = stock_rate(root, windows, suite.schema.fps, args.stock_samples)
-            fast, warm = fast_rate(root, windows)
+            fast, warm = fast_rate(root, windows, args.epochs)
             print(
                 f"{name:24s} stock LeRobot {stock:9.1f} samples/s | fast loader {fast:11.1f} samples/s "
                 f"(first epoch incl. decoding {warm:.2f} s) | ratio {fast / stock:8.1f}x"

@@ -2,6 +2,7 @@
 
     python scripts/bench_dpm.py --run outputs/slip/dpm          # a trained run
     python scripts/bench_dpm.py                                  # an untrained model of the same size
+    python scripts/bench_dpm.py --smoke                          # the same calls, a few repeats each
 
 Prints milliseconds per call and ratios: deterministic control step vs the 10 ms budget of the
 100 Hz loop and vs one simulation step; 500 Monte Carlo dropout passes batched vs one at a time.
@@ -19,6 +20,9 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 BUDGET_MS = 10.0  # one control step at 100 Hz
+MC_SAMPLES = 500  # Monte Carlo dropout passes per prediction
+REPEATS = {"batched": 20, "sequential": 3}  # timed calls of the two Monte Carlo variants
+SMOKE_STEPS = 10
 
 
 def _timed(fn, repeats: int) -> float:
@@ -41,7 +45,11 @@ def main() -> None:
     parser.add_argument("--run", default=None, help="trained dpm run (default: an untrained model)")
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (the control loop uses 1)")
+    parser.add_argument("--smoke", action="store_true", help=f"{SMOKE_STEPS} steps and one repeat per timing")
     args = parser.parse_args()
+    repeats = dict.fromkeys(REPEATS, 1) if args.smoke else REPEATS
+    if args.smoke:
+        args.steps = SMOKE_STEPS
     torch.set_num_threads(args.threads)
     if args.run:
         policy = load_policy(args.run)
@@ -63,8 +71,10 @@ def main() -> None:
     calls = iter(observations * 3)
     control_ms = _timed(lambda: policy.select_action(next(calls)), args.steps)
     window = {"observation.tactile": np.stack([o["observation.tactile"] for o in observations[-6:]])}
-    batched_ms = _timed(lambda: policy.predict(window, samples=500), 20)
-    sequential_ms = _timed(lambda: [policy.predict(window, samples=2) for _ in range(250)], 3)
+    batched_ms = _timed(lambda: policy.predict(window, samples=MC_SAMPLES), repeats["batched"])
+    sequential_ms = _timed(
+        lambda: [policy.predict(window, samples=2) for _ in range(MC_SAMPLES // 2)], repeats["sequential"]
+    )
     print(f"torch threads: {args.threads}; model: {'trained ' + args.run if args.run else 'untrained'}")
     print(f"slip simulation step (baseline): {sim_ms:.2f} ms (1.00x)")
     print(
@@ -72,8 +82,9 @@ def main() -> None:
         f"= {control_ms / sim_ms:.3f}x the simulation step, {control_ms / BUDGET_MS:.3f}x the 10 ms budget"
     )
     print(
-        f"500 Monte Carlo dropout passes: batched {batched_ms:.1f} ms vs 250 calls of 2 "
-        f"{sequential_ms:.1f} ms ({sequential_ms / batched_ms:.1f}x slower unbatched)"
+        f"{MC_SAMPLES} Monte Carlo dropout passes: batched {batched_ms:.1f} ms "
+        f"vs {MC_SAMPLES // 2} calls of 2 {sequential_ms:.1f} ms "
+        f"({sequential_ms / batched_ms:.1f}x slower unbatched)"
     )
 
 

@@ -4,6 +4,7 @@ Everything runs in one process on this machine, and rates are printed against a 
 same run (bare joint-position env.step):
 
     .venv/bin/python scripts/bench_insertion.py [--steps 200] [--episodes 2]
+    .venv/bin/python scripts/bench_insertion.py --smoke   # 2 steps, 1 (shorter) kinesthetic episode
 
 1. control steps/s of the insertion world holding still: robosuite's OSC_POSE vs JOINT_POSITION,
    each without cameras, with the suite's three cameras as recorded (collision geoms, no
@@ -26,12 +27,16 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # mujoco picks its GL backend when fi
 
 import numpy as np  # noqa: E402
 from mmhub.envs import get_suite  # noqa: E402
-from mmhub.envs.insertion import CAMERA_SIZES, InsertionEnv, run_demonstration  # noqa: E402
+from mmhub.envs.insertion.env import InsertionEnv, run_demonstration  # noqa: E402
+from mmhub.envs.insertion.suite import CAMERA_SIZES  # noqa: E402
 from mmhub.envs.insertion.world import InsertionWorld  # noqa: E402
 from robosuite.controllers import load_composite_controller_config  # noqa: E402
 
 from mmhub.collect import episode_seed  # noqa: E402
 from mmhub.datasets.recorder import DatasetRecorder  # noqa: E402
+
+MODALITY = "teleop"  # the expert whose episodes are timed
+SMOKE = {"steps": 2, "episodes": 1, "modality": "kinesthetic"}  # kinesthetic demos are the shortest
 
 
 def hold_rate(controller: str, cameras: dict | None, visual: bool, steps: int) -> float:
@@ -55,14 +60,14 @@ def hold_rate(controller: str, cameras: dict | None, visual: bool, steps: int) -
         world.close()
 
 
-def episode_rates(seeds: list[int]) -> dict[str, float]:
+def episode_rates(seeds: list[int], modality: str = MODALITY) -> dict[str, float]:
     rates = {}
     for label, render in (("bare env.step", False), ("env.step + 3 camera frames", True)):
         env = InsertionEnv(render=render)
         steps, start = 0, time.perf_counter()
         try:
             for seed in seeds:
-                observations, _, _ = run_demonstration(env, "teleop", seed)
+                observations, _, _ = run_demonstration(env, modality, seed)
                 steps += len(observations)
         finally:
             env.close()
@@ -72,7 +77,7 @@ def episode_rates(seeds: list[int]) -> dict[str, float]:
         recorder = DatasetRecorder(Path(tmp) / "ins", suite.schema)
         steps, start = 0, time.perf_counter()
         for seed in seeds:
-            episode = suite.record_episode(seed, modality="teleop")
+            episode = suite.record_episode(seed, modality=modality)
             recorder.append(episode)
             steps += len(episode.frames)
         rates["recorded into a LeRobot dataset"] = steps / (time.perf_counter() - start)
@@ -83,7 +88,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200, help="control steps per hold measurement")
     parser.add_argument("--episodes", type=int, default=2, help="teleop episodes per recording measurement")
+    parser.add_argument("--smoke", action="store_true", help="the same measurements on tiny counts")
     args = parser.parse_args()
+    args.modality = MODALITY
+    if args.smoke:
+        vars(args).update(SMOKE)
     print("1. insertion world holding still (20 Hz control, 25 physics steps per control step)")
     rows = []
     for controller in ("joint", "osc"):
@@ -96,8 +105,8 @@ def main() -> None:
     baseline = rows[0][2]
     for controller, label, rate in rows:
         print(f"   {controller:5s} {label:28s} {rate:7.1f} steps/s  ({rate / baseline:5.2f}x bare joint)")
-    print(f"2. teleop expert episodes ({args.episodes}), cameras {CAMERA_SIZES}")
-    rates = episode_rates([episode_seed(0, i) for i in range(args.episodes)])
+    print(f"2. {args.modality} expert episodes ({args.episodes}), cameras {CAMERA_SIZES}")
+    rates = episode_rates([episode_seed(0, i) for i in range(args.episodes)], args.modality)
     bare = rates["bare env.step"]
     for label, rate in rates.items():
         print(f"   {label:34s} {rate:7.1f} steps/s  ({rate / bare:5.2f}x bare env.step)")

@@ -5,22 +5,22 @@ parallel worker processes, and writes metrics.json, report.md and report.html wi
 table and a plot of one teleop and one kinesthetic episode's wrist wrenches:
 
     .venv/bin/python scripts/eval_insertion_expert.py --episodes 40 --out outputs/insertion_expert
+    .venv/bin/python scripts/eval_insertion_expert.py --smoke --out /tmp/expert   # one episode a cell
 """
 
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
+import tempfile
 from pathlib import Path
 
 import numpy as np
 from mmhub.envs import make_env
 from mmhub.envs.insertion.env import run_demonstration
 from mmhub.envs.insertion.suite import MODALITIES
-from tqdm import tqdm
 
 from mmhub.collect import episode_seed
-from mmhub.parallel import default_workers
+from mmhub.parallel import progress_map
 from mmhub.reports import Report, Table, plt, write_report
 
 
@@ -67,11 +67,16 @@ def wrench_figure(teleop: dict, kinesthetic: dict) -> plt.Figure:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=40, help="episodes per modality x variation")
-    parser.add_argument("--out", default="outputs/insertion_expert")
+    parser.add_argument("--out", default=None, help="default outputs/insertion_expert; --smoke: a temp dir")
     parser.add_argument("--seed", type=int, default=1000, help="base seed (collections start at 0)")
     parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--smoke", action="store_true", help="one episode per modality x variation")
     args = parser.parse_args()
-    out = Path(args.out)
+    if args.smoke:
+        args.episodes = 1
+    out = Path(
+        args.out or (tempfile.mkdtemp(prefix="mmhub-expert-") if args.smoke else "outputs/insertion_expert")
+    )
     out.mkdir(parents=True, exist_ok=True)
     cells = [(m, v) for m in MODALITIES for v in (False, True)]
     jobs = [
@@ -79,8 +84,7 @@ def main() -> None:
         for c, (m, v) in enumerate(cells)
         for i in range(args.episodes)
     ]
-    with mp.get_context("spawn").Pool(args.workers or default_workers()) as pool:
-        results = list(tqdm(pool.imap(run, jobs), total=len(jobs), desc="expert episodes"))
+    results = progress_map(run, jobs, args.workers, "expert episodes")
 
     report = Report("Insertion experts: success per teaching modality and start-pose variation")
     rows = []

@@ -4,19 +4,22 @@
 2. `mmhub train dpm` on them (70/20/10 split by episode, balanced angles);
 3. offline: prediction error per target angle and Monte Carlo dropout spread (`mmhub eval --dataset`);
 4. the controller's lookahead l: rollouts to a 90-degree target with the training objects for
-   each l, the curve plotted, the best l written into the run's config;
-5. `mmhub eval --env slip --target 90 --trials 10`: every object, static and dynamic variant.
+   each l (a config override, the run folder is left as trained), the curve plotted, the best l
+   written to lookahead.json;
+5. `mmhub eval --env slip --target 90 --trials 10 --set lookahead=<best>`: every object, static and
+   dynamic variant.
 
     python scripts/eval_slip.py --out outputs/slip          # about 25 min on 2 cores
     python scripts/eval_slip.py --episodes 4 --steps 50 --trials 1 --search-trials 1 --out /tmp/s
+    python scripts/eval_slip.py --smoke --out /tmp/s        # the same steps on tiny data, a minute or two
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import os
+import tempfile
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -25,48 +28,62 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 LOOKAHEADS = (0, 5, 10, 14, 17, 19, 20)
 SEARCH_SEED = 2_000_000  # the search's trials use other seeds than the final evaluation's
 TARGET = 90.0
+# --smoke: 1 demo per training object, 3 training steps, 1 trial per cell, two lookaheads, the final
+# evaluation on the first training object only, and trials that end within a second (grip opened
+# wide: the object drops), so every step runs in a few minutes
+SMOKE = {"episodes": 1, "steps": 3, "trials": 1, "search_trials": 1}
+SMOKE_LOOKAHEADS = (0, 19)
+SMOKE_TRIAL = {"loosening_units": 30}
 
 
-def _search_trials(job: tuple[str, int, int, int]) -> tuple[int, int, list[tuple[float, bool]]]:
-    import torch
-
+def _search_trials(job: tuple[str, int, int, int, dict]) -> tuple[int, list[tuple[float, bool]]]:
     from mmhub.evaluation import rollout
-    from mmhub.policy import load_policy
 
-    run, lookahead, obj, trials = job
-    torch.set_num_threads(1)
-    policy = load_policy(run)
-    policy.config.lookahead = lookahead
-    results = rollout(policy, "slip", trials, seed=SEARCH_SEED, progress=False, object=obj, target=TARGET)
-    return lookahead, obj, [(r.info["angle"] - TARGET, bool(r.success)) for r in results]
+    run, lookahead, obj, trials, env_options = job
+    results = rollout(
+        run,
+        "slip",
+        trials,
+        seed=SEARCH_SEED,
+        progress=False,
+        overrides={"lookahead": str(lookahead)},
+        object=obj,
+        target=TARGET,
+        **env_options,
+    )
+    return lookahead, [(r.info["angle"] - TARGET, bool(r.success)) for r in results]
 
 
 def collect_data(root: Path, episodes: int) -> Path:
-    from mmhub.collect import collect
-    from mmhub.datasets.recorder import read_episode_info
-
-    if not (root / "meta" / "info.json").exists():
-        collect("slip", episodes, root, options={"object": "1"})
-    held = len(read_episode_info(root))
-    if held < 2 * episodes:
-        resume = held > episodes  # the appended batch was interrupted: continue it
-        collect("slip", 2 * episodes, root, options={"object": "2"}, append=not resume, resume=resume)
-    return root
-
-
-def search_lookahead(run: Path, trials: int, out: Path, workers: int) -> tuple[int, list[dict]]:
+    """`episodes` demonstrations of each training object, one batch per object (resumable)."""
     from mmhub.envs.slip.objects import TRAINING_OBJECTS
-    from tqdm import tqdm
 
-    jobs = [(str(run), la, obj, trials) for la in LOOKAHEADS for obj in TRAINING_OBJECTS]
-    outcomes: dict[int, list[tuple[float, bool]]] = {la: [] for la in LOOKAHEADS}
-    with mp.get_context("spawn").Pool(workers) as pool:
-        for lookahead, _, runs in tqdm(
-            pool.imap_unordered(_search_trials, jobs), total=len(jobs), desc="lookahead"
-        ):
-            outcomes[lookahead] += runs
+    from mmhub.collect import collect_batches
+
+    batches = [(episodes * (i + 1), {"object": obj}) for i, obj in enumerate(TRAINING_OBJECTS)]
+    return collect_batches("slip", root, batches)
+
+
+def search_lookahead(
+    run: Path,
+    trials: int,
+    out: Path,
+    workers: int,
+    lookaheads: tuple[int, ...] = LOOKAHEADS,
+    env_options: dict | None = None,
+) -> tuple[int, list[dict]]:
+    from mmhub.envs.slip.objects import TRAINING_OBJECTS
+
+    from mmhub.parallel import progress_map, single_thread_torch
+
+    jobs = [(str(run), la, obj, trials, env_options or {}) for la in lookaheads for obj in TRAINING_OBJECTS]
+    outcomes: dict[int, list[tuple[float, bool]]] = {la: [] for la in lookaheads}
+    for lookahead, runs in progress_map(
+        _search_trials, jobs, workers, "lookahead", initializer=single_thread_torch
+    ):
+        outcomes[lookahead] += runs
     curve = []
-    for la in LOOKAHEADS:
+    for la in lookaheads:
         offsets = [o for o, _ in outcomes[la]]
         curve.append(
             {
@@ -104,39 +121,49 @@ def _plot_curve(curve: list[dict], best: int, path: Path) -> None:
 
 
 def main() -> None:
+    from mmhub.envs.slip.objects import TRAINING_OBJECTS
+
     from mmhub.evaluation import evaluate
-    from mmhub.policy import load_policy
     from mmhub.training import train
 
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--out", type=Path, default=Path("outputs/slip"))
+    parser.add_argument("--out", type=Path, default=None, help="default outputs/slip; --smoke: a temp dir")
     parser.add_argument("--episodes", type=int, default=100, help="demonstrations per training object")
     parser.add_argument("--steps", type=int, default=4000, help="DPM training steps")
     parser.add_argument("--trials", type=int, default=10, help="trials per object in the final evaluation")
     parser.add_argument("--search-trials", type=int, default=5, help="trials per training object and l")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--smoke", action="store_true", help="every step on tiny data (sets the counts)")
     args = parser.parse_args()
-    args.out.mkdir(parents=True, exist_ok=True)
+    if args.smoke:
+        vars(args).update(SMOKE)
+    out = args.out or (Path(tempfile.mkdtemp(prefix="mmhub-slip-")) if args.smoke else Path("outputs/slip"))
+    out.mkdir(parents=True, exist_ok=True)
 
-    data = collect_data(args.out / "data" / "train", args.episodes)
-    run = args.out / "dpm"
+    data = collect_data(out / "data" / "train", args.episodes)
+    run = out / "dpm"
     if not (run / "config.json").exists():
         train("dpm", data, run, {"steps": str(args.steps)})
-    evaluate(run, args.out / "offline", dataset=data)
+    evaluate(run, out / "offline", dataset=data)
 
-    best, curve = search_lookahead(run, args.search_trials, args.out, args.workers)
-    policy = load_policy(run)
-    policy.config.lookahead = best
-    policy.save_pretrained(run)  # the run's controller uses the chosen lookahead from now on
-    (args.out / "lookahead.json").write_text(json.dumps({"chosen": best, "curve": curve}, indent=2))
+    lookaheads, trial = (SMOKE_LOOKAHEADS, SMOKE_TRIAL) if args.smoke else (LOOKAHEADS, {})
+    best, curve = search_lookahead(run, args.search_trials, out, args.workers, lookaheads, trial)
+    (out / "lookahead.json").write_text(json.dumps({"chosen": best, "curve": curve}, indent=2))
 
+    if args.smoke:  # the suite runs every object unless one is named
+        trial = {**trial, "object": TRAINING_OBJECTS[0]}
     for name, options in (("static", {}), ("dynamic", {"dynamic": True})):
         evaluate(
-            run, args.out / name, env="slip", episodes=args.trials, env_options={"target": TARGET, **options}
+            run,
+            out / name,
+            env="slip",
+            episodes=args.trials,
+            env_options={"target": TARGET, **options, **trial},
+            overrides={"lookahead": str(best)},  # the run folder keeps its trained config
         )
-    _summary(args.out, best, curve)
+    _summary(out, best, curve)
 
 
 def _summary(out: Path, best: int, curve: list[dict]) -> None:

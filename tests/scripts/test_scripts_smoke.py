@@ -1,0 +1,147 @@
+"""Every research script's `--smoke` run: the same code path on tiny counts, in a subprocess from
+the repository root, writing only under pytest's temporary folders.
+
+The selected scripts start together, two at a time (most of them simulate in one process, and
+these machines have two cores), so the whole file takes about as long as its longest half."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+CALIBRATION = ROOT / "envs" / "slip" / "calibration.json"
+CALIBRATION_BEFORE = CALIBRATION.read_bytes()  # read at collection, before any script runs
+# script: its arguments besides --smoke ({out}: a fresh folder of its own); longest first
+SCRIPTS = {
+    "eval_insertion_table": ["--out", "{out}"],
+    "eval_insertion_expert": ["--out", "{out}"],
+    "calibrate_slip": ["--out", "{out}/calibration.json"],
+    "bench_insertion": [],
+    "eval_slip": ["--out", "{out}"],
+    "bench_dpm": [],
+    "bench_dataset": [],
+}
+# one BLAS / OpenMP thread per process: with two scripts and their workers sharing two cores,
+# spinning BLAS threads can stall a worker for minutes
+ENV = {
+    "MUJOCO_GL": "egl",
+    "HF_HUB_OFFLINE": "1",
+    "SVT_LOG": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+}
+
+pytestmark = pytest.mark.slow
+
+
+def run_smoke(script: str, out: Path) -> tuple[Path, str]:
+    args = [a.format(out=out) for a in SCRIPTS[script]]
+    done = subprocess.run(
+        [sys.executable, f"scripts/{script}.py", "--smoke", *args],
+        cwd=ROOT,
+        env={**os.environ, **ENV},
+        capture_output=True,
+        text=True,
+        timeout=1200,
+    )
+    return out, f"exit {done.returncode}\n{done.stdout}{done.stderr}"
+
+
+@pytest.fixture(scope="session")
+def smoke_runs(request, tmp_path_factory):
+    """The --smoke runs of the scripts whose tests are selected, started at the first request."""
+    selected = [s for s in SCRIPTS if any(item.name == f"test_{s}" for item in request.session.items)]
+    pool = ThreadPoolExecutor(max_workers=2)
+    runs = {s: pool.submit(run_smoke, s, tmp_path_factory.mktemp(s)) for s in selected}
+    yield runs
+    pool.shutdown(cancel_futures=True)
+
+
+def smoke(runs: dict[str, Future], script: str) -> tuple[Path, str]:
+    """Wait for `script`'s run: its output folder and its stdout + stderr (it must exit 0)."""
+    out, output = runs[script].result()
+    assert output.startswith("exit 0\n"), f"{script} --smoke failed:\n{output[-4000:]}"
+    return out, output
+
+
+def numbers(output: str, pattern: str) -> list[float]:
+    return [float(v) for v in re.findall(pattern, output)]
+
+
+def test_bench_dataset(smoke_runs):
+    _, output = smoke(smoke_runs, "bench_dataset")
+    assert numbers(output, r"recorder: +([\d.]+) frames/s")[0] > 0
+    ratios = numbers(output, r"ratio +([\d.]+)x")
+    assert len(ratios) == 2 and all(r > 0 for r in ratios)
+
+
+def test_bench_dpm(smoke_runs):
+    _, output = smoke(smoke_runs, "bench_dpm")
+    assert "model: untrained" in output
+    assert numbers(output, r"simulation step \(baseline\): ([\d.]+) ms")[0] > 0
+    assert numbers(output, r"\(([\d.]+)x slower unbatched\)")[0] > 0
+
+
+def test_bench_insertion(smoke_runs):
+    _, output = smoke(smoke_runs, "bench_insertion")
+    hold = numbers(output, r"([\d.]+) steps/s +\( *[\d.]+x bare joint\)")
+    episodes = numbers(output, r"([\d.]+) steps/s +\( *[\d.]+x bare env.step\)")
+    assert len(hold) == 6 and len(episodes) == 3 and all(r > 0 for r in hold + episodes)
+
+
+def test_calibrate_slip(smoke_runs):
+    out, output = smoke(smoke_runs, "calibrate_slip")
+    assert f"calibration written to {out / 'calibration.json'}" in output
+    calibrated = json.loads((out / "calibration.json").read_text())["objects"]
+    assert list(calibrated) == ["1"] and 0 <= calibrated["1"]["loosening_units"] <= 15
+    assert calibrated["1"]["trials"][-1]["seconds_to_90"] is not None
+    assert CALIBRATION.read_bytes() == CALIBRATION_BEFORE, "--smoke must not touch the suite's calibration"
+
+
+def test_eval_insertion_expert(smoke_runs):
+    out, _ = smoke(smoke_runs, "eval_insertion_expert")
+    metrics = json.loads((out / "metrics.json").read_text())
+    for cell in ("teleop_fixed", "teleop_varied", "kinesthetic_fixed", "kinesthetic_varied"):
+        assert 0.0 <= metrics[f"success_rate_{cell}"] <= 1.0 and metrics[f"mean_steps_{cell}"] > 0
+    assert (out / "wrenches.png").stat().st_size > 0
+    assert "Expert success" in (out / "report.md").read_text()
+
+
+def test_eval_insertion_table(smoke_runs):
+    out, _ = smoke(smoke_runs, "eval_insertion_table")
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert [row["row"] for row in metrics["rows"]] == [2, 14, 16]
+    assert all(len(row["attempts"]) == 1 for row in metrics["rows"])
+    assert 0.0 <= metrics["success_rate"] <= 1.0
+    timing = metrics["filter_update_ms"]
+    assert timing["ensemble"] > 0 and timing["dense"] > 0 and timing["observed_dims"] == 45
+    assert set(metrics["phase_traces"]) == {
+        "undisturbed",
+        "held at 60% (40 steps)",
+        "pulled back at 50% (30 steps)",
+    }
+    assert len(metrics["spatial_final_mean_bip_teleop_ft_17_contact"]) == 3
+    for figure in ("temporal_conditioning.png", "spatial_conditioning.png"):
+        assert (out / figure).stat().st_size > 0
+    assert "Task success (1 attempts per row)" in (out / "report.md").read_text()
+
+
+def test_eval_slip(smoke_runs):
+    from mmhub.policies.dpm.configuration_dpm import DPMConfig
+
+    out, _ = smoke(smoke_runs, "eval_slip")
+    lookahead = json.loads((out / "lookahead.json").read_text())
+    assert [c["lookahead"] for c in lookahead["curve"]] == [0, 19]
+    run_config = json.loads((out / "dpm" / "config.json").read_text())
+    assert run_config["lookahead"] == DPMConfig().lookahead, "the search must not rewrite the run's config"
+    static = json.loads((out / "static" / "metrics.json").read_text())
+    assert static["config_overrides"] == {"lookahead": str(lookahead["chosen"])}
+    assert list(static["per_object"]) == ["1"]
+    assert json.loads((out / "offline" / "metrics.json").read_text())["offline"]["mae_deg"] >= 0
+    assert "## Lookahead search" in (out / "report.md").read_text()
