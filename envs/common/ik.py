@@ -72,7 +72,10 @@ class ArmIK:
             q = self.solve(seed, target_pos, target_mat, iterations=300, tolerance=tolerance * 0.1)
             q = (q + np.pi) % (2 * np.pi) - np.pi
             pos, mat = self.site_pose(q)
-            if np.linalg.norm(pos - target_pos) > tolerance * 10 or np.linalg.norm(rotation_error(target_mat, mat)) > 1e-3:
+            if (
+                np.linalg.norm(pos - target_pos) > tolerance * 10
+                or np.linalg.norm(rotation_error(target_mat, mat)) > 1e-3
+            ):
                 continue
             score = prefer(q)
             if score < best_score:
