@@ -54,21 +54,26 @@ def bowl_geoms(kind: ObjectKind) -> list[tuple[str, tuple, tuple, tuple]]:
     return geoms
 
 
-def make_bowl(kind: ObjectKind) -> CompositeObject:
-    geoms = bowl_geoms(kind)
+def _composite(kind: ObjectKind, geoms: list, total_size: tuple, friction: tuple, **extra) -> CompositeObject:
+    """One object of the scene from (type, centre, size, quaternion) geoms in its class colour."""
     return CompositeObject(
         name=kind.name,
-        total_size=(kind.half_width, kind.half_width, kind.height / 2 + WALL),
+        total_size=total_size,
         geom_types=[g[0] for g in geoms],
         geom_sizes=[g[2] for g in geoms],
         geom_locations=[g[1] for g in geoms],
         geom_quats=[g[3] for g in geoms],
         geom_names=[f"part{i}" for i in range(len(geoms))],
         geom_rgbas=[RGBA[kind.colour]] * len(geoms),
-        geom_frictions=[FRICTION] * len(geoms),
+        geom_frictions=[friction] * len(geoms),
         locations_relative_to_center=True,
-        joints=None,
+        **extra,
     )
+
+
+def make_bowl(kind: ObjectKind) -> CompositeObject:
+    size = (kind.half_width, kind.half_width, kind.height / 2 + WALL)
+    return _composite(kind, bowl_geoms(kind), size, FRICTION, joints=None)
 
 
 def make_cup(kind: ObjectKind) -> CompositeObject:
@@ -76,19 +81,9 @@ def make_cup(kind: ObjectKind) -> CompositeObject:
     geoms = [("cylinder", (0.0, 0.0, WALL / 2 - CUP_HEIGHT / 2), (CUP_RADIUS, WALL / 2), (1.0, 0, 0, 0))]
     geoms += [("box", c, s, q) for c, s, q in staves]
     volume = sum(np.pi * s[0] ** 2 * 2 * s[1] if t == "cylinder" else 8 * np.prod(s) for t, _, s, _ in geoms)
-    return CompositeObject(
-        name=kind.name,
-        total_size=(CUP_RADIUS, CUP_RADIUS, CUP_HEIGHT / 2),
-        geom_types=[g[0] for g in geoms],
-        geom_sizes=[g[2] for g in geoms],
-        geom_locations=[g[1] for g in geoms],
-        geom_quats=[g[3] for g in geoms],
-        geom_names=[f"part{i}" for i in range(len(geoms))],
-        geom_rgbas=[RGBA[kind.colour]] * len(geoms),
-        geom_frictions=[(1.5, 0.01, 0.001)] * len(geoms),
-        density=float(CUP_MASS / volume),
-        locations_relative_to_center=True,
-        joints="default",
+    size = (CUP_RADIUS, CUP_RADIUS, CUP_HEIGHT / 2)
+    return _composite(
+        kind, geoms, size, (1.5, 0.01, 0.001), density=float(CUP_MASS / volume), joints="default"
     )
 
 
