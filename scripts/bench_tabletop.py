@@ -1,6 +1,7 @@
 """What a tabletop frame costs, measured in one process, as ratios against the bare step:
 
-1. env.step of the expert's pick without balls (1.00x), with the balls, with the overview camera
+1. env.step of the expert's pick without balls (1.00x), with the balls (the unused cups and their
+   balls frozen, the default, or simulated), with the overview camera
    at a few resolutions, and a whole recorded pick + pour into a LeRobot dataset;
 2. tasks (pick + pour) per hour on this machine with `mmhub collect` and its default workers.
 
@@ -51,19 +52,23 @@ def main() -> None:
     args = parser.parse_args()
     scenes, tasks = (1, 1) if args.smoke else (args.scenes, args.tasks)
 
-    rows = [("no balls", {"balls_per_cup": 0}), ("6 balls per cup", {})]
+    rows = [
+        ("no balls", {"balls_per_cup": 0}),
+        ("6 balls, unused cups simulated", {"freeze_unused": False}),
+        ("6 balls per cup", {}),
+    ]
     rows += [
         (f"+ overview {h}x{w}", {"render": True, "image_size": (h, w)}) for h, w in ((144, 256), (90, 160))
     ]
     import mmhub.envs.tabletop.env as tabletop_env
 
     schema_size, base = tabletop_env.IMAGE_SIZE, None
-    print(f"{'condition':<28} {'steps/s':>8} {'ratio':>6}")
+    print(f"{'condition':<32} {'steps/s':>8} {'ratio':>6}")
     for label, options in rows:
         tabletop_env.IMAGE_SIZE = options.pop("image_size", schema_size)  # the camera the env builds
         rate = expert_steps_per_second(scenes, **options)
         base = base or rate
-        print(f"{label:<28} {rate:8.2f} {rate / base:6.2f}")
+        print(f"{label:<32} {rate:8.2f} {rate / base:6.2f}")
     tabletop_env.IMAGE_SIZE = schema_size
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -43,6 +43,7 @@ ROBOT_COLOURS = {"gripper": (0.15, 0.15, 0.17, 1.0), "arm": (0.78, 0.8, 0.82, 1.
 TABLE_COLOUR = (0.72, 0.66, 0.56, 1.0)
 GRIPPER_OPEN, GRIPPER_CLOSED = -1.0, 1.0
 JOINT_KP = 150  # stiffer than robosuite's default 50 so a carried load stays on its path
+HOLD_KP, HOLD_KD = 150.0, 20.0  # the joint PD that keeps a held (parked) arm in place
 
 Wrench = Callable[
     [mujoco.MjModel, mujoco.MjData], np.ndarray
@@ -97,6 +98,7 @@ class DualArmWorld(TwoArmEnv):
         self.reflections = reflections
         self.visual_meshes = visual_meshes
         self._pushes: dict[str, tuple[int, Wrench]] = {}
+        self._held: dict[str, np.ndarray] = {}
         self.wrench_offset = np.zeros(12)
         self.joint_offset = np.zeros(14)
         self._wrench_bias = np.zeros(12)
@@ -190,10 +192,20 @@ class DualArmWorld(TwoArmEnv):
     def _reset_internal(self) -> None:
         super()._reset_internal()
         self._pushes.clear()
+        self._held.clear()
 
     def _pre_action(self, action, policy_step=False) -> None:
-        super()._pre_action(action, policy_step)
-        self.mj_data.xfrc_applied[:] = 0
+        d, cutoff = self.mj_data, 0
+        for arm, robot in self.arm.items():
+            if arm in self._held:  # gravity torque + a joint PD: robosuite's controller costs ~20x more
+                q, dq = robot._ref_joint_pos_indexes, robot._ref_joint_vel_indexes
+                d.ctrl[robot._ref_arm_joint_actuator_indexes] = (
+                    d.qfrc_bias[dq] + HOLD_KP * (self._held[arm] - d.qpos[q]) - HOLD_KD * d.qvel[dq]
+                )
+            else:
+                robot.control(action[cutoff : cutoff + robot.action_dim], policy_step=policy_step)
+            cutoff += robot.action_dim
+        d.xfrc_applied[:] = 0
         for body_id, wrench in self._pushes.values():
             self.mj_data.xfrc_applied[body_id] += wrench(self.mj_model, self.mj_data)
 
@@ -226,6 +238,12 @@ class DualArmWorld(TwoArmEnv):
         self.mj_data.qpos[robot._ref_joint_pos_indexes] = q
         self.mj_data.qvel[robot._ref_joint_vel_indexes] = 0
         mujoco.mj_forward(self.mj_model, self.mj_data)
+
+    def hold_arm(self, arm: str, q: np.ndarray) -> None:
+        """Park `arm` at joints `q` until the next reset: its controller stops and its share of
+        `act`'s targets is ignored (for an arm that only has to stay out of the way)."""
+        self.set_arm_joints(arm, q)
+        self._held[arm] = np.asarray(q, dtype=np.float64).copy()
 
     def push(self, name: str, body_id: int, wrench: Wrench | None) -> None:
         """Apply (or, with None, remove) an external wrench on a body at every physics step."""

@@ -37,10 +37,13 @@ class TabletopEnv(SuiteEnv):
         lighting: str = "default",
         words: str = "train",
         balls_per_cup: int = NUM_BALLS,
+        freeze_unused: bool = True,
     ) -> None:
         self.render, self.subtask, self.lighting, self.words = render, subtask, lighting, words
         cameras = {"overview": IMAGE_SIZE} if render else None
-        self.world = TabletopWorld(arm=arm, cameras=cameras, balls_per_cup=balls_per_cup)
+        self.world = TabletopWorld(
+            arm=arm, cameras=cameras, balls_per_cup=balls_per_cup, freeze_unused=freeze_unused
+        )
         self.other = next(a for a in ARMS if a != arm)
 
     # --- reset --------------------------------------------------------------------------------

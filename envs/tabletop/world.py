@@ -23,6 +23,7 @@ OVERVIEW_CAMERA = {"overview": ((0.8, 0.0, 1.5), (-0.04, 0.0, 0.8))}  # above an
 PARKED_JOINTS = np.array([-np.pi / 2 - 0.47, -2.6, 2.4, -1.4, -1.59, 0.0])
 PARKED_HEIGHT = 0.1  # unused objects wait under the table's back half, hidden by its top
 SETTLE_STEPS = 5  # control steps for the balls to come to rest in their cups after placement
+HIDDEN_GROUP = 5  # a geom group no camera of the world shows
 DEFAULT_LIGHT = {"diffuse": (0.8, 0.8, 0.8), "dir": (0.0, 0.0, -1.0), "ambient": (0.1, 0.1, 0.1)}
 
 
@@ -36,9 +37,11 @@ class Placement:
 class TabletopWorld(DualArmWorld):
     extra_cameras = OVERVIEW_CAMERA
 
-    def __init__(self, arm: str = "left", balls_per_cup: int = NUM_BALLS, **world_options) -> None:
+    def __init__(
+        self, arm: str = "left", balls_per_cup: int = NUM_BALLS, freeze_unused: bool = True, **world_options
+    ) -> None:
         self.acting = arm
-        self.balls_per_cup = balls_per_cup
+        self.balls_per_cup, self.freeze_unused = balls_per_cup, freeze_unused
         self.placements: list[Placement] = []
         super().__init__(**world_options)
 
@@ -46,6 +49,13 @@ class TabletopWorld(DualArmWorld):
         self.bowl_models, self.cup_models, self.ball_models = scene_objects(self.balls_per_cup)
         balls = [b for group in self.ball_models.values() for b in group]
         return [*self.bowl_models.values(), *self.cup_models.values(), *balls]
+
+    def _load_model(self) -> None:
+        super()._load_model()
+        # MuJoCo applies `body_gravcomp` only if some body had it when compiled: a static bowl
+        # (where it does nothing) gets it, so that `set_scene` can float the unused cups
+        name = next(iter(self.bowl_models.values())).root_body
+        self.model.worldbody.find(f".//body[@name='{name}']").set("gravcomp", "1")
 
     def _setup_references(self) -> None:
         super()._setup_references()
@@ -64,6 +74,14 @@ class TabletopWorld(DualArmWorld):
                 self.ball_qpos.append((cup, self._qpos_address(ball)))
         self.ball_ids = np.array(self.ball_ids, dtype=int)
         self.ball_cup = np.array([cup for cup, _ in self.ball_qpos])
+        self.cup_geoms = {
+            cup: np.flatnonzero(np.isin(m.geom_bodyid, [self.body_id[cup], *self.ball_ids[self.ball_cup == cup]]))
+            for cup in self.cup_models
+        }
+        self.bowl_geoms = {name: np.flatnonzero(m.geom_bodyid == self.body_id[name]) for name in self.bowl_models}
+        if not hasattr(self, "contact_bits"):  # robosuite calls this on every reset: keep the compiled ones
+            self.contact_bits = (m.geom_contype.copy(), m.geom_conaffinity.copy())
+            self.geom_groups = m.geom_group.copy()
 
     def _qpos_address(self, model) -> tuple[int, int]:
         joint = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_JOINT, model.joints[0])
@@ -83,6 +101,7 @@ class TabletopWorld(DualArmWorld):
                 m.body_quat[body] = (np.cos(p.yaw / 2), 0, 0, np.sin(p.yaw / 2))
             else:
                 m.body_pos[body] = (-0.35 + 0.08 * (i % 4), -0.3 + 0.15 * (i // 4), PARKED_HEIGHT)
+            self._show(self.bowl_geoms[name], name in used)
         for i, (name, (qpos, qvel)) in enumerate(self.free_qpos.items()):
             p = used.get(name)
             xy = p.xy if p else (-0.3, -0.2 + 0.2 * i)  # on the floor under the table
@@ -101,7 +120,26 @@ class TabletopWorld(DualArmWorld):
             )
             d.qpos[qpos + 3 : qpos + 7] = (1.0, 0, 0, 0)
             d.qvel[qvel : qvel + 6] = 0
+        for cup in self.cup_models:
+            self._freeze(cup, self.freeze_unused and cup not in used)
         mujoco.mj_forward(m, d)
+
+    def _freeze(self, cup: str, frozen: bool) -> None:
+        """Take an unused cup and its balls out of the physics: no gravity, no contacts. They are
+        most of the model's dofs; frozen, a control step costs half (scripts/bench_tabletop.py)."""
+        m = self.mj_model
+        bodies = [self.body_id[cup], *self.ball_ids[self.ball_cup == cup]]
+        m.body_gravcomp[bodies] = 1.0 if frozen else 0.0
+        geoms = self.cup_geoms[cup]
+        contype, conaffinity = self.contact_bits
+        m.geom_contype[geoms] = 0 if frozen else contype[geoms]
+        m.geom_conaffinity[geoms] = 0 if frozen else conaffinity[geoms]
+        self._show(geoms, not frozen)
+
+    def _show(self, geoms: np.ndarray, visible: bool) -> None:
+        """Hide parked objects from the cameras too: the software renderer's cost is per triangle
+        (a 144x256 overview frame: 48 ms with them, 30 ms without)."""
+        self.mj_model.geom_group[geoms] = self.geom_groups[geoms] if visible else HIDDEN_GROUP
 
     def base_xy(self, arm: str | None = None) -> np.ndarray:
         """Where an arm (the acting one by default) stands, in the table plane."""
@@ -110,8 +148,9 @@ class TabletopWorld(DualArmWorld):
 
     def park_other_arm(self) -> None:
         other = next(a for a in ARMS if a != self.acting)
-        self.set_arm_joints(other, PARKED_JOINTS)
-        self.arm[other].gripper["right"].current_action = np.full(1, GRIPPER_OPEN)
+        robot = self.arm[other]
+        robot.control(np.concatenate([PARKED_JOINTS, [GRIPPER_OPEN]]), policy_step=True)  # open its gripper
+        self.hold_arm(other, PARKED_JOINTS)
 
     def set_lighting(self, rng: np.random.Generator | None) -> None:
         """Random light colour, direction and intensity per episode (None: the default light)."""

@@ -18,15 +18,16 @@ class DetectorConfig(PolicyConfig):
     output_features: list[str] = field(default_factory=lambda: [LABELS])
     num_classes: int = 23  # the research's classes: 20 bowls and 3 cups
     slots: int = 6  # ground-truth objects per frame (the suite's fixed layout)
-    channels: list[int] = field(default_factory=lambda: [32, 64, 96])  # backbone widths at strides 2, 4, 8
+    channels: list[int] = field(default_factory=lambda: [16, 32, 64])  # backbone widths at strides 2, 4, 8
     feature_dim: int = 64  # width of the stride-4 map: each detection's region feature
+    head_dim: int = 32  # hidden width of each head's 3x3 layer (the heads are most of the compute)
     top_k: int = 6  # detections returned per image (the research's 6; the captioner asks for more)
     score_threshold: float = 0.5  # the research zeroed a detection's class below this score
     size_weight: float = 5.0  # L1 on the box size (normalized units) against the heatmap's focal loss
     offset_weight: float = 1.0  # L1 on the sub-cell centre offset
     frame_stride: int = 5  # train on every 5th frame: neighbours in an episode look alike
     steps: int = 3000
-    batch_size: int = 32
+    batch_size: int = 16
     lr: float = 1e-3
     weight_decay: float = 1e-4
     eval_every: int = 250

@@ -33,6 +33,7 @@ def small_detector(**overrides) -> DetectorPolicy:
         num_classes=2,
         channels=[8, 16, 16],
         feature_dim=16,
+        head_dim=16,
         **overrides,
     )
     return DetectorPolicy(config)
