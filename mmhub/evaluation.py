@@ -96,7 +96,7 @@ def _rollout_seeds(
     policy: Policy, suite_name: str, seeds: range, max_steps: int | None, progress: bool, env_options: dict
 ) -> list[RolloutResult]:
     suite = SUITES.get(suite_name)()
-    max_steps = max_steps or suite.max_steps
+    max_steps = max_steps or suite.step_limit(env_options)
     env = suite.make_env(
         render=any(k.startswith("observation.images") for k in policy.config.input_features), **env_options
     )

@@ -238,6 +238,7 @@ class Policy(nn.Module, ABC):
 
     name: ClassVar[str]
     config_class: ClassVar[type[PolicyConfig]]
+    scripted: ClassVar[bool] = False  # True: no weights; `load_policy(name)` builds it by its name
 
     def __init__(self, config: PolicyConfig, stats: dict[str, dict[str, np.ndarray]] | None = None):
         super().__init__()
@@ -312,6 +313,11 @@ def load_policy(directory: str | Path, overrides: dict[str, str] | None = None) 
     """Rebuild a policy from `config.json` alone (with `overrides` of its fields, for this load
     only), then load `model.safetensors` into it."""
     directory = Path(directory)
+    if not directory.exists() and str(directory) in POLICIES.names():
+        family = POLICIES.get(str(directory))
+        if family.scripted:  # e.g. `mmhub eval oracle --env tabletop`
+            config = family.config_class()
+            return family(config.with_overrides(overrides) if overrides else config).eval()
     config = load_config(directory)
     if overrides:
         config = config.with_overrides(overrides)

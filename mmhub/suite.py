@@ -161,6 +161,10 @@ class Suite(ABC):
             return values
         return self.options_class.parse(dict(values or {}), scope)
 
+    def step_limit(self, options: Mapping[str, Any]) -> int:
+        """Control steps after which a rollout under `options` is cut off."""
+        return self.max_steps
+
     def make_env(self, render: bool = False, **options: Any) -> SuiteEnv:
         """An environment for rollouts; `options` are parsed and checked first."""
         return self.build_env(self.options(options, "env"), render)

@@ -27,7 +27,9 @@ _READY_CACHE: dict[str, np.ndarray] = {}
 
 
 class TabletopEnv(SuiteEnv):
-    """A pick or a pour. The action is the acting arm's 6 joint targets and its gripper command."""
+    """A pick, a pour, or the sequence (the pick, then the pour from where it ended, the instruction
+    switching to the pour's once the pick is done). The action is the acting arm's 6 joint targets
+    and its gripper command."""
 
     def __init__(
         self,
@@ -74,6 +76,8 @@ class TabletopEnv(SuiteEnv):
             self.joints = expert.joints
         self.events = EpisodeEvents(ball_left=np.zeros(len(world.balls(self.plan.cup.name)), dtype=bool))
         self.steps, self._done_count, self._closed = 0, 0, self.subtask == "pour"
+        self.phase = "pour" if self.subtask == "pour" else "pick"
+        self.pick_ok: bool | None = None  # the sequence's pick, scored when it ends
         return self.observation()
 
     def ready_joints(self) -> np.ndarray:
@@ -101,11 +105,11 @@ class TabletopEnv(SuiteEnv):
 
     @property
     def instruction(self) -> Instruction:
-        return self.instructions[self.subtask]
+        return self.instructions[self.phase]
 
     @property
     def target(self) -> str:
-        return (self.plan.cup if self.subtask == "pick" else self.plan.bowl).name
+        return (self.plan.cup if self.phase == "pick" else self.plan.bowl).name
 
     # --- stepping -----------------------------------------------------------------------------
     def _act(self, joints: np.ndarray, grip: float) -> None:
@@ -129,6 +133,8 @@ class TabletopEnv(SuiteEnv):
         self.steps += 1
         self._track_pour()
         done = self._finished()
+        if done and self.subtask == "sequence" and self.phase == "pick":
+            self.pick_ok, self.phase, done = self._pick_success(), "pour", False
         return StepResult(self.observation(), float(done and self.success()), done, self.info())
 
     def _track_pour(self) -> None:
@@ -145,7 +151,7 @@ class TabletopEnv(SuiteEnv):
 
     def _finished(self) -> bool:
         cup = self.plan.cup.name
-        if self.subtask == "pick":
+        if self.phase == "pick":
             ok = self.world.cup_held(cup) and self.world.cup_lifted(cup, 0.1)
             self._done_count = self._done_count + 1 if ok else 0
             return self._done_count >= PICK_DONE_STEPS
@@ -161,20 +167,29 @@ class TabletopEnv(SuiteEnv):
             self.plan.bowl.name, left, self.world.bowls_holding(self.world.balls(cup)), self.events
         )
 
-    def success(self) -> bool:
+    def _pick_success(self) -> bool:
         cup = self.plan.cup.name
+        return pick_success(cup, self.world.cup_held(cup), self.world.cup_lifted(cup), self.events)
+
+    def success(self) -> bool:
         if self.subtask == "pick":
-            return pick_success(cup, self.world.cup_held(cup), self.world.cup_lifted(cup), self.events)
+            return self._pick_success()
+        if self.subtask == "sequence" and not self.pick_ok:
+            return False  # the pick failed or never ended
         return self.pour_result().success
 
     def info(self) -> dict[str, Any]:
         info: dict[str, Any] = {
             "subtask": self.subtask,
+            "phase": self.phase,
+            "cup": self.plan.cup.name,
             "target": self.target,
             "features": feature_label(self.instruction.features),
             "nearest_at_close": self.events.nearest_at_close,
         }
-        if self.subtask == "pour":
+        if self.subtask == "sequence":
+            info["pick_success"] = bool(self.pick_ok)
+        if self.phase == "pour":
             outcome = self.pour_result()
             info.update(
                 amount=self.plan.amount,

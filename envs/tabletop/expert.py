@@ -35,6 +35,10 @@ class Style:
     grasp_dy: float  # grasp offset across the approach (m)
 
     @classmethod
+    def nominal(cls) -> Style:
+        return cls(speed=1.0, via=0.0, grasp_dz=0.0, grasp_dy=0.0)
+
+    @classmethod
     def sample(cls, rng: np.random.Generator) -> Style:
         return cls(
             speed=float(rng.uniform(0.8, 1.25)),
@@ -54,11 +58,13 @@ def side_grasp_frame(direction_xy: np.ndarray) -> np.ndarray:
 class TabletopExpert:
     """Joint targets for the acting arm, one control step at a time (`pick`, then `pour`)."""
 
-    def __init__(self, world: TabletopWorld, rng: np.random.Generator) -> None:
+    def __init__(self, world: TabletopWorld, rng: np.random.Generator | None) -> None:
+        """`world` may be anything with the world's planning interface (the oracle passes what it
+        observed); without `rng` the motions have the nominal style."""
         self.world = world
         self.arm = world.acting
         self.ik = world.ik[self.arm]
-        self.style = Style.sample(rng)
+        self.style = Style.sample(rng) if rng is not None else Style.nominal()
         self.joints = world.arm_joints(self.arm)
         self.base_xy = world.base_xy()
 

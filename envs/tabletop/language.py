@@ -167,6 +167,16 @@ def pour_instruction(
     return Instruction(_clean(text), "pour", features, template)
 
 
+def amount_in(text: str) -> str | None:
+    """The amount a pour instruction asks for, read back from its words (either word set), or None.
+    Whole words only: "all" is in "small", "a little" is not "the little bowl"."""
+    for amount in AMOUNTS:
+        for phrase in TRAIN[amount] + TEST[amount]:
+            if re.search(rf"\b{re.escape(phrase)}\b", text.lower()):
+                return amount
+    return None
+
+
 def vocabulary(words: str) -> set[str]:
     """Every word the generator can use with a word set (templates included)."""
     found = set()

@@ -102,8 +102,9 @@ class TabletopOptions(SuiteOptions):
     suite = "tabletop"
     subtask: str = option(
         "pick",
-        "the sub-task (a pour starts where the expert's pick ended); collect alternates them",
-        SUBTASKS,
+        "the sub-task (a pour starts where the expert's pick ended; sequence: the pick, then the "
+        "pour, in one episode); collect alternates pick and pour, eval runs all three",
+        (*SUBTASKS, "sequence"),
     )
     arm: str = option("left", "the arm that acts; the other parks", ARMS)
     lighting: str = option(
@@ -118,10 +119,37 @@ class TabletopSuite(Suite):
     options_class = TabletopOptions
     max_steps = 300  # 1.5x the longest demonstrated sub-task (about 190 steps)
 
+    def step_limit(self, options: dict) -> int:
+        return 2 * self.max_steps if options.get("subtask") == "sequence" else self.max_steps
+
     def build_env(self, options: TabletopOptions, render: bool):
         from .env import TabletopEnv
 
         return TabletopEnv(render=render, **options.to_dict("env"))
+
+    def rollout_conditions(self, options: dict) -> list[dict]:
+        """The pick, the pour and the sequence, unless a sub-task is named (the research's Table 4.3)."""
+        if "subtask" in options:
+            return [dict(options)]
+        return [{**options, "subtask": subtask} for subtask in (*SUBTASKS, "sequence")]
+
+    def report_rollouts(self, report, results: list, out) -> None:
+        """Pick / Pour / Seq / Dtc / PIn / QDif, and pour success by the features naming the bowl."""
+        from mmhub.reports import Table
+
+        from .scoring import COLUMNS, FEATURE_COLUMNS, feature_row, table_row, task_scores
+
+        scores = task_scores((r.options.get("subtask", "pick"), r.success, r.info) for r in results)
+        report.metrics["tabletop"] = scores
+        counts = ", ".join(f"{n} {k}" for k, n in scores["counts"].items() if n)
+        report.tables.append(Table(f"Tabletop tasks ({counts} rollouts)", list(COLUMNS), [table_row(scores)]))
+        report.tables.append(
+            Table(
+                "Pour success by the features naming the bowl (rollouts)",
+                list(FEATURE_COLUMNS),
+                [feature_row(scores)],
+            )
+        )
 
     def episode_job(self, base_seed: int, index: int) -> tuple[int, dict]:
         """Episodes 2k and 2k+1 are the pick and the pour of scene k (they share its seed)."""

@@ -75,10 +75,14 @@ class TabletopWorld(DualArmWorld):
         self.ball_ids = np.array(self.ball_ids, dtype=int)
         self.ball_cup = np.array([cup for cup, _ in self.ball_qpos])
         self.cup_geoms = {
-            cup: np.flatnonzero(np.isin(m.geom_bodyid, [self.body_id[cup], *self.ball_ids[self.ball_cup == cup]]))
+            cup: np.flatnonzero(
+                np.isin(m.geom_bodyid, [self.body_id[cup], *self.ball_ids[self.ball_cup == cup]])
+            )
             for cup in self.cup_models
         }
-        self.bowl_geoms = {name: np.flatnonzero(m.geom_bodyid == self.body_id[name]) for name in self.bowl_models}
+        self.bowl_geoms = {
+            name: np.flatnonzero(m.geom_bodyid == self.body_id[name]) for name in self.bowl_models
+        }
         if not hasattr(self, "contact_bits"):  # robosuite calls this on every reset: keep the compiled ones
             self.contact_bits = (m.geom_contype.copy(), m.geom_conaffinity.copy())
             self.geom_groups = m.geom_group.copy()

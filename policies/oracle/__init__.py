@@ -1,0 +1,1 @@
+"""Scripted tabletop oracle: the expert's motions aimed by the annotations (proves the evaluation path)."""
