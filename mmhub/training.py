@@ -155,6 +155,10 @@ def train(
     anything else is refused (ConfigError) rather than ignored."""
     run = Path(out)
     policy_cls = POLICIES.get(family)
+    if policy_cls.scripted:
+        raise ConfigError(
+            f"{family} is scripted and has nothing to train; evaluate it by name: mmhub eval {family} --env ..."
+        )
     checkpoint, splits, state = None, None, None
     if resume:
         checkpoint = latest_checkpoint(run)

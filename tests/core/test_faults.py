@@ -228,6 +228,17 @@ def test_bad_config_values_are_refused_before_anything_runs(
     assert not (tmp_path / "run").exists()
 
 
+def test_a_scripted_family_is_not_trained_and_loads_by_its_name(mountaincar_dataset, tmp_path, capsys):
+    from mmhub.policy import load_policy
+
+    code, _, err = run_cli(
+        ["train", "oracle", "--dataset", str(mountaincar_dataset), "--out", str(tmp_path / "run")], capsys
+    )
+    assert code == 2 and "oracle is scripted and has nothing to train" in err and "Traceback" not in err
+    assert not (tmp_path / "run").exists()
+    assert load_policy("oracle").name == "oracle"
+
+
 def test_config_json_is_checked_on_load(tmp_path):
     from mmhub.policies.bc.configuration_bc import BCConfig
 

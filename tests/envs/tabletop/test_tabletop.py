@@ -125,3 +125,86 @@ def test_collect_writes_linked_pick_and_pour_episodes_stock_lerobot_opens(tmp_pa
     tasks = {dataset[i]["task"] for i in (0, len(dataset) - 1)}
     assert len(tasks) == 2 and all(t.strip() for t in tasks)
     assert BY_NAME[info[1]["target"]].kind == "bowl"
+
+
+def test_unused_cups_are_frozen_and_hidden_and_come_back_when_a_scene_uses_them():
+    from mmhub.envs.tabletop.world import HIDDEN_GROUP, PARKED_JOINTS
+
+    env = make_env("tabletop")
+    try:
+        world, seen = env.world, {}
+        for seed in range(12):
+            env.reset(seed)
+            used = set(world.cups())
+            start = {cup: world.cup_pose(cup)[0] for cup in world.cup_models}
+            for _ in range(3):
+                env.step(np.concatenate([env.joints, [-1.0]]))
+            for cup in world.cup_models:
+                geoms = world.cup_geoms[cup]
+                frozen = cup not in used
+                assert (world.mj_model.geom_contype[geoms] == 0).all() == frozen, (seed, cup)
+                assert (world.mj_model.geom_group[geoms] == HIDDEN_GROUP).all() == frozen, (seed, cup)
+                if frozen:  # floats where it was parked: no gravity, nothing to touch
+                    np.testing.assert_allclose(world.cup_pose(cup)[0], start[cup], atol=1e-6)
+                seen.setdefault(cup, set()).add(frozen)
+            np.testing.assert_allclose(world.arm_joints(env.other), PARKED_JOINTS, atol=2e-3)
+        assert all(states == {True, False} for states in seen.values())  # each cup was both
+    finally:
+        env.close()
+
+
+def test_scores_are_the_research_columns():
+    from mmhub.envs.tabletop.scoring import feature_row, table_row, task_scores
+
+    pour = {"phase": "pour", "cup": "red_cup", "target": TARGET, "amount": "little", "features": "C"}
+    rollouts = [
+        ("pick", True, {"phase": "pick", "cup": "red_cup", "nearest_at_close": "red_cup"}),
+        ("pick", False, {"phase": "pick", "cup": "red_cup", "nearest_at_close": "blue_cup"}),
+        (
+            "pour",
+            True,
+            {**pour, "first_drop_bowl": TARGET, "fraction_in_target": 1.0, "amount_delivered": "little"},
+        ),
+        (
+            "pour",
+            False,
+            {**pour, "first_drop_bowl": OTHER, "fraction_in_target": 0.0, "amount_delivered": "everything"},
+        ),
+        ("sequence", False, {"phase": "pick", "cup": "red_cup", "nearest_at_close": None}),
+    ]
+    scores = task_scores(rollouts)
+    assert (scores["Pick"], scores["Pour"], scores["Seq"]) == (0.5, 0.5, 0.0)
+    assert scores["Dtc"] == pytest.approx(2 / 5)  # 3 picks (one in the sequence), 2 pours
+    assert (scores["PIn"], scores["QDif"]) == (0.5, 0.5)
+    assert table_row(scores) == ["0.50", "0.50", "0.00", "0.40", "0.50", "0.50"]
+    assert feature_row(scores)[1] == "0.50 (2)" and feature_row(scores)[0] == "-"
+
+
+@pytest.mark.slow
+def test_the_oracle_does_the_sequence_through_mmhub_eval(tmp_path):
+    import json
+
+    from mmhub.cli import main
+
+    assert (
+        main(
+            [
+                "eval",
+                "oracle",
+                "--env",
+                "tabletop",
+                "--episodes",
+                "1",
+                "--option",
+                "subtask=sequence",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["tabletop"]["Seq"] == 1.0 and metrics["tabletop"]["Dtc"] == 1.0
+    rollout = metrics["rollouts"][0]
+    assert rollout["pick_success"] and rollout["phase"] == "pour"
+    assert "| Pick | Pour | Seq | Dtc | PIn | QDif |" in (tmp_path / "report.md").read_text()

@@ -1,15 +1,17 @@
 import numpy as np
 import pytest
 from mmhub.envs.tabletop.language import (
+    AMOUNTS,
     TEST,
     TRAIN,
+    WORD_SETS,
     InstructionError,
     feature_label,
     pick_instruction,
     pour_instruction,
     unique_features,
 )
-from mmhub.envs.tabletop.objects import BY_NAME, CLASSES, NUM_CLASSES, get_class
+from mmhub.envs.tabletop.objects import BY_NAME, CLASSES, NUM_CLASSES, get_class, sample_scene
 
 RED_CUP, BLUE_CUP = BY_NAME["red_cup"], BY_NAME["blue_cup"]
 
@@ -123,3 +125,17 @@ def test_feature_labels_are_the_research_columns():
     assert feature_label(()) == "None"
     assert feature_label(("size", "colour")) == "C+S"
     assert feature_label(("colour", "size", "shape")) == "C+S+F"
+
+
+def test_the_amount_is_read_back_from_every_pour_instruction():
+    from mmhub.envs.tabletop.language import amount_in
+
+    for seed in range(200):
+        rng = np.random.default_rng(seed)
+        plan = sample_scene(rng, np.array([0.0, -0.56]), np.zeros(2))
+        kinds = [k for k, _, _ in plan.objects]
+        for words in WORD_SETS:
+            for amount in AMOUNTS:
+                text = pour_instruction(plan.bowl, amount, kinds, rng, words).text
+                assert amount_in(text) == amount, text
+    assert amount_in("pick up the small cup") is None
