@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from mmhub.envs.tabletop.scoring import COLUMNS, table_row, task_scores
 
 from mmhub.collect import episode_seed
 from mmhub.parallel import progress_map
@@ -76,6 +77,11 @@ def main() -> None:
             ["sub-task", "episodes", "successes", "success %", "goal %", "mean steps"],
             rows,
         )
+    )
+    scores = task_scores((r["subtask"], r["success"], r) for r in results)
+    report.metrics["tabletop"] = scores
+    report.tables.append(
+        Table("The research's Table 4.3 columns, for the expert", list(COLUMNS), [table_row(scores)])
     )
     pours = [r for r in results if r["subtask"] == "pour"]
     amount_rows = []
