@@ -239,3 +239,12 @@ class DatasetRecorder:
             dataset.add_frame(dict(frame))
         dataset.save_episode(parallel_encoding=False)
         dataset.finalize()
+        _normal_scheduling()
+
+
+def _normal_scheduling() -> None:
+    """Undo what the SVT-AV1 encoder does when it may (as root): it leaves the encoding thread at
+    real-time priority (SCHED_FIFO 99), and a recording process that then simulates or trains
+    starves everything else on the machine."""
+    if hasattr(os, "sched_setscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))

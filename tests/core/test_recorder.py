@@ -114,3 +114,13 @@ def test_resume_refuses_another_suite(recorded):
 
     with pytest.raises(ValueError, match="holds suite 'all_modalities'"):
         DatasetRecorder(recorded[0], replace(ALL_MODALITIES, suite="insertion"), resume=True)
+
+
+def test_recording_leaves_the_process_at_normal_scheduling_priority(tmp_path):
+    import os
+
+    from mmhub.collect import collect
+
+    # SVT-AV1 raises a root process to SCHED_FIFO 99 while it encodes; the recorder undoes it
+    collect("mountaincar", 1, tmp_path / "ds", workers=1, progress=False)
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
