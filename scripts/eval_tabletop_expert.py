@@ -3,6 +3,9 @@ predicates (no cameras: the predicates read the simulator), in parallel workers;
 metrics.json and report.md/html with the table and the delivered fraction per amount:
 
     .venv/bin/python scripts/eval_tabletop_expert.py --scenes 100 --out outputs/tabletop_expert
+
+With `--datasets D [D ...]` it simulates nothing and reads the same numbers from what `mmhub
+collect tabletop` recorded per episode (`expert_success`, `delivered_fraction`, ...).
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import numpy as np
 from mmhub.envs.tabletop.scoring import COLUMNS, table_row, task_scores
 
 from mmhub.collect import episode_seed
+from mmhub.datasets.loading import FrameTable
 from mmhub.parallel import progress_map
 from mmhub.reports import Report, Table, plt, write_report
 
@@ -41,21 +45,53 @@ def expert_trial(job: tuple[int, str, str]) -> dict:
         env.close()
 
 
+def recorded_results(roots: list[str]) -> list[dict]:
+    """The per-episode records of collected datasets, in the shape `expert_trial` returns."""
+    from mmhub.envs.tabletop.success import EVERYTHING_FRACTION
+
+    from mmhub.datasets.format import read_episode_info
+
+    results = []
+    for root in roots:
+        table = FrameTable(root, keys=[])
+        for index, record in enumerate(read_episode_info(Path(root))):
+            delivered = record.get("delivered_fraction")
+            amount = None if delivered is None else "none" if delivered == 0 else "little"
+            if delivered is not None and delivered >= EVERYTHING_FRACTION:
+                amount = "everything"
+            steps = len(table.episode_frames(index))
+            results.append(
+                {**record, "success": record["expert_success"], "steps": steps, "amount_delivered": amount}
+            )
+    return results
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", type=int, default=100)
     parser.add_argument("--out", default="outputs/tabletop_expert")
     parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--datasets", nargs="+", help="tabletop datasets: read their episodes' records")
     parser.add_argument("--smoke", action="store_true", help="2 scenes: the code path in seconds")
     args = parser.parse_args()
     scenes = 2 if args.smoke else args.scenes
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [
-        (episode_seed(SEED, k), subtask, "default") for k in range(scenes) for subtask in ("pick", "pour")
-    ]
-    results = progress_map(expert_trial, jobs, args.workers, "expert tabletop")
     report = Report("Tabletop expert: success of the scripted pick and pour (suite predicates)")
+    if args.datasets:
+        results = recorded_results(args.datasets)
+        source = f"the episodes recorded in {', '.join(Path(d).name for d in args.datasets)}"
+    else:
+        jobs = [
+            (episode_seed(SEED, k), subtask, "default") for k in range(scenes) for subtask in ("pick", "pour")
+        ]
+        results = progress_map(expert_trial, jobs, args.workers, "expert tabletop")
+        source = f"{scenes} scenes (seeds from {SEED})"
+        scores = task_scores((r["subtask"], r["success"], r) for r in results)
+        report.metrics["tabletop"] = scores
+        report.tables.append(
+            Table("The research's Table 4.3 columns, for the expert", list(COLUMNS), [table_row(scores)])
+        )
     rows = []
     for subtask, goal in (("pick", 98.0), ("pour", 95.0)):
         runs = [r for r in results if r["subtask"] == subtask]
@@ -73,15 +109,10 @@ def main() -> None:
         report.metrics[f"{subtask}_success_rate"] = rate / 100
     report.tables.append(
         Table(
-            f"Expert success on {scenes} scenes (seeds from {SEED})",
+            f"Expert success on {source}",
             ["sub-task", "episodes", "successes", "success %", "goal %", "mean steps"],
             rows,
         )
-    )
-    scores = task_scores((r["subtask"], r["success"], r) for r in results)
-    report.metrics["tabletop"] = scores
-    report.tables.append(
-        Table("The research's Table 4.3 columns, for the expert", list(COLUMNS), [table_row(scores)])
     )
     pours = [r for r in results if r["subtask"] == "pour"]
     amount_rows = []
@@ -115,8 +146,10 @@ def main() -> None:
             amount_rows,
         )
     )
-    seconds = np.mean([r["seconds"] for r in results])
-    report.metrics.update({"results": results, "mean_seconds_per_subtask_no_camera": float(seconds)})
+    report.metrics["results"] = results
+    if not args.datasets:
+        seconds = np.mean([r["seconds"] for r in results])
+        report.metrics["mean_seconds_per_subtask_no_camera"] = float(seconds)
     print(write_report(report, out))
 
 
