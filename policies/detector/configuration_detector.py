@@ -26,7 +26,7 @@ class DetectorConfig(PolicyConfig):
     size_weight: float = 5.0  # L1 on the box size (normalized units) against the heatmap's focal loss
     offset_weight: float = 1.0  # L1 on the sub-cell centre offset
     frame_stride: int = 5  # train on every 5th frame: neighbours in an episode look alike
-    steps: int = 3000
+    steps: int = 1250  # validation loss was lowest here on 146 episodes (73 scenes) and rose after
     batch_size: int = 16
     lr: float = 1e-3
     weight_decay: float = 1e-4

@@ -23,6 +23,8 @@ SCRIPTS = {
     "eval_insertion_expert": ["--out", "{out}"],
     "calibrate_slip": ["--out", "{out}/calibration.json"],
     "bench_insertion": [],
+    "bench_tabletop": [],
+    "eval_tabletop_expert": ["--out", "{out}"],
     "eval_slip": ["--out", "{out}"],
     "bench_dpm": [],
     "bench_dataset": [],
@@ -93,6 +95,21 @@ def test_bench_insertion(smoke_runs):
     hold = numbers(output, r"([\d.]+) steps/s +\( *[\d.]+x bare joint\)")
     episodes = numbers(output, r"([\d.]+) steps/s +\( *[\d.]+x bare env.step\)")
     assert len(hold) == 6 and len(episodes) == 3 and all(r > 0 for r in hold + episodes)
+
+
+def test_bench_tabletop(smoke_runs):
+    _, output = smoke(smoke_runs, "bench_tabletop")
+    ratios = numbers(output, r" [\d.]+ +([\d.]+)\n")
+    assert len(ratios) == 5 and ratios[0] == 1.0 and all(r > 0 for r in ratios)
+    assert numbers(output, r"with the default workers: (\d+) tasks/hour")[0] > 0
+
+
+def test_eval_tabletop_expert(smoke_runs):
+    out, _ = smoke(smoke_runs, "eval_tabletop_expert")
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert 0.0 <= metrics["pick_success_rate"] <= 1.0 and 0.0 <= metrics["pour_success_rate"] <= 1.0
+    assert set(metrics["tabletop"]) >= {"Pick", "Pour", "Dtc", "PIn", "QDif"}
+    assert "| Pick | Pour | Seq | Dtc | PIn | QDif |" in (out / "report.md").read_text()
 
 
 def test_calibrate_slip(smoke_runs):
