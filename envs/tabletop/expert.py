@@ -24,11 +24,11 @@ GRASP_HEIGHT = 0.065  # tool centre above the table when grasping (the cup is 0.
 LIFT = 0.15
 POUR_CLEARANCE = 0.11  # cup mouth above the bowl's rim while upright over it
 TILT_DEG = {"little": 92.0, "everything": 170.0}  # wrist rotation (deg), chosen on tuning scenes
-CLOSE_STEPS = 12
-# steps held at the tilt: just past horizontal the balls roll out slowly, so "a little" waits longer
-# (tuning scenes from 4,000,000: after 15 steps 2 of 6 cups still held every ball; after 40 all 8
-# had delivered some, 0.58 of the balls on average; stopping the turn once a ball left: 0.85-0.94)
-HOLD_STEPS = {"little": 40, "everything": 15}
+CLOSE_STEPS, HOLD_STEPS = 12, 15
+# Tried for "a little" and dropped: holding the tilt 40 steps (8 tuning scenes looked better; on 20
+# untuned scenes it delivered 0.72 of the balls, the right amount in 3 of 12 pours, against 32 of
+# 39 with 15 steps on the 73 scenes of a collection), and stopping the turn once a ball had left
+# (0.85-0.94 delivered: once balls roll at that angle they all go).
 
 
 @dataclass
@@ -122,6 +122,6 @@ class TabletopExpert:
             s = 0.5 - 0.5 * np.cos(np.pi * i / steps)
             self.joints = self.ik.solve(self.joints, *tool_for(tilt * s, 0.03 * s), iterations=5)
             yield self.joints.copy(), GRIPPER_CLOSED
-        yield from self._hold(HOLD_STEPS[amount], GRIPPER_CLOSED)
+        yield from self._hold(HOLD_STEPS, GRIPPER_CLOSED)
         yield from self._move(*tool_for(0.0), 1.0, GRIPPER_CLOSED)
         yield from self._hold(5, GRIPPER_CLOSED)

@@ -117,7 +117,7 @@ class TabletopSuite(Suite):
     name = "tabletop"
     schema = SCHEMA
     options_class = TabletopOptions
-    max_steps = 300  # 1.4x the longest demonstrated sub-task (about 215 steps)
+    max_steps = 300  # 1.5x the longest demonstrated sub-task (about 190 steps)
 
     def step_limit(self, options: dict) -> int:
         return 2 * self.max_steps if options.get("subtask") == "sequence" else self.max_steps
