@@ -11,7 +11,7 @@ demo: setup
 	.venv/bin/mmhub demo
 
 test: setup
-	.venv/bin/python -m pytest -q -m "slow or not slow"  # slow end-to-end tests fit in CI: run them too
+	.venv/bin/python -m pytest -q -n auto --dist loadfile -m "slow or not slow"  # slow ones too; a file per worker
 
 test-slow: setup
 	.venv/bin/python -m pytest -q -m slow
