@@ -157,7 +157,8 @@ def train(
     policy_cls = POLICIES.get(family)
     if policy_cls.scripted:
         raise ConfigError(
-            f"{family} is scripted and has nothing to train; evaluate it by name: mmhub eval {family} --env ..."
+            f"{family} is scripted and has nothing to train; "
+            f"evaluate it by name: mmhub eval {family} --env ..."
         )
     checkpoint, splits, state = None, None, None
     if resume:

@@ -5,8 +5,9 @@ suite's own frames, whose labels (`annotation.objects`) are boxes projected from
 geometry. A three-stage convolutional backbone (strides 2, 4, 8; the last upsampled and fused
 into the stride-4 map by a 1x1 convolution) feeds three heads per cell (a 3x3 layer each, then
 1x1): a heatmap per class (focal loss), the box size and the sub-cell offset of the centre (L1).
-Sized for two CPU cores: about 0.25 GMAC per 144x256 image. A detection is a local maximum of the heatmap: class,
-score, box, and the stride-4 feature vector at its cell (the region feature the captioner reads).
+Sized for two CPU cores: about 0.25 GMAC per 144x256 image. A detection is a local maximum of the
+heatmap: class, score, box, and the stride-4 feature vector at its cell (the region feature the
+captioner reads).
 """
 
 from __future__ import annotations
@@ -49,11 +50,15 @@ class DetectorPolicy(Policy):
         self.stage4 = nn.Sequential(block(c1, c2, 2), block(c2, c2, 1))
         self.stage8 = nn.Sequential(block(c2, c3, 2), block(c3, c3, 1))
         d = config.feature_dim
-        self.fuse = nn.Sequential(nn.Conv2d(c2 + c3, d, 1, bias=False), nn.BatchNorm2d(d), nn.ReLU(inplace=True))
+        self.fuse = nn.Sequential(
+            nn.Conv2d(c2 + c3, d, 1, bias=False), nn.BatchNorm2d(d), nn.ReLU(inplace=True)
+        )
 
         def head(out: int) -> nn.Sequential:
             hidden = config.head_dim
-            return nn.Sequential(nn.Conv2d(d, hidden, 3, 1, 1), nn.ReLU(inplace=True), nn.Conv2d(hidden, out, 1))
+            return nn.Sequential(
+                nn.Conv2d(d, hidden, 3, 1, 1), nn.ReLU(inplace=True), nn.Conv2d(hidden, out, 1)
+            )
 
         self.heat, self.size, self.offset = head(config.num_classes), head(2), head(2)
         nn.init.constant_(self.heat[-1].bias, PRIOR)
