@@ -120,6 +120,12 @@ def _rollout_seeds(
     return results
 
 
+def evaluation_samples(policy: Policy, table: FrameTable, episodes: list[int]):
+    """The samples of `episodes` a family is evaluated on: its windows, then its `select_samples`."""
+    windows = WindowedDataset(table, policy.config.windows(), episodes, pad=policy.config.pad_windows)
+    return policy.select_samples(windows, "test")
+
+
 @torch.no_grad()
 def evaluate_loss(policy: Policy, dataset: WindowedDataset, batch_size: int) -> dict[str, float]:
     """Frame-weighted mean of every loss term over a split, in eval mode."""
@@ -194,10 +200,7 @@ def evaluate(
         table = FrameTable(root, keys=list(policy.config.windows()))
         held_out = info.get("splits", {}).get("test") if Path(info.get("dataset", "")) == root else None
         episodes_used = held_out or list(range(table.num_episodes))
-        windows = WindowedDataset(
-            table, policy.config.windows(), episodes_used, pad=policy.config.pad_windows
-        )
-        held = policy.select_samples(windows, "test")
+        held = evaluation_samples(policy, table, episodes_used)
         losses = policy.evaluate_offline(held) or evaluate_loss(policy, held, policy.config.batch_size)
         report.metrics["offline"] = {"episodes": episodes_used, **losses}
         split = "held-out test split" if held_out else "all episodes"

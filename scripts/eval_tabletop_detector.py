@@ -13,15 +13,15 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from mmhub.datasets.loading import FrameTable, WindowedDataset
+from mmhub.datasets.loading import FrameTable
+from mmhub.evaluation import evaluation_samples
 from mmhub.policy import load_policy
 from mmhub.reports import Report, Table, write_report
 
 
 def held_out_frames(policy, root: Path):
     table = FrameTable(root, keys=list(policy.config.windows()))
-    windows = WindowedDataset(table, policy.config.windows(), list(range(table.num_episodes)))
-    return policy.select_samples(windows, "test")
+    return evaluation_samples(policy, table, list(range(table.num_episodes)))
 
 
 def main() -> None:

@@ -47,7 +47,7 @@ def expert_trial(job: tuple[int, str, str]) -> dict:
 
 def recorded_results(roots: list[str]) -> list[dict]:
     """The per-episode records of collected datasets, in the shape `expert_trial` returns."""
-    from mmhub.envs.tabletop.success import EVERYTHING_FRACTION
+    from mmhub.envs.tabletop.success import amount_class
 
     from mmhub.datasets.format import read_episode_info
 
@@ -56,9 +56,7 @@ def recorded_results(roots: list[str]) -> list[dict]:
         table = FrameTable(root, keys=[])
         for index, record in enumerate(read_episode_info(Path(root))):
             delivered = record.get("delivered_fraction")
-            amount = None if delivered is None else "none" if delivered == 0 else "little"
-            if delivered is not None and delivered >= EVERYTHING_FRACTION:
-                amount = "everything"
+            amount = None if delivered is None else amount_class(delivered)
             steps = len(table.episode_frames(index))
             results.append(
                 {**record, "success": record["expert_success"], "steps": steps, "amount_delivered": amount}

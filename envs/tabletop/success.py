@@ -41,6 +41,13 @@ class PourOutcome:
     first_drop_bowl: str | None
 
 
+def amount_class(delivered_fraction: float) -> str:
+    """What a pour delivered, in the instruction's terms: "none", "little" or "everything"."""
+    if delivered_fraction == 0:
+        return "none"
+    return "everything" if delivered_fraction >= EVERYTHING_FRACTION else "little"
+
+
 def pour_outcome(
     target_bowl: str, left_cup: np.ndarray, holders: list[str | None], events: EpisodeEvents
 ) -> PourOutcome:
@@ -49,13 +56,12 @@ def pour_outcome(
     in_bowls = sum(1 for gone, bowl in zip(left_cup, holders, strict=True) if gone and bowl is not None)
     in_target = sum(1 for gone, bowl in zip(left_cup, holders, strict=True) if gone and bowl == target_bowl)
     delivered = poured / max(len(left_cup), 1)
-    amount = "none" if poured == 0 else ("everything" if delivered >= EVERYTHING_FRACTION else "little")
     success = poured > 0 and in_bowls > poured / 2 and events.first_drop_bowl == target_bowl
     return PourOutcome(
         bool(success),
         float(delivered),
         in_target / poured if poured else 0.0,
         in_bowls / poured if poured else 0.0,
-        amount,
+        amount_class(delivered),
         events.first_drop_bowl,
     )

@@ -17,13 +17,17 @@ from typing import Any
 import numpy as np
 import torch
 from mmhub.envs.common.features import ARMS
+from mmhub.envs.tabletop.suite import SLOTS
 from scipy.spatial.transform import Rotation
 
 from mmhub.policy import Policy
 
 from .configuration_oracle import OracleConfig
 
-SLOTS = 6
+
+def _pose(vector: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position and rotation matrix of an observed pose (xyz + quaternion wxyz)."""
+    return vector[:3].copy(), Rotation.from_quat(vector[3:7], scalar_first=True).as_matrix()
 
 
 class ObservedScene:
@@ -56,12 +60,10 @@ class ObservedScene:
         return self.slots[name][1][:3].copy()
 
     def cup_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        pose = self.slots[name][1]
-        return pose[:3].copy(), Rotation.from_quat(pose[3:], scalar_first=True).as_matrix()
+        return _pose(self.slots[name][1])
 
     def tcp_pose(self, arm: str) -> tuple[np.ndarray, np.ndarray]:
-        pose = self.tcp[7 * ARMS.index(arm) : 7 * ARMS.index(arm) + 7]
-        return pose[:3].copy(), Rotation.from_quat(pose[3:], scalar_first=True).as_matrix()
+        return _pose(self.tcp[7 * ARMS.index(arm) :])
 
     def held_cup(self):
         """The cup nearest the acting arm's tool (the one it holds, when it holds one)."""
