@@ -41,7 +41,7 @@ def batch_for(config: dict[str, Any], episode_index: int, suite=None) -> tuple[i
     seed, options = batch_settings(config, episode_index)
     if suite is None:
         return episode_seed(seed, episode_index), options
-    episode, overrides = suite.episode_job(seed, episode_index)
+    episode, overrides = suite.episode_job(seed, episode_index, options)
     return episode, {**options, **overrides}
 
 

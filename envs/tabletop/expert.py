@@ -25,6 +25,9 @@ LIFT = 0.15
 POUR_CLEARANCE = 0.11  # cup mouth above the bowl's rim while upright over it
 TILT_DEG = {"little": 92.0, "everything": 170.0}  # wrist rotation (deg), chosen on tuning scenes
 CLOSE_STEPS, HOLD_STEPS = 12, 15
+# "a little" that delivered nothing at its tilt (4 of 39 such pours on the tuning scenes) turns on
+# slowly, watching the balls as a person would, until the first one leaves, then turns back
+LITTLE_MAX_DEG, LITTLE_STEP_DEG = 130.0, 1.0
 # Tried for "a little" and dropped: holding the tilt 40 steps (8 tuning scenes looked better; on 20
 # untuned scenes it delivered 0.72 of the balls, the right amount in 3 of 12 pours, against 32 of
 # 39 with 15 steps on the 73 scenes of a collection), and stopping the turn once a ball had left
@@ -102,6 +105,15 @@ class TabletopExpert:
         yield from self._hold(CLOSE_STEPS, GRIPPER_CLOSED)
         yield from self._move(grasp + np.array([0, 0, LIFT]), frame, 1.0, GRIPPER_CLOSED)
 
+    def _tilt_until_a_ball_leaves(self, cup: ObjectKind, tilt: float, tool_for) -> Iterator[tuple]:
+        watch = getattr(self.world, "balls_in_cup", None)  # the oracle's observed scene has no balls
+        if watch is None:
+            return
+        while watch(cup.name).all() and tilt < LITTLE_MAX_DEG:
+            tilt += LITTLE_STEP_DEG
+            self.joints = self.ik.solve(self.joints, *tool_for(tilt, 0.03), iterations=5)
+            yield self.joints.copy(), GRIPPER_CLOSED
+
     def pour(self, cup: ObjectKind, bowl: ObjectKind, amount: str) -> Iterator[tuple]:
         tool_pos, tool_mat = self.world.tcp_pose(self.arm)
         cup_pos, cup_mat = self.world.cup_pose(cup.name)
@@ -123,5 +135,7 @@ class TabletopExpert:
             self.joints = self.ik.solve(self.joints, *tool_for(tilt * s, 0.03 * s), iterations=5)
             yield self.joints.copy(), GRIPPER_CLOSED
         yield from self._hold(HOLD_STEPS, GRIPPER_CLOSED)
+        if amount == "little":
+            yield from self._tilt_until_a_ball_leaves(cup, tilt, tool_for)
         yield from self._move(*tool_for(0.0), 1.0, GRIPPER_CLOSED)
         yield from self._hold(5, GRIPPER_CLOSED)

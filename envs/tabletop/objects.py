@@ -79,8 +79,10 @@ def get_class(class_id: int) -> ObjectKind:
 # --- scenes -----------------------------------------------------------------------------------
 # Where a scene's objects go, in polar coordinates about the acting arm's base (which stands at
 # the table edge): a side grasp of a cup needs 0.52-0.66 m of reach (closer, the UR5e cannot point
-# its tool outward; `scripts/bench_tabletop.py` checks the expert), bowls may lie nearer or further.
-CUP_REACH, BOWL_REACH = (0.52, 0.66), (0.42, 0.74)
+# its tool outward; `scripts/bench_tabletop.py` checks the expert), bowls may lie nearer or further
+# (but not nearer than 0.45 m: on the tuning scenes every pour into a bowl nearer than 0.44 m failed,
+# the cup's mouth could not be held over it at the tilt).
+CUP_REACH, BOWL_REACH = (0.52, 0.66), (0.45, 0.74)
 CUP_SPREAD, BOWL_SPREAD = np.radians(32), np.radians(48)  # either side of the line to the table centre
 CLEARANCE = 0.035  # between object footprints
 CORRIDOR = 0.07  # a bowl may not lie this close to the path the gripper takes to a cup

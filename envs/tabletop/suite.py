@@ -13,13 +13,14 @@ from dataclasses import dataclass
 from mmhub.envs.common.features import ARMS, POSE, WRENCH, joint_features, tactile_feature
 
 from mmhub.schema import Feature, SuiteSchema
-from mmhub.suite import Episode, Suite, SuiteOptions, option
+from mmhub.suite import Episode, OptionError, Suite, SuiteOptions, option
 
 from .objects import NUM_CLASSES
 
 SLOTS = 6  # at most 6 objects in a scene; per-object features are padded to this many slots
 IMAGE_SIZE = (144, 256)  # overview camera (height, width); see scripts/bench_tabletop.py
 SUBTASKS = ("pick", "pour")
+VIEWS = "views"  # a collection mode for the detector (envs/tabletop/views.py), not a sub-task
 ARM_STATE = tuple(f"{j}" for j in ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3"))
 
 SCHEMA = SuiteSchema(
@@ -103,8 +104,9 @@ class TabletopOptions(SuiteOptions):
     subtask: str = option(
         "pick",
         "the sub-task (a pour starts where the expert's pick ended; sequence: the pick, then the "
-        "pour, in one episode); collect alternates pick and pour, eval runs all three",
-        (*SUBTASKS, "sequence"),
+        "pour, in one episode); collect alternates pick and pour, eval runs all three; views "
+        "(collect only): 24 kinematically posed frames per scene, the detector's training data",
+        (*SUBTASKS, "sequence", VIEWS),
     )
     arm: str = option("left", "the arm that acts; the other parks", ARMS)
     lighting: str = option(
@@ -125,6 +127,10 @@ class TabletopSuite(Suite):
     def build_env(self, options: TabletopOptions, render: bool):
         from .env import TabletopEnv
 
+        if options.subtask == VIEWS:
+            raise OptionError(
+                "tabletop subtask 'views' only collects detector frames; run pick, pour or sequence"
+            )
         return TabletopEnv(render=render, **options.to_dict("env"))
 
     def rollout_conditions(self, options: dict) -> list[dict]:
@@ -151,13 +157,20 @@ class TabletopSuite(Suite):
             )
         )
 
-    def episode_job(self, base_seed: int, index: int) -> tuple[int, dict]:
-        """Episodes 2k and 2k+1 are the pick and the pour of scene k (they share its seed)."""
+    def episode_job(self, base_seed: int, index: int, options: dict) -> tuple[int, dict]:
+        """Episodes 2k and 2k+1 are the pick and the pour of scene k (they share its seed); with
+        subtask=views every episode is a scene of its own."""
         from mmhub.collect import episode_seed
 
+        if options.get("subtask") == VIEWS:
+            return episode_seed(base_seed, index), {}
         return episode_seed(base_seed, index // 2), {"subtask": SUBTASKS[index % 2]}
 
     def run_expert(self, seed: int, options: TabletopOptions) -> Episode:
+        if options.subtask == VIEWS:
+            from .views import record_views
+
+            return record_views(seed, options)
         from .env import record_demonstration
 
         return record_demonstration(seed, options)

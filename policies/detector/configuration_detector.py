@@ -25,7 +25,10 @@ class DetectorConfig(PolicyConfig):
     score_threshold: float = 0.5  # the research zeroed a detection's class below this score
     size_weight: float = 5.0  # L1 on the box size (normalized units) against the heatmap's focal loss
     offset_weight: float = 1.0  # L1 on the sub-cell centre offset
-    frame_stride: int = 5  # train on every 5th frame: neighbours in an episode look alike
+    frame_stride: int = 1  # every frame of `subtask=views` scenes differs; 5 suits demonstrations
+    flip: float = 0.5  # probability of a horizontal flip per training image (boxes flipped with it)
+    jitter: float = 0.3  # training images' brightness and contrast scale by U(1 - j, 1 + j) ...
+    colour_jitter: float = 0.08  # ... and each channel's gain by U(1 - c, 1 + c): lighting varies
     steps: int = 1250  # validation loss was lowest here on 146 episodes (73 scenes) and rose after
     batch_size: int = 16
     lr: float = 1e-3

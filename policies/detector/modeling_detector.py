@@ -22,7 +22,7 @@ from torch import nn
 from mmhub.policy import Policy, Prediction
 
 from .configuration_detector import IMAGE, LABELS, DetectorConfig
-from .processor_detector import focal_loss, heatmap_targets, image_batch, peaks
+from .processor_detector import augment, focal_loss, heatmap_targets, image_batch, peaks
 
 PRIOR = -2.19  # heatmap bias: sigmoid = 0.1, CenterNet's start so the focal loss is not swamped
 
@@ -75,12 +75,14 @@ class DetectorPolicy(Policy):
         return self.fuse(torch.cat([x4, x8], 1))
 
     def forward(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
-        fmap = self.features(image_batch(batch[IMAGE], self.image_hw))
+        images, labels = image_batch(batch[IMAGE], self.image_hw), batch[LABELS].float()
+        if self.training:
+            c = self.config
+            images, labels = augment(images, labels, c.flip, c.jitter, c.colour_jitter)
+        fmap = self.features(images)
         heat_logits = self.heat(fmap)
         h, w = heat_logits.shape[-2:]
-        heat, cells, size, offset, mask = heatmap_targets(
-            batch[LABELS].float(), self.config.num_classes, (h, w)
-        )
+        heat, cells, size, offset, mask = heatmap_targets(labels, self.config.num_classes, (h, w))
         heat_loss = focal_loss(heat_logits, heat)
         gather = cells.unsqueeze(1).expand(-1, 2, -1)
         pred_size = self.size(fmap).flatten(2).gather(2, gather).transpose(1, 2)

@@ -26,6 +26,30 @@ def image_batch(value, expected_hw: tuple[int, int]) -> torch.Tensor:
     return image.float()
 
 
+def augment(
+    images: torch.Tensor, labels: torch.Tensor, flip: float, jitter: float, colour: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Training-time augmentation of (B, 3, H, W) images in [0, 1] and their (B, slots*5) labels:
+    horizontal flips (boxes mirrored) and photometric jitter, so the detector does not learn one
+    light. Colour jitter stays small: colour is what tells most classes apart."""
+    batch = images.shape[0]
+    flipped = torch.rand(batch) < flip
+    images = torch.where(flipped[:, None, None, None], images.flip(-1), images)
+    labels = labels.reshape(batch, -1, 5).clone()
+    mirrored = torch.stack([1 - labels[..., 4], 1 - labels[..., 2]], -1)
+    real = (labels[..., 0] > 0) & flipped[:, None]
+    labels[..., 2] = torch.where(real, mirrored[..., 0], labels[..., 2])
+    labels[..., 4] = torch.where(real, mirrored[..., 1], labels[..., 4])
+
+    def uniform(spread: float, *shape: int) -> torch.Tensor:
+        return 1 + spread * (2 * torch.rand(batch, *shape) - 1)
+
+    mean = images.mean((1, 2, 3), keepdim=True)
+    images = (images - mean) * uniform(jitter, 1, 1, 1) + mean * uniform(jitter, 1, 1, 1)
+    images = images * uniform(colour, 3, 1, 1)
+    return images.clamp(0, 1), labels.reshape(batch, -1)
+
+
 def heatmap_targets(labels: torch.Tensor, num_classes: int, out_hw: tuple[int, int]):
     """CenterNet targets from (B, slots*5) labels: Gaussian heatmaps (B, C, h, w), and per slot the
     centre cell index, box size (h, w), sub-cell offset and a mask of real objects."""

@@ -127,6 +127,26 @@ def test_collect_writes_linked_pick_and_pour_episodes_stock_lerobot_opens(tmp_pa
     assert BY_NAME[info[1]["target"]].kind == "bowl"
 
 
+@pytest.mark.slow
+def test_views_pose_the_expert_plan_with_the_cup_carried_and_label_every_frame():
+    from mmhub.envs.tabletop.views import VIEW_FRAMES
+
+    suite = get_suite("tabletop")
+    episode = suite.record_episode(5, subtask="views")
+    assert len(episode.frames) == VIEW_FRAMES and episode.metadata["subtask"] == "views"
+    cup = episode.metadata["objects"].index(episode.metadata["cup"])
+    heights = [f["observation.environment_state"].reshape(6, 7)[cup, 2] for f in episode.frames]
+    assert heights[0] < 0.9 < max(heights)  # on the table at the ready pose, lifted later
+    for frame in episode.frames:
+        boxes = frame["annotation.objects"].reshape(6, 5)
+        real = boxes[boxes[:, 0] > 0]
+        assert len(real) == len(episode.metadata["objects"])
+        assert (real[:, 3] > real[:, 1]).all() and (real[:, 4] > real[:, 2]).all()
+    assert episode.frames[0]["task"] != episode.frames[-1]["task"]  # the pick's, then the pour's
+    with pytest.raises(OptionError, match="views"):
+        suite.make_env(subtask="views")
+
+
 def test_unused_cups_are_frozen_and_hidden_and_come_back_when_a_scene_uses_them():
     from mmhub.envs.tabletop.world import HIDDEN_GROUP, PARKED_JOINTS
 

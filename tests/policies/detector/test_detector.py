@@ -4,7 +4,7 @@ import torch
 from mmhub.policies.detector.configuration_detector import IMAGE, LABELS, DetectorConfig
 from mmhub.policies.detector.evaluation_detector import average_precision, iou
 from mmhub.policies.detector.modeling_detector import DetectorPolicy
-from mmhub.policies.detector.processor_detector import heatmap_targets, peaks
+from mmhub.policies.detector.processor_detector import augment, heatmap_targets, peaks
 
 from mmhub.policy import load_policy
 
@@ -49,6 +49,24 @@ def test_heatmap_targets_put_a_peak_at_each_object_centre():
     torch.testing.assert_close(size[0, 0], torch.tensor([0.25, 0.25]))
     scores, classes, where = peaks(torch.logit(heat.clamp(1e-4, 1 - 1e-4)), 1)
     assert int(classes[0, 0]) == 1 and int(where[0, 0]) == int(cells[0, 0])
+
+
+def test_augmentation_mirrors_boxes_with_the_image_and_leaves_empty_slots_alone():
+    images, labels = scenes(4, np.random.default_rng(0))
+    same_images, same_labels = augment(images, labels, flip=0.0, jitter=0.0, colour=0.0)
+    torch.testing.assert_close(same_images, images)
+    torch.testing.assert_close(same_labels, labels)
+    flipped, mirrored = augment(images, labels, flip=1.0, jitter=0.0, colour=0.0)
+    torch.testing.assert_close(flipped, images.flip(-1))
+    boxes, new = labels.reshape(4, 6, 5), mirrored.reshape(4, 6, 5)
+    torch.testing.assert_close(new[:, :2, 2], 1 - boxes[:, :2, 4])
+    torch.testing.assert_close(new[:, :2, 4], 1 - boxes[:, :2, 2])
+    torch.testing.assert_close(new[:, 2:], boxes[:, 2:])  # padding slots stay zero
+    # the red square is still red where its mirrored box says it is
+    y0, x0, y1, x1 = (new[0, 0, 1:] * torch.tensor([H, W, H, W])).round().long().tolist()
+    assert flipped[0, 0, y0:y1, x0:x1].min() == 1 and flipped[0, 2, y0:y1, x0:x1].max() == 0
+    jittered, _ = augment(images, labels, flip=0.0, jitter=0.3, colour=0.08)
+    assert not torch.equal(jittered, images) and 0 <= jittered.min() and jittered.max() <= 1
 
 
 def test_iou_and_average_precision():
