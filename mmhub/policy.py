@@ -39,6 +39,10 @@ CONFIG_NAME = "config.json"
 WEIGHTS_NAME = "model.safetensors"
 
 
+def _one_of(value: Any, choices: tuple[str, ...]) -> str | None:
+    return None if value in choices else f"must be one of {', '.join(choices)}, got {value!r}"
+
+
 def config_field(
     default: Any = MISSING,
     *,
@@ -79,6 +83,8 @@ class PolicyConfig:
     steps: int = config_field(2000, minimum=1, resumable=True)  # optimisation steps (gradient families)
     batch_size: int = config_field(256, minimum=1)
     lr: float = config_field(1e-3, above=0)
+    # cosine: from lr down to 0 at `steps`
+    lr_schedule: str = config_field("constant", check=lambda v: _one_of(v, ("constant", "cosine")))
     weight_decay: float = config_field(0.0, minimum=0)
     # steps between validation passes and checkpoints
     eval_every: int = config_field(200, minimum=1, resumable=True)

@@ -10,6 +10,7 @@ run that could not export one ends in an error, never in a folder without a poli
 from __future__ import annotations
 
 import json
+import math
 import os
 import random
 import shutil
@@ -45,6 +46,14 @@ from mmhub.runs import (
 )
 
 KEEP_CHECKPOINTS = 2
+
+
+def learning_rate(config: PolicyConfig, step: int) -> float:
+    """The rate at `step`: constant, or a cosine from `lr` to 0 over `steps` (from the step alone,
+    so a resumed run continues the same curve)."""
+    if config.lr_schedule == "cosine":
+        return config.lr * 0.5 * (1 + math.cos(math.pi * min(step / config.steps, 1.0)))
+    return config.lr
 
 
 def seed_everything(seed: int) -> None:
@@ -245,6 +254,8 @@ def train(
             data["train"], config.batch_size, shuffle=True, seed=config.seed + epoch
         ):
             policy.train()
+            for group in optimizer.param_groups:
+                group["lr"] = learning_rate(config, step)
             losses = policy(batch)
             optimizer.zero_grad()
             losses["loss"].backward()

@@ -32,5 +32,6 @@ class DetectorConfig(PolicyConfig):
     steps: int = 1250  # validation loss was lowest here on 146 episodes (73 scenes) and rose after
     batch_size: int = 16
     lr: float = 1e-3
+    lr_schedule: str = "cosine"
     weight_decay: float = 1e-4
     eval_every: int = 250

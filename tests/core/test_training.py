@@ -59,3 +59,16 @@ def test_train_on_a_metadata_subset(mountaincar_dataset, tmp_path):
     assert {read_episode_info(mountaincar_dataset)[i]["behaviour"] for i in chosen} == {"top"}
     with pytest.raises(ValueError, match="no episode"):
         train("bc", mountaincar_dataset, tmp_path / "none", where={"behaviour": "flying"}, progress=False)
+
+
+def test_a_cosine_schedule_falls_from_lr_to_zero_and_constant_stays():
+    from mmhub.errors import ConfigError
+    from mmhub.policies.bc.configuration_bc import BCConfig
+    from mmhub.training import learning_rate
+
+    cosine = BCConfig(steps=100, lr=0.01, lr_schedule="cosine")
+    assert [round(learning_rate(cosine, s), 6) for s in (0, 50, 100)] == [0.01, 0.005, 0.0]
+    assert learning_rate(cosine, 25) > learning_rate(cosine, 26)
+    assert learning_rate(BCConfig(steps=100, lr=0.01), 70) == 0.01
+    with pytest.raises(ConfigError, match="lr_schedule"):
+        BCConfig(lr_schedule="linear")
