@@ -62,8 +62,9 @@ def test_train_on_a_metadata_subset(mountaincar_dataset, tmp_path):
 
 
 def test_a_cosine_schedule_falls_from_lr_to_zero_and_constant_stays():
-    from mmhub.errors import ConfigError
     from mmhub.policies.bc.configuration_bc import BCConfig
+
+    from mmhub.errors import ConfigError
     from mmhub.training import learning_rate
 
     cosine = BCConfig(steps=100, lr=0.01, lr_schedule="cosine")
