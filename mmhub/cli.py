@@ -188,7 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=_at_least_one,
         required=True,
         help="total episodes the dataset should hold (tabletop: sub-task episodes, the pick and the pour "
-        "of each scene alternating)",
+        "of each scene alternating; with --option subtask=views one scene per episode)",
     )
     p.add_argument(
         "--root",

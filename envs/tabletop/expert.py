@@ -23,6 +23,9 @@ from .world import TabletopWorld
 GRASP_HEIGHT = 0.065  # tool centre above the table when grasping (the cup is 0.10 m tall)
 LIFT = 0.15
 POUR_CLEARANCE = 0.11  # cup mouth above the bowl's rim while upright over it
+# the balls leave the turning cup's lip sideways: on 12 tuning scenes they crossed the rim 2.9 cm
+# (sd 1.2) across the approach from the mouth, so the mouth aims that far the other way
+BALL_DRIFT = 0.029
 TILT_DEG = {"little": 92.0, "everything": 170.0}  # wrist rotation (deg), chosen on tuning scenes
 CLOSE_STEPS, HOLD_STEPS = 12, 15
 # "a little" that delivered nothing at its tilt (4 of 39 such pours on the tuning scenes) turns on
@@ -121,7 +124,8 @@ class TabletopExpert:
         bowl_xy = self.world.object_position(bowl.name)[:2]
         direction = (bowl_xy - self.base_xy) / np.linalg.norm(bowl_xy - self.base_xy)
         frame = side_grasp_frame(direction)
-        mouth = np.array([*bowl_xy, TABLE_TOP[2] + bowl.height + POUR_CLEARANCE])
+        across = frame[:2, 0]  # the tool's x axis: horizontal, across the approach
+        mouth = np.array([*(bowl_xy + BALL_DRIFT * across), TABLE_TOP[2] + bowl.height + POUR_CLEARANCE])
 
         def tool_for(tilt_deg: float, lower: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
             mat = frame @ Rotation.from_rotvec([0, 0, np.radians(tilt_deg)]).as_matrix()
