@@ -39,8 +39,9 @@ CONFIG_NAME = "config.json"
 WEIGHTS_NAME = "model.safetensors"
 
 
-def _one_of(value: Any, choices: tuple[str, ...]) -> str | None:
-    return None if value in choices else f"must be one of {', '.join(choices)}, got {value!r}"
+def one_of(choices: tuple[str, ...]) -> Callable[[Any], str | None]:
+    """A `config_field` check: the value is one of `choices`."""
+    return lambda value: None if value in choices else f"must be one of {', '.join(choices)}, got {value!r}"
 
 
 def config_field(
@@ -84,7 +85,7 @@ class PolicyConfig:
     batch_size: int = config_field(256, minimum=1)
     lr: float = config_field(1e-3, above=0)
     # cosine: from lr down to 0 at `steps`
-    lr_schedule: str = config_field("constant", check=lambda v: _one_of(v, ("constant", "cosine")))
+    lr_schedule: str = config_field("constant", check=one_of(("constant", "cosine")))
     weight_decay: float = config_field(0.0, minimum=0)
     # steps between validation passes and checkpoints
     eval_every: int = config_field(200, minimum=1, resumable=True)

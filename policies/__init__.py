@@ -8,5 +8,8 @@ POLICIES.declare("bc", "mmhub.policies.bc.modeling_bc:BCPolicy")
 POLICIES.declare("bip", "mmhub.policies.bip.modeling_bip:BIPPolicy")
 POLICIES.declare("detector", "mmhub.policies.detector.modeling_detector:DetectorPolicy")
 POLICIES.declare("dpm", "mmhub.policies.dpm.modeling_dpm:DPMPolicy")
+POLICIES.declare(
+    "lang_visuomotor", "mmhub.policies.lang_visuomotor.modeling_lang_visuomotor:LangVisuomotorPolicy"
+)
 POLICIES.declare("oracle", "mmhub.policies.oracle.modeling_oracle:OraclePolicy")
 POLICIES.declare("promp", "mmhub.policies.promp.modeling_promp:ProMPPolicy")

@@ -1,0 +1,413 @@
+"""The language-conditioned visuomotor policy of research chapter 4 (section 4.3).
+
+Semantic model: the instruction's words (frozen GloVe rows) -> GRU -> sentence embedding s; each of
+the 6 candidate objects f_i = (class, box) gets a_i = w^T [tanh(W[f_i; s] + b) * sigmoid(W'[f_i; s]
++ b')], softmax over the slots that hold an object; e' = sum_i a_i f_i and the task embedding
+e = ReLU(W_e[e'; s] + b_e), joined by the start joints r_0.
+
+Control model: a GRU over the robot state gives h_t; from [e; r_0; h_t] three dense layers give the
+motor primitive's weights W_t (7 values x 11 Gaussian kernels) and a head the phase reached; a head
+on the task alone gives the phase progression Delta (episode length / max_length), whose dropout is
+the Monte Carlo uncertainty. As in the research's code the action is read one predicted step on,
+phi_t = phase reached + 1 / (max_length * Delta): a_t = sum_b psi_b(phi_t) W_t[:, b], and the
+primitive holds the whole remaining trajectory phi_t..1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from mmhub.errors import DatasetError
+from mmhub.policy import Policy, Prediction
+
+from .configuration_lang_visuomotor import (
+    ACTION,
+    ATTENTION_TARGET,
+    DETECTIONS,
+    IMAGE,
+    OBJECTS,
+    PHASE,
+    STATE,
+    TARGET,
+    TASK,
+    LangVisuomotorConfig,
+)
+from .processor_lang_visuomotor import (
+    GLOVE_DIM,
+    EpisodeSamples,
+    Instruction,
+    RobotNormalizer,
+    candidate_features,
+    detected_candidates,
+    encode_instruction,
+    gaussian_basis,
+    glove,
+    load_detector,
+)
+
+CANDIDATE = 5  # class and box per detection
+
+
+class SemanticModel(nn.Module):
+    """Instruction and candidate objects -> task embedding e and the attention logits."""
+
+    def __init__(self, config: LangVisuomotorConfig, glove_matrix: torch.Tensor) -> None:
+        super().__init__()
+        # frozen and rebuilt from the pinned package, so it stays out of model.safetensors
+        self.register_buffer("glove", glove_matrix, persistent=False)
+        self.sentence = nn.GRU(GLOVE_DIM, config.sentence_size, batch_first=True)
+        width = CANDIDATE + config.sentence_size
+        self.attention_tanh = nn.Linear(width, config.attention_size)
+        self.attention_gate = nn.Linear(width, config.attention_size)
+        self.attention_score = nn.Linear(config.attention_size, 1, bias=False)
+        self.embedding = nn.Linear(width, config.task_size)
+
+    def sentence_embedding(self, rows: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+        """s: the GRU's output after the last word read (padding after it is not read)."""
+        outputs, _ = self.sentence(self.glove[rows])
+        return outputs[torch.arange(len(rows)), lengths - 1]
+
+    def forward(
+        self, rows: torch.Tensor, lengths: torch.Tensor, candidates: torch.Tensor, present: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        s = self.sentence_embedding(rows, lengths)
+        x = torch.cat([candidates, s[:, None].expand(-1, candidates.shape[1], -1)], -1)
+        gated = torch.tanh(self.attention_tanh(x)) * torch.sigmoid(self.attention_gate(x))
+        logits = self.attention_score(gated)[..., 0]
+        # empty slots get no attention, unless no slot holds an object (then none is left out)
+        keep = present | ~present.any(-1, keepdim=True)
+        logits = logits.masked_fill(~keep, float("-inf"))
+        attended = (logits.softmax(-1)[..., None] * candidates).sum(1)  # e'
+        return F.relu(self.embedding(torch.cat([attended, s], -1))), logits
+
+
+class ControlModel(nn.Module):
+    """Robot state GRU, and the heads for the primitive's weights, the phase and the progression."""
+
+    def __init__(self, config: LangVisuomotorConfig, state_dim: int, dofs: int, task_dim: int) -> None:
+        super().__init__()
+        self.dofs, self.kernels, self.dropout = dofs, config.basis_functions, config.dropout
+        self.robot = nn.GRU(state_dim, config.robot_state_size, batch_first=True)
+        width, size = task_dim + config.robot_state_size, dofs * config.basis_functions
+        self.weights = nn.Sequential(  # three dense layers as wide as W, as the research's code
+            nn.Linear(width, size), nn.ReLU(), nn.Linear(size, size), nn.ReLU(), nn.Linear(size, size)
+        )
+        self.phase = nn.Sequential(
+            nn.Linear(width, config.phase_hidden), nn.ReLU(), nn.Linear(config.phase_hidden, 1)
+        )
+        first, second = config.progression_sizes
+        self.progression_in = nn.Linear(task_dim, first)
+        self.progression_hidden = nn.Linear(first, second)
+        self.progression_out = nn.Linear(second, 1)
+
+    def primitive(self, task: torch.Tensor, robot: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """From the task (..., task_dim) and h_t (..., H): W_t (..., dofs, kernels) and the phase
+        reached (...), in (0, 1)."""
+        x = torch.cat([task, robot], -1)
+        weights = self.weights(x).reshape(*x.shape[:-1], self.dofs, self.kernels)
+        return weights, torch.sigmoid(self.phase(x))[..., 0]
+
+    def progression(self, task: torch.Tensor, sample: bool) -> torch.Tensor:
+        """Delta in (0, 1): the sub-task's length as a fraction of max_length; dropout when `sample`."""
+        x = F.dropout(F.relu(self.progression_in(task)), self.dropout, training=sample)
+        return torch.sigmoid(self.progression_out(F.relu(self.progression_hidden(x))))[..., 0]
+
+
+@dataclass
+class Rollout:
+    """One pass over whole episodes (B, T): everything the losses compare with the demonstration."""
+
+    weights: torch.Tensor  # (B, T, dofs, kernels), in normalized action units
+    phase: torch.Tensor  # (B, T): phi_t, where each step's action is read
+    progression: torch.Tensor  # (B,): Delta
+    actions: torch.Tensor  # (B, T, dofs), normalized
+    attention_logits: torch.Tensor  # (B, slots)
+
+
+@dataclass
+class Subtask:
+    """What acting keeps from the first step of a sub-task on."""
+
+    instruction: Instruction
+    detections: torch.Tensor  # (slots, 5)
+    task: torch.Tensor  # (1, task_dim): [e; r_0]
+    attention: torch.Tensor  # (slots,)
+    hidden: torch.Tensor | None = None  # the robot GRU's state
+
+
+def masked_mean(value: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    return (value * mask).sum() / mask.sum().clamp_min(1)
+
+
+class LangVisuomotorPolicy(Policy):
+    """Instruction + detected objects + joints -> joint targets through a predicted motor primitive."""
+
+    name = "lang_visuomotor"
+    config_class = LangVisuomotorConfig
+
+    def __init__(self, config: LangVisuomotorConfig, stats: dict | None = None) -> None:
+        super().__init__(config, stats)
+        missing = [k for k in (STATE, ACTION, OBJECTS) if k not in config.feature_shapes]
+        if missing:
+            raise ValueError(
+                f"lang_visuomotor config lacks feature_shapes for {missing}; train it on a tabletop dataset"
+            )
+        state_dim, dofs = config.feature_shapes[STATE][0], config.feature_shapes[ACTION][0]
+        if len(config.dof_weights) != dofs:
+            raise ValueError(f"dof_weights has {len(config.dof_weights)} values; the action has {dofs}")
+        if config.feature_shapes[OBJECTS] != [CANDIDATE * config.slots]:
+            raise ValueError(
+                f"{OBJECTS} has shape {config.feature_shapes[OBJECTS]}; {config.slots} slots of "
+                f"(class, box) need [{CANDIDATE * config.slots}]"
+            )
+        self.vocabulary, matrix = glove(config.vocabulary_size)
+        self.processor = RobotNormalizer(config.feature_shapes, stats)
+        self.semantic = SemanticModel(config, matrix)
+        task_dim = config.task_size + state_dim
+        self.control = ControlModel(config, state_dim, dofs, task_dim)
+        centres = torch.linspace(0.0, config.basis_end, config.basis_functions)
+        self.register_buffer("centres", centres, persistent=False)  # fixed by the config
+        self.register_buffer("dof_weights", torch.tensor(config.dof_weights), persistent=False)
+        self._instructions: dict[str, Instruction] = {}
+        self._loaded: dict[str, Policy] = {}  # the detector, kept out of this model's weights
+        self.reset()
+
+    # --- the model ---------------------------------------------------------------------------------
+    def instruction(self, text: str) -> Instruction:
+        """`text` as GloVe rows (cached per instruction); a ValueError naming it when it is unusable."""
+        if text not in self._instructions:
+            self._instructions[text] = encode_instruction(text, self.vocabulary, self.config.max_words)
+        return self._instructions[text]
+
+    def task_embedding(
+        self, instructions: list[Instruction], detections: torch.Tensor, start: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """[e; r_0] (B, task_dim) and the attention logits (B, slots), from the instructions, the
+        (B, slots, 5) detections and the raw start joints (B, state_dim)."""
+        rows = torch.tensor([i.rows for i in instructions], dtype=torch.long, device=start.device)
+        lengths = torch.tensor([i.length for i in instructions], dtype=torch.long, device=start.device)
+        candidates, present = candidate_features(detections, self.config.num_classes)
+        embedding, logits = self.semantic(rows, lengths, candidates, present)
+        return torch.cat([embedding, self.processor.state(start)], -1), logits
+
+    def phase_step(self, progression: torch.Tensor) -> torch.Tensor:
+        """Phase gained per step: 1 / (max_length * Delta), i.e. 1 / length."""
+        length = self.config.max_length
+        return 1.0 / (length * progression.clamp_min(1.0 / length))
+
+    def primitive_actions(self, weights: torch.Tensor, phase: torch.Tensor) -> torch.Tensor:
+        """sum_b psi_b(phi) W[:, b]: weights (..., dofs, kernels) at phases (...) -> (..., dofs)."""
+        basis = gaussian_basis(phase, self.centres, self.config.basis_variance)
+        return (basis[..., None, :] * weights).sum(-1)
+
+    def rollout(self, batch: dict[str, Any]) -> Rollout:
+        """Whole episodes, the robot GRU fed the demonstrated states (teacher forcing)."""
+        states = batch[STATE].float()
+        detections = self._batch_detections(batch)[0]
+        instructions = [self.instruction(text) for text in batch[TASK]]
+        task, logits = self.task_embedding(instructions, detections, states[:, 0])
+        robot, _ = self.control.robot(self.processor.state(states))
+        steps = states.shape[1]
+        weights, reached = self.control.primitive(task[:, None].expand(-1, steps, -1), robot)
+        progression = self.control.progression(task, sample=self.training)
+        phase = reached + self.phase_step(progression)[:, None]
+        return Rollout(weights, phase, progression, self.primitive_actions(weights, phase), logits)
+
+    def forward(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+        c = self.config
+        out = self.rollout(batch)
+        valid = ~batch[f"{STATE}_is_pad"].bool()
+        lengths = valid.sum(1).float()
+        demonstrated = self.processor.action(batch[ACTION])
+        error = ((out.actions - demonstrated) ** 2 * self.dof_weights).mean(-1)
+        parts = {
+            "trajectory": masked_mean(error, valid),
+            "phase": masked_mean((out.phase - batch[PHASE].float()[..., 0]) ** 2, valid),
+            "smoothness": masked_mean(
+                ((out.weights[:, 1:] - out.weights[:, :-1]) ** 2).mean((-2, -1)), valid[:, 1:] & valid[:, :-1]
+            ),
+            "progression": ((out.progression - lengths / c.max_length) ** 2).mean(),
+        }
+        labels = self._batch_detections(batch)[1]
+        parts["attention"], accuracy = self._attention_loss(out.attention_logits, labels)
+        weights = {
+            "attention": c.attention_weight,
+            "trajectory": c.trajectory_weight,
+            "phase": c.phase_weight,
+            "smoothness": c.smoothness_weight,
+            "progression": c.progression_weight,
+        }
+        loss = sum(weights[k] * v for k, v in parts.items() if weights[k] > 0)
+        return {"loss": loss, **{k: v.detach() for k, v in parts.items()}, "attention_accuracy": accuracy}
+
+    def _batch_detections(self, batch: dict[str, Any]) -> tuple[torch.Tensor, torch.Tensor]:
+        """The candidates (B, slots, 5) and attention labels (B,): those `select_samples` computed, or
+        straight from the ground truth of the batch's first frame."""
+        if DETECTIONS in batch:
+            return batch[DETECTIONS].float(), batch[ATTENTION_TARGET].long().reshape(-1)
+        if self.config.detections != "ground_truth":
+            raise ValueError(
+                f"batches need the {DETECTIONS!r} that select_samples computes with the detector"
+            )
+        objects = batch[OBJECTS].float()
+        return objects.reshape(len(objects), self.config.slots, CANDIDATE), batch[TARGET].long().reshape(-1)
+
+    def _attention_loss(
+        self, logits: torch.Tensor, target: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Cross-entropy of the attention against the target's candidate, over episodes that have one
+        (a label on an empty slot counts as none); and how often the attention's peak is on it."""
+        labelled = (target >= 0) & torch.isfinite(logits.gather(1, target.clamp_min(0)[:, None])[:, 0])
+        if not labelled.any():
+            zero = torch.zeros((), device=logits.device)
+            return zero, zero
+        loss = F.cross_entropy(logits[labelled], target[labelled])
+        accuracy = (logits[labelled].argmax(-1) == target[labelled]).float().mean()
+        return loss, accuracy
+
+    # --- acting ------------------------------------------------------------------------------------
+    def reset(self) -> None:
+        self._subtask: Subtask | None = None
+
+    @property
+    def detector(self) -> Policy:
+        if "detector" not in self._loaded:
+            self._loaded["detector"] = load_detector(
+                self.config.detector_run, self.config.suite, self.config.slots
+            )
+        return self._loaded["detector"]
+
+    @torch.no_grad()
+    def select_action(self, observation: dict[str, Any]) -> np.ndarray:
+        return self.predict(observation).mean.numpy()
+
+    @torch.no_grad()
+    def predict(self, observation: dict[str, Any], samples: int = 1) -> Prediction:
+        """One control step: the action's mean and spread over `samples` Monte Carlo dropout copies
+        (one batch; deterministic when samples == 1). The first step after `reset()`, or a new
+        instruction, starts a sub-task: its detections and task embedding are computed then, once.
+        Extras: the future trajectory (mean, std and phase per coming step), the phase, the
+        progression, the attention over the candidates, the candidates and the unknown words."""
+        self.eval()
+        text, state = self._instruction_text(observation), self._state(observation)
+        if self._subtask is None or self._subtask.instruction.text != text:
+            self._subtask = self._start_subtask(observation, text, state)
+        sub = self._subtask
+        robot, sub.hidden = self.control.robot(self.processor.state(state)[None, None], sub.hidden)
+        weights, reached = self.control.primitive(sub.task, robot[:, 0])
+        progression = self.control.progression(sub.task.expand(max(samples, 1), -1), sample=samples > 1)
+        step = self.phase_step(progression)
+        phase = reached + step
+        actions = self.processor.action_values(self.primitive_actions(weights, phase))
+        phases, future = self._future(weights, phase, step)
+        spread = lambda x: x.std(0) if samples > 1 else torch.zeros_like(x[0])  # noqa: E731
+        extras = {
+            "trajectory_mean": future.mean(0),
+            "trajectory_std": spread(future),
+            "trajectory_phase": phases.mean(0),
+            "phase": float(phase.mean()),
+            "phase_std": float(spread(phase)),
+            "progression": float(progression.mean()),
+            "attention": sub.attention,
+            "detections": sub.detections,
+            "unknown_words": len(sub.instruction.unknown),
+            "unknown": list(sub.instruction.unknown),
+        }
+        return Prediction(mean=actions.mean(0), std=spread(actions), samples=actions, extras=extras)
+
+    def _future(
+        self, weights: torch.Tensor, phase: torch.Tensor, step: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The primitive's remaining trajectory: the phases (N, K) of the coming steps, advanced by
+        each copy's progression until they reach 1 (as many steps as the slowest copy needs, at most
+        max_length), and the actions there (N, K, dofs)."""
+        remaining = ((1 - phase) / step).ceil().clamp(0, self.config.max_length - 1)
+        ahead = torch.arange(int(remaining.max()) + 1, device=phase.device)
+        end = torch.maximum(phase, torch.ones_like(phase))
+        phases = torch.minimum(phase[:, None] + ahead * step[:, None], end[:, None])
+        return phases, self.processor.action_values(self.primitive_actions(weights[:, None], phases))
+
+    def _instruction_text(self, observation: dict[str, Any]) -> str:
+        text = observation.get(TASK)
+        if not isinstance(text, str):
+            raise ValueError(f"lang_visuomotor needs the instruction as observation[{TASK!r}], got {text!r}")
+        return text
+
+    def _state(self, observation: dict[str, Any]) -> torch.Tensor:
+        if STATE not in observation:
+            raise KeyError(f"observation lacks {STATE!r}; it has {sorted(observation)}")
+        state = torch.as_tensor(np.asarray(observation[STATE]), dtype=torch.float32)
+        expected = tuple(self.config.feature_shapes[STATE])
+        if tuple(state.shape) != expected or not torch.isfinite(state).all():
+            raise ValueError(
+                f"{STATE} must be {expected} finite values (the {self.config.suite} arm's joints and "
+                f"gripper this policy was trained on), got shape {tuple(state.shape)}"
+            )
+        return state
+
+    def _start_subtask(self, observation: dict[str, Any], text: str, state: torch.Tensor) -> Subtask:
+        instruction = self.instruction(text)
+        detections = self._observed_detections(observation)
+        task, logits = self.task_embedding([instruction], detections[None], state[None])
+        return Subtask(instruction, detections, task, logits.softmax(-1)[0])
+
+    def _observed_detections(self, observation: dict[str, Any]) -> torch.Tensor:
+        """(slots, 5) candidates: the env's ground-truth boxes, or the detector on the overview image."""
+        if self.config.detections == "ground_truth":
+            if OBJECTS not in observation:
+                raise KeyError(f"detections=ground_truth reads observation[{OBJECTS!r}]; it is missing")
+            objects = torch.as_tensor(np.asarray(observation[OBJECTS]), dtype=torch.float32)
+            if objects.numel() != self.config.slots * CANDIDATE:
+                raise ValueError(
+                    f"{OBJECTS} must hold {self.config.slots} x 5 values, got {tuple(objects.shape)}"
+                )
+            detections = objects.reshape(self.config.slots, CANDIDATE)
+        else:
+            if IMAGE not in observation:
+                raise KeyError(
+                    f"detections=detector reads observation[{IMAGE!r}]; render the overview camera"
+                )
+            detections = self.detector.predict({IMAGE: observation[IMAGE]}).mean.float()
+        if not (detections[:, 0] > 0).any():
+            raise ValueError(f"no object among the {self.config.detections} detections of the overview image")
+        return detections
+
+    # --- data: one sample per episode ------------------------------------------------------------
+    def select_samples(self, dataset, split: str) -> EpisodeSamples:
+        """Each episode's first frame, whose windows span the episode (padded to max_length, the
+        padding masked in the losses), with the candidates of that frame computed once: its ground
+        truth, or the detector on its overview image."""
+        table, c = dataset.table, self.config
+        if table.suite != c.suite:
+            raise DatasetError(
+                f"lang_visuomotor is for suite {c.suite!r}; {table.root} is a {table.suite!r} dataset"
+            )
+        first = dataset.current_values("frame_index").reshape(-1) == 0
+        samples = dataset.subset(torch.nonzero(first).reshape(-1))
+        episodes = table.columns["episode_index"][samples.frames].reshape(-1).tolist()
+        lengths = {e: len(table.episode_frames(e)) for e in episodes}
+        too_long = sorted(e for e, n in lengths.items() if n > c.max_length)
+        if too_long:
+            longest = max(lengths.values())
+            raise DatasetError(
+                f"{table.root}: episodes {too_long} are longer than max_length={c.max_length} frames "
+                f"(the longest has {longest}); train with --set max_length={longest}"
+            )
+        for frame, episode in zip(samples.frames.tolist(), episodes, strict=True):
+            try:
+                self.instruction(table.task(frame))
+            except ValueError as error:
+                raise DatasetError(f"{table.root}, episode {episode}: {error}") from error
+        truth = samples.current_values(OBJECTS).float().reshape(-1, c.slots, CANDIDATE)
+        target = samples.current_values(TARGET).long().reshape(-1)
+        if c.detections == "ground_truth":
+            return EpisodeSamples(samples, truth, target)
+        return EpisodeSamples(
+            samples, *detected_candidates(self.detector, samples, episodes, truth, target, split)
+        )
