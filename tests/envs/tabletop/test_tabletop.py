@@ -127,6 +127,15 @@ def test_collect_writes_linked_pick_and_pour_episodes_stock_lerobot_opens(tmp_pa
     assert BY_NAME[info[1]["target"]].kind == "bowl"
 
 
+def test_collection_pairs_pick_and_pour_per_scene_and_views_give_each_episode_a_scene():
+    suite = get_suite("tabletop")
+    jobs = [suite.episode_job(0, i, {}) for i in range(4)]
+    assert [o["subtask"] for _, o in jobs] == ["pick", "pour", "pick", "pour"]
+    assert jobs[0][0] == jobs[1][0] != jobs[2][0] == jobs[3][0]
+    views = [suite.episode_job(0, i, {"subtask": "views"}) for i in range(3)]
+    assert len({seed for seed, _ in views}) == 3 and all(o == {} for _, o in views)
+
+
 @pytest.mark.slow
 def test_views_pose_the_expert_plan_with_the_cup_carried_and_label_every_frame():
     from mmhub.envs.tabletop.views import VIEW_FRAMES
