@@ -174,10 +174,9 @@ class Suite(ABC):
         return self.run_expert(seed, self.options(options, "collect"))
 
     def episode_job(self, base_seed: int, index: int, options: dict[str, Any]) -> tuple[int, dict[str, Any]]:
-        """The seed and option overrides episode `index` of a collection (of its batch's `options`)
-        is recorded with: by
-        default an independent seed per episode; a suite whose episodes come in groups (tabletop:
-        the pick and the pour of one scene) gives the group one seed."""
+        """The seed and option overrides episode `index` of a collection is recorded with, given its
+        batch's `options`: by default an independent seed per episode; a suite whose episodes come
+        in groups (tabletop: the pick and the pour of one scene) gives the group one seed."""
         from mmhub.collect import episode_seed
 
         return episode_seed(base_seed, index), {}

@@ -268,22 +268,29 @@ def record_demonstration(seed: int, options) -> Episode:
         for i, (o, a) in enumerate(zip(observations, actions, strict=True))
     ]
     metadata = {
-        "seed": seed,
-        "scene_seed": seed,
+        **scene_metadata(env, seed),
         "subtask": env.subtask,
         "target": env.target,
         "target_class": next(p.kind.class_id for p in env.world.placements if p.kind.name == env.target),
-        "cup": env.plan.cup.name,
         "amount": env.plan.amount if env.subtask == "pour" else None,
         "features": feature_label(env.instruction.features),
-        "objects": [p.kind.name for p in env.world.placements],
-        "words": env.words,
-        "lighting": env.lighting,
-        "arm": env.world.acting,
         "template": env.instruction.template,
         "expert_success": bool(success),
         "delivered_fraction": info.get("delivered_fraction"),
         "fraction_in_target": info.get("fraction_in_target"),
-        "teaching_modality": "scripted",
     }
     return Episode(frames, metadata)
+
+
+def scene_metadata(env: TabletopEnv, seed: int) -> dict[str, Any]:
+    """The episode metadata every recording of scene `seed` shares, whatever its sub-task."""
+    return {
+        "seed": seed,
+        "scene_seed": seed,
+        "cup": env.plan.cup.name,
+        "objects": [p.kind.name for p in env.world.placements],
+        "words": env.words,
+        "lighting": env.lighting,
+        "arm": env.world.acting,
+        "teaching_modality": "scripted",
+    }

@@ -75,16 +75,18 @@ _ENVS: dict[tuple, object] = {}  # one rendering env per worker process and opti
 
 def record_views(seed: int, options) -> Episode:
     """`VIEW_FRAMES` kinematically posed, rendered frames of scene `seed` along the expert's plan."""
-    from .env import TabletopEnv
-
     settings = {**options.to_dict("env"), "subtask": "pick"}
     key = tuple(sorted(settings.items()))
     if key not in _ENVS:
+        from .env import TabletopEnv
+
         _ENVS[key] = TabletopEnv(render=True, **settings)
     return Episode(*_views(_ENVS[key], seed))
 
 
 def _views(env, seed: int) -> tuple[list[dict], dict]:
+    from .env import scene_metadata
+
     env.reset(seed)
     world, plan = env.world, env.plan
     expert = TabletopExpert(world, env.expert_rng)
@@ -110,22 +112,15 @@ def _views(env, seed: int) -> tuple[list[dict], dict]:
         frame["annotation.phase"] = np.array([n / (len(chosen) - 1)], dtype=np.float32)
         frames.append(frame)
     metadata = {
-        "seed": seed,
-        "scene_seed": seed,
+        **scene_metadata(env, seed),
         "subtask": "views",
         "target": plan.cup.name,
         "target_class": plan.cup.class_id,
-        "cup": plan.cup.name,
         "amount": plan.amount,
         "features": feature_label(env.instructions["pour"].features),
-        "objects": [p.kind.name for p in world.placements],
-        "words": env.words,
-        "lighting": env.lighting,
-        "arm": world.acting,
         "template": env.instructions["pick"].template,
         "expert_success": None,
         "delivered_fraction": None,
         "fraction_in_target": None,
-        "teaching_modality": "scripted",
     }
     return frames, metadata
