@@ -132,6 +132,18 @@ def cmd_validate(args) -> str:
     return f"{root} is a valid mmhub dataset"
 
 
+def cmd_compact(args) -> str:
+    from mmhub.datasets.compaction import compact
+    from mmhub.datasets.validation import check_dataset
+
+    root = Path(args.dataset)
+    check_dataset(root)  # a damaged dataset is refused as it is, never rewritten
+    result = compact(root, progress=True)
+    if not result.changed:
+        return f"{root} is already compact ({result.files_after} files)"
+    return f"compacted {root}: {result.files_before} files -> {result.files_after}"
+
+
 def cmd_publish(args) -> str:
     from mmhub.datasets.hub import publish_dataset
 
@@ -270,6 +282,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="remove what an interrupted episode write left next to the dataset; rebuild missing statistics",
     )
     p.set_defaults(handler=cmd_validate)
+
+    p = sub.add_parser(
+        "compact", help="pack a dataset's per-episode files into LeRobot's chunked files (collect does it)"
+    )
+    p.add_argument("dataset")
+    p.set_defaults(handler=cmd_compact)
 
     p = sub.add_parser("publish", help="push a dataset and its card to a Hugging Face Hub")
     p.add_argument("dataset")

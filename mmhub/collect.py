@@ -14,6 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mmhub.datasets.card import write_card
+from mmhub.datasets.compaction import compact
 from mmhub.datasets.format import read_episode_info, read_suite_info
 from mmhub.datasets.recorder import DatasetRecorder
 from mmhub.parallel import ordered_map
@@ -112,6 +113,7 @@ def collect(
             bar.update(1)
     finally:
         bar.close()
+    compact(recorder.root, progress=progress)
     write_card(recorder.root)
     return recorder.root
 

@@ -25,12 +25,16 @@ from __future__ import annotations
 
 import ctypes
 import errno
+import functools
 import json
 import os
 import shutil
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from mmhub.datasets.compaction import compact, episode_index_files
 from mmhub.datasets.format import (
     EPISODE_INFO,
     EPISODES_DIR,
@@ -49,6 +53,10 @@ from mmhub.schema import SuiteSchema
 from mmhub.suite import Episode
 
 DEFAULT_VCODEC = "libsvtav1"
+# Compact once this many episode-index files have accumulated: the cost of reopening a dataset for
+# the next episode grows with its file count (~15 ms per file here), a compaction's with the size
+# of the unfilled last file; 32 keeps both small.
+COMPACT_AFTER_FILES = 32
 LINKED = ("data", "videos", EPISODES_DIR)  # files LeRobot never reopens for writing: hard-linked
 SCRATCH = ("images", WORK_DIR)  # LeRobot's temporary frame images, private state: never staged
 RENAME_EXCHANGE, AT_FDCWD = 2, -100  # from <linux/fs.h>, <fcntl.h>
@@ -96,7 +104,7 @@ def _holds_files(path: Path) -> bool:
     return path.exists() and (not path.is_dir() or any(path.iterdir()))
 
 
-def _stage(root: Path, staging: Path) -> None:
+def stage(root: Path, staging: Path) -> None:
     """Make `staging` a copy of the dataset at `root` that LeRobot can append to (see module doc)."""
     for folder, subfolders, files in os.walk(root):
         here = Path(folder)
@@ -115,6 +123,16 @@ def _stage(root: Path, staging: Path) -> None:
                 except OSError:  # a filesystem without hard links: copy
                     pass
             shutil.copy2(here / name, staging / rel / name)
+
+
+def commit(staging: Path, root: Path) -> None:
+    """Make the staged copy the dataset: the commit point of a transaction on `root`."""
+    if not _exchange(staging, root):  # the commit point ...
+        previous = previous_dir(root)
+        os.rename(root, previous)
+        os.rename(staging, root)  # ... or, where folders cannot be swapped, this one
+        staging = previous
+    shutil.rmtree(staging)  # the version before
 
 
 def _check_metadata(index: int, metadata: dict[str, Any]) -> None:
@@ -192,6 +210,8 @@ class DatasetRecorder:
         _check_metadata(index, episode.metadata)
         record = {"episode_index": index, "suite": self.schema.suite, **episode.metadata}
         self._write(frames, record)
+        if len(episode_index_files(self.root)) >= COMPACT_AFTER_FILES:
+            compact(self.root)
         return index
 
     def _write(self, frames: list[dict], record: dict) -> None:
@@ -211,8 +231,8 @@ class DatasetRecorder:
                 vcodec=self.vcodec,
             )
         else:
-            _stage(self.root, staging)
-            dataset = LeRobotDataset(
+            stage(self.root, staging)
+            dataset = _appending_dataset_class()(
                 self.repo_id, root=staging, vcodec=self.vcodec, video_backend=VIDEO_BACKEND
             )
         self._add_and_save(dataset, frames)
@@ -220,26 +240,61 @@ class DatasetRecorder:
         with open(staging / EPISODE_INFO, "a") as f:
             f.write(json.dumps(record, sort_keys=True) + "\n")
         shutil.rmtree(staging / "images", ignore_errors=True)  # LeRobot's emptied frame folders
-        self._commit(staging, first)
-
-    def _commit(self, staging: Path, first: bool) -> None:
         if first:
             os.rename(staging, self.root)  # the commit point of the first episode
-            return
-        if not _exchange(staging, self.root):  # the commit point of this episode ...
-            previous = previous_dir(self.root)
-            os.rename(self.root, previous)
-            os.rename(staging, self.root)  # ... or, where folders cannot be swapped, this one
-            staging = previous
-        shutil.rmtree(staging)  # the version before this episode
+        else:
+            commit(staging, self.root)
 
     @staticmethod
     def _add_and_save(dataset, frames: list[dict]) -> None:
+        import datasets
+
         for frame in frames:
             dataset.add_frame(dict(frame))
-        dataset.save_episode(parallel_encoding=False)
+        _scalars_as_scalars(dataset.episode_buffer, dataset.features)
+        shown = not datasets.are_progress_bars_disabled()
+        datasets.disable_progress_bars()  # a `Map:` bar per episode under the collection's own bar
+        try:
+            dataset.save_episode(parallel_encoding=False)
+        finally:
+            if shown:
+                datasets.enable_progress_bars()
         dataset.finalize()
         _normal_scheduling()
+
+
+def _scalars_as_scalars(buffer: dict, features: dict) -> None:
+    """LeRobot validates a shape-(1,) feature as a (1,) array but stores it as a scalar column, and
+    `datasets` converting each (1,) array to that scalar warns (an error in a future numpy): hand
+    it the scalars."""
+    for key, feature in features.items():
+        values = buffer.get(key)
+        if (
+            tuple(feature["shape"]) == (1,)
+            and isinstance(values, list)
+            and values
+            and isinstance(values[0], np.ndarray)
+        ):
+            buffer[key] = [value[0] for value in values]
+
+
+@functools.cache
+def _appending_dataset_class():
+    """LeRobot's writer on an existing dataset that does not read the dataset's frames first.
+
+    Stock `LeRobotDataset.__init__` loads every data file through `datasets`, which converts the
+    whole dataset into a new Arrow cache under ~/.cache on every open: per episode written, time and
+    disk that grow with the dataset. Appending needs only the metadata."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    class AppendingDataset(LeRobotDataset):
+        def load_hf_dataset(self):
+            return self.create_hf_dataset()  # empty: save_episode never reads frames back
+
+        def _check_cached_episodes_sufficient(self) -> bool:
+            return True  # the frames are on disk; only they were not loaded
+
+    return AppendingDataset
 
 
 def _normal_scheduling() -> None:

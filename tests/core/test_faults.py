@@ -442,7 +442,18 @@ def test_a_stray_data_file_is_flagged(mountaincar_dataset, copy_of):
 KILLS = 20
 KILL_EPISODES = 4  # = the session's `mountaincar_dataset`, the uninterrupted reference
 # where a collection's time goes, in order (`stage` and `exchange` from its second episode on)
-PHASES = ("simulate", "stage", "frames", "parquet", "encode", "finalize", "metadata", "commit", "exchange")
+PHASES = (
+    "simulate",
+    "stage",
+    "frames",
+    "parquet",
+    "encode",
+    "finalize",
+    "metadata",
+    "commit",
+    "exchange",
+    "compact",
+)
 
 
 @pytest.fixture(scope="module")
@@ -484,13 +495,14 @@ def _reporting_victim(root: Path, replay: Path, target: str, hold: bool, conn) -
         return index, episodes[seed]
 
     patches = {
-        "stage": (recorder, "_stage"),
+        "stage": (recorder, "stage"),
         "frames": (recorder.DatasetRecorder, "_add_and_save"),
         "encode": (lerobot_dataset, "encode_video_frames"),
         "finalize": (lerobot_dataset.LeRobotDataset, "finalize"),
         "metadata": (recorder, "write_json_atomic"),
-        "commit": (recorder.DatasetRecorder, "_commit"),
+        "commit": (recorder, "commit"),
         "exchange": (recorder, "_exchange"),
+        "compact": (mmhub.collect, "compact"),
     }
     for phase, (owner, name) in patches.items():
         setattr(owner, name, reporting(phase, getattr(owner, name), static=name == "_add_and_save"))
