@@ -422,12 +422,12 @@ def test_a_deleted_video_is_refused_by_train_and_eval(mountaincar_dataset, copy_
     run = tmp_path / "run"
     assert run_cli(train_args(mountaincar_dataset, run), capsys)[0] == 0
     root = copy_of(mountaincar_dataset, "damaged")
-    video = sorted((root / "videos").rglob("*.mp4"))[1]
+    (video,) = (root / "videos").rglob("*.mp4")  # a collection ends compacted: one file for all
     video.unlink()
     code, _, err = run_cli(train_args(root, tmp_path / "run2"), capsys)
-    assert code == 2 and f"{video}: missing video of episode 1" in err
+    assert code == 2 and f"{video}: missing video of episode 0" in err
     code, _, err = run_cli(["eval", run, "--dataset", root, "--out", tmp_path / "eval"], capsys)
-    assert code == 2 and f"{video}: missing video of episode 1" in err
+    assert code == 2 and f"{video}: missing video of episode 0" in err
     with pytest.raises(DatasetError, match="missing video"):
         open_lerobot(root)
 
