@@ -280,14 +280,24 @@ def _scalars_as_scalars(buffer: dict, features: dict) -> None:
 
 @functools.cache
 def _appending_dataset_class():
-    """LeRobot's writer on an existing dataset that does not read the dataset's frames first.
+    """LeRobot's writer on an existing dataset, without what its reader does first.
 
-    Stock `LeRobotDataset.__init__` loads every data file through `datasets`, which converts the
-    whole dataset into a new Arrow cache under ~/.cache on every open: per episode written, time and
-    disk that grow with the dataset. Appending needs only the metadata."""
+    Stock `LeRobotDataset.__init__` loads every data file and the whole episode index through
+    `datasets`, which converts them into a new Arrow cache under ~/.cache on every open: per episode
+    written, seconds and disk (gigabytes over a long collection) that grow with the dataset.
+    Appending needs only the episode index, read here straight into memory, and no frames."""
+    from lerobot.datasets import lerobot_dataset
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     class AppendingDataset(LeRobotDataset):
+        def __init__(self, *args, **kwargs) -> None:
+            stock = lerobot_dataset.load_episodes
+            lerobot_dataset.load_episodes = _episode_index_in_memory
+            try:
+                super().__init__(*args, **kwargs)
+            finally:
+                lerobot_dataset.load_episodes = stock
+
         def load_hf_dataset(self):
             return self.create_hf_dataset()  # empty: save_episode never reads frames back
 
@@ -295,6 +305,20 @@ def _appending_dataset_class():
             return True  # the frames are on disk; only they were not loaded
 
     return AppendingDataset
+
+
+def _episode_index_in_memory(root: Path):
+    """LeRobot's `load_episodes` (the episode index without its per-episode stats) as an in-memory
+    `datasets.Dataset`: nothing is written to the `datasets` cache."""
+    import datasets
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    tables = []
+    for path in episode_index_files(root):
+        columns = [c for c in pq.read_schema(path).names if not c.startswith("stats/")]
+        tables.append(pq.read_table(path, columns=columns))
+    return datasets.Dataset(datasets.table.InMemoryTable(pa.concat_tables(tables)))
 
 
 def _normal_scheduling() -> None:

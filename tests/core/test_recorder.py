@@ -124,3 +124,18 @@ def test_recording_leaves_the_process_at_normal_scheduling_priority(tmp_path):
     # SVT-AV1 raises a root process to SCHED_FIFO 99 while it encodes; the recorder undoes it
     collect("mountaincar", 1, tmp_path / "ds", workers=1, progress=False)
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
+
+
+def test_appending_reads_nothing_into_the_datasets_cache(recorded, tmp_path, monkeypatch):
+    import datasets
+
+    root = tmp_path / "copy"
+    shutil.copytree(recorded[0], root)
+
+    def cached_read(*args, **kwargs):  # what stock LeRobot's reader does on every open
+        raise AssertionError("an append converted parquet files into the datasets cache")
+
+    monkeypatch.setattr(datasets.Dataset, "from_parquet", cached_read)
+    DatasetRecorder(root, ALL_MODALITIES, resume=True).append(_episode(4, 3, "insert"))
+    monkeypatch.undo()
+    assert open_lerobot(root).num_episodes == 3 and validate_dataset(root) == []
