@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from mmhub.errors import USER_ERRORS
+from mmhub.parallel import EXECUTORS
 
 os.environ.setdefault("SVT_LOG", "1")  # the AV1 encoder prints its whole config per episode otherwise
 
@@ -54,6 +55,8 @@ def cmd_collect(args) -> str:
     from mmhub.collect import collect
 
     options = _suite_options(args)
+    if args.address is not None and args.executor != "ray":
+        raise ValueError("--address names a Ray cluster; it needs --executor ray")
     root = collect(
         args.suite,
         args.episodes,
@@ -63,6 +66,8 @@ def cmd_collect(args) -> str:
         resume=args.resume,
         append=args.append,
         options=options,
+        executor=args.executor,
+        address=args.address,
     )
     return f"dataset written to {root}"
 
@@ -208,7 +213,24 @@ def build_parser() -> argparse.ArgumentParser:
         help="dataset folder to create (absent or empty), or to continue with --resume",
     )
     p.add_argument(
-        "--workers", type=_at_least_one, default=None, help="simulation processes (default: one per core)"
+        "--workers",
+        type=_at_least_one,
+        default=None,
+        help="simulation processes (default: one per core); with --executor ray and no --address, the "
+        "CPUs of the local Ray cluster",
+    )
+    p.add_argument(
+        "--executor",
+        choices=EXECUTORS,
+        default="processes",
+        help="where episodes are simulated: local processes, or Ray tasks (this process still writes, "
+        "in episode order: the dataset is the same either way)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="with --executor ray: the cluster to join (e.g. ray://head:10001 or auto); default: start a "
+        "local one for this collection",
     )
     p.add_argument(
         "--seed", type=int, default=None, help="base seed of a new dataset or --append batch (default 0)"

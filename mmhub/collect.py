@@ -62,6 +62,8 @@ def collect(
     append: bool = False,
     options: dict[str, Any] | None = None,
     progress: bool = True,
+    executor: str = "processes",
+    address: str | None = None,
 ) -> Path:
     """Record expert episodes of `suite_name` at `root` until it holds `episodes`.
 
@@ -71,7 +73,8 @@ def collect(
     missing episodes to an existing dataset as a new batch with these options (e.g. 10 demos from a
     fixed start, then 7 with `variation`; the seed stays the dataset's unless given), and a later
     `resume` keeps each batch's options. A refused call writes nothing; a batch is recorded in the
-    dataset together with its first episode.
+    dataset together with its first episode. `executor` and `address` choose where the episodes
+    are simulated (`mmhub.parallel.ordered_map`); this process writes them, in order, either way.
     """
     if episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {episodes}")
@@ -107,7 +110,7 @@ def collect(
     jobs = [(suite_name, i, *batch_for(recorder.collect_config, i, suite)) for i in range(start, episodes)]
     bar = tqdm(total=episodes, initial=start, desc=f"collect {suite_name}", unit="ep", disable=not progress)
     try:
-        for index, episode in ordered_map(_record, jobs, workers):
+        for index, episode in ordered_map(_record, jobs, workers, executor=executor, address=address):
             written = recorder.append(episode)
             assert written == index, f"episode {index} was written as {written}"
             bar.update(1)

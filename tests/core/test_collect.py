@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from mmhub.collect import collect
 from mmhub.datasets import FrameTable
@@ -94,3 +95,29 @@ def test_kill_mid_recording_keeps_finished_episodes_and_resume_completes(tmp_pat
         FrameTable(fresh).columns["observation.state"].numpy(), after.columns["observation.state"].numpy()
     )
     assert json.loads((root / "meta" / "info.json").read_text())["total_episodes"] == 5
+
+
+@pytest.mark.slow
+def test_a_collection_on_a_local_ray_cluster_equals_a_local_one_bit_for_bit(mountaincar_dataset, tmp_path):
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)  # the cluster the collection joins
+    try:
+        root = collect("mountaincar", 4, tmp_path / "ds", workers=2, executor="ray", progress=False)
+        assert ray.is_initialized()  # it joined this cluster and left it running
+    finally:
+        ray.shutdown()
+
+    def files(folder):
+        return {p.relative_to(folder): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+    assert mountaincar_dataset.name == root.name and files(root) == files(mountaincar_dataset)
+
+
+def test_address_without_ray_is_refused_and_writes_nothing(tmp_path, capsys):
+    from mmhub.cli import main
+
+    root = tmp_path / "ds"
+    args = ["collect", "mountaincar", "--episodes", "1", "--root", str(root), "--address", "auto"]
+    assert main(args) == 2
+    assert "--executor ray" in capsys.readouterr().err and not root.exists()
