@@ -72,7 +72,7 @@ def cmd_collect(args) -> str:
     return f"dataset written to {root}"
 
 
-def cmd_train(args) -> str:
+def cmd_train(args) -> str | None:
     from mmhub.training import train
 
     run = train(
@@ -84,6 +84,8 @@ def cmd_train(args) -> str:
         where=_pairs(args.where, "--where"),
         endpoint=args.endpoint,
     )
+    if int(os.environ.get("RANK", "0")) != 0:
+        return None  # one of `accelerate launch`'s ranks: rank 0 reports for all
     return f"policy written to {run}"
 
 
@@ -334,7 +336,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        print(args.handler(args))
+        message = args.handler(args)
+        if message is not None:
+            print(message)
     except USER_ERRORS as error:
         print(f"mmhub {args.command}: error: {error}", file=sys.stderr)
         return 2

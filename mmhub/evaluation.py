@@ -129,12 +129,15 @@ def evaluation_samples(policy: Policy, table: FrameTable, episodes: list[int]):
 @torch.no_grad()
 def evaluate_loss(policy: Policy, dataset: WindowedDataset, batch_size: int) -> dict[str, float]:
     """Frame-weighted mean of every loss term over a split, in eval mode."""
+    from accelerate.utils import send_to_device
+
     policy.eval()
+    device = next(policy.parameters()).device
     totals: dict[str, float] = {}
     count = 0
     for batch in iterate_batches(dataset, batch_size, shuffle=False, seed=0):
         n = len(batch["index"])
-        for key, value in policy(batch).items():
+        for key, value in policy(send_to_device(batch, device)).items():
             totals[key] = totals.get(key, 0.0) + float(value) * n
         count += n
     return {k: v / max(count, 1) for k, v in totals.items()}

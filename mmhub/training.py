@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from accelerate.utils import send_to_device
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
@@ -195,6 +196,9 @@ def train(
         if (run / CONFIG_NAME).exists() or latest_checkpoint(run) is not None:
             raise FileExistsError(f"{run} already holds a run; pass --resume or choose another --out")
         config: PolicyConfig = policy_cls.config_class().with_overrides(overrides or {})
+    accelerator = _accelerator()  # data parallel when launched by `accelerate launch`, else 1 process
+    main = accelerator.is_main_process
+    accelerator.wait_for_everyone()  # every rank has checked the run folder before rank 0 writes to it
     root = resolve_dataset(dataset, endpoint=endpoint)
     seed_everything(config.seed)
     keys = list(config.windows())
@@ -207,7 +211,7 @@ def train(
         positions = split_episodes(len(chosen), fractions=config.split, seed=config.seed)
         splits = {name: [chosen[i] for i in idx] for name, idx in positions.items()}
     run.mkdir(parents=True, exist_ok=True)
-    if not resume:
+    if not resume and main:
         write_run_info(
             run,
             {
@@ -233,9 +237,11 @@ def train(
         )
 
     if config.closed_form:
-        metrics = policy.fit(data["train"])
-        log_metrics(run, {"step": 0, "split": "train", **metrics})
-        policy.save_pretrained(run)
+        if main:  # a closed-form fit is one computation: rank 0 does it
+            metrics = policy.fit(data["train"])
+            log_metrics(run, {"step": 0, "split": "train", **metrics})
+            policy.save_pretrained(run)
+        accelerator.wait_for_everyone()
         return run
 
     optimizer = torch.optim.AdamW(policy.parameters(), lr=config.lr, weight_decay=config.weight_decay)
@@ -247,36 +253,42 @@ def train(
         torch.set_rng_state(state["torch_rng"])
         np.random.seed(state["numpy_seed"])
     validation = data["val"] if len(data["val"]) else data["train"]
-    bar = tqdm(total=config.steps, initial=step, desc=f"train {family}", unit="step", disable=not progress)
+    model, optimizer = accelerator.prepare(policy, optimizer)  # `model`: DDP-wrapped across ranks
+    shard = (accelerator.process_index, accelerator.num_processes)
+    bar = tqdm(
+        total=config.steps, initial=step, desc=f"train {family}", unit="step", disable=not (progress and main)
+    )
     epoch = step // max(1, -(-len(data["train"]) // config.batch_size))
     while step < config.steps:
         for batch in iterate_batches(
-            data["train"], config.batch_size, shuffle=True, seed=config.seed + epoch
+            data["train"], config.batch_size, shuffle=True, seed=config.seed + epoch, shard=shard
         ):
-            policy.train()
+            model.train()
             for group in optimizer.param_groups:
                 group["lr"] = learning_rate(config, step)
-            losses = policy(batch)
+            losses = model(send_to_device(batch, accelerator.device))
             optimizer.zero_grad()
-            losses["loss"].backward()
+            accelerator.backward(losses["loss"])
             optimizer.step()
             step += 1
             bar.update(1)
             bar.set_postfix(loss=f"{float(losses['loss'].detach()):.4f}", refresh=False)
             if step % config.eval_every == 0 or step == config.steps:
-                log_metrics(
-                    run, {"step": step, "split": "train", **{k: float(v.detach()) for k, v in losses.items()}}
-                )
-                val = evaluate_loss(policy, validation, config.batch_size)
-                log_metrics(run, {"step": step, "split": "val", **val})
+                train_losses = {k: float(accelerator.reduce(v.detach(), "mean")) for k, v in losses.items()}
+                val = evaluate_loss(policy, validation, config.batch_size)  # the same on every rank
                 if val["loss"] < best:
                     best = val["loss"]
-                    policy.save_pretrained(run)  # best on validation is the run's policy
-                _save_checkpoint(run, policy, optimizer, step, best)
+                    if main:
+                        policy.save_pretrained(run)  # best on validation is the run's policy
+                if main:
+                    log_metrics(run, {"step": step, "split": "train", **train_losses})
+                    log_metrics(run, {"step": step, "split": "val", **val})
+                    _save_checkpoint(run, policy, optimizer, step, best)
             if step >= config.steps:
                 break
         epoch += 1
     bar.close()
+    accelerator.wait_for_everyone()  # rank 0 has written the policy and the last checkpoint
     if not ((run / CONFIG_NAME).exists() and (run / WEIGHTS_NAME).exists()):
         records = read_metrics(run)
         last = records[-1] if records else {}
@@ -285,6 +297,18 @@ def train(
             f"(last: {last.get('loss')} at step {last.get('step')}); try a smaller lr"
         )
     return run
+
+
+def _accelerator():
+    """accelerate's view of this process: one of `accelerate launch`'s ranks (gloo on CPUs, NCCL on
+    GPUs), or the only process when launched directly. Gradients are averaged across ranks, and
+    each rank trains on its share of every batch (`iterate_batches(shard=...)`), so the batch and
+    the loss curve are those of one process."""
+    from accelerate import Accelerator
+
+    # cpu=True where there is no GPU: accelerate then joins `accelerate launch --multi_gpu`'s ranks
+    # over gloo instead of running each as a lone process
+    return Accelerator(cpu=not torch.cuda.is_available())
 
 
 def _resumed_config(run: Path, config: PolicyConfig, overrides: dict[str, str], step: int) -> PolicyConfig:

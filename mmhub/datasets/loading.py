@@ -270,9 +270,19 @@ class WindowedDataset(Dataset):
         return self.table.video(key, episode)[frames - first]
 
 
-def iterate_batches(dataset: WindowedDataset, batch_size: int, shuffle: bool, seed: int):
-    """Batches by tensor indexing (no per-sample Python), reshuffled per call from `seed`."""
+def iterate_batches(
+    dataset: WindowedDataset, batch_size: int, shuffle: bool, seed: int, shard: tuple[int, int] = (0, 1)
+):
+    """Batches by tensor indexing (no per-sample Python), reshuffled per call from `seed`.
+
+    `shard=(rank, ranks)`: this rank's rows of every batch (every `ranks`-th from `rank`), so that
+    data-parallel ranks together see the batches one process would; a last batch too small to give
+    every rank a row is dropped then."""
+    rank, ranks = shard
     n = len(dataset)
     order = torch.randperm(n, generator=torch.Generator().manual_seed(seed)) if shuffle else torch.arange(n)
     for i in range(0, n, batch_size):
-        yield dataset.get_batch(order[i : i + batch_size])
+        rows = order[i : i + batch_size]
+        if len(rows) < ranks:
+            return
+        yield dataset.get_batch(rows[rank::ranks])

@@ -73,3 +73,48 @@ def test_a_cosine_schedule_falls_from_lr_to_zero_and_constant_stays():
     assert learning_rate(BCConfig(steps=100, lr=0.01), 70) == 0.01
     with pytest.raises(ConfigError, match="lr_schedule"):
         BCConfig(lr_schedule="linear")
+
+
+@pytest.mark.slow
+def test_two_process_accelerate_training_matches_one_process_and_resumes(mountaincar_dataset, tmp_path):
+    """`accelerate launch` with two ranks (gloo on this machine's CPUs): rank 0 alone writes the
+    metrics, checkpoints and policy; each rank trains on half of every batch, so the loss curve is
+    the one-process curve up to dropout masks and summation order (stated tolerance: 5%)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    steps = ["--set", "steps=20", "--set", "eval_every=10"]
+    train(
+        "bc",
+        mountaincar_dataset,
+        tmp_path / "one",
+        overrides={"steps": "20", "eval_every": "10"},
+        progress=False,
+    )
+    launch = [
+        str(Path(sys.executable).parent / "accelerate"), "launch", "--multi_gpu", "--num_processes", "2",
+        "--num_machines", "1", "--mixed_precision", "no", "--dynamo_backend", "no", "-m", "mmhub.cli",
+    ]  # fmt: skip
+    run = tmp_path / "two"
+    args = ["train", "bc", "--dataset", str(mountaincar_dataset), "--out", str(run)]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    done = subprocess.run([*launch, *args, *steps], capture_output=True, text=True, env=env, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.count("policy written to") == 1  # rank 0 reports for both
+    one, two = read_metrics(tmp_path / "one"), read_metrics(run)
+    assert [(r["step"], r["split"]) for r in two] == [(r["step"], r["split"]) for r in one]  # written once
+    for a, b in zip(one, two, strict=True):
+        assert b["loss"] == pytest.approx(a["loss"], rel=0.05), (a, b)
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == [
+        "latest",
+        "step-00000010",
+        "step-00000020",
+    ]
+    load_policy(run)
+    more = ["--set", "steps=30", "--set", "eval_every=10", "--resume"]
+    done = subprocess.run([*launch, *args, *more], capture_output=True, text=True, env=env, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert [r["step"] for r in read_metrics(run)] == [10, 10, 20, 20, 30, 30]
+    assert latest_checkpoint(run).name == "step-00000030"
