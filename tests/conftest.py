@@ -1,8 +1,14 @@
+import atexit
 import os
+import shutil
+import tempfile
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # a stray Hub lookup fails at once instead of retrying
 os.environ.setdefault("SVT_LOG", "1")
 os.environ.setdefault("WANDB_MODE", "disabled")
+if "MMHUB_CACHE" not in os.environ:  # decoded frames of the tests' datasets: not the user's cache
+    os.environ["MMHUB_CACHE"] = tempfile.mkdtemp(prefix="mmhub-test-cache-")
+    atexit.register(shutil.rmtree, os.environ["MMHUB_CACHE"], True)
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

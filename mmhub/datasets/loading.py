@@ -24,8 +24,8 @@ from mmhub.datasets.format import (
     data_files,
     read_episode_info,
     read_suite_info,
-    video_file,
 )
+from mmhub.datasets.frame_cache import FrameCache
 from mmhub.datasets.hub import resolve_dataset
 from mmhub.datasets.validation import check_dataset
 
@@ -121,8 +121,7 @@ class FrameTable:
         self.bounds = EpisodeBounds(
             np.asarray(episodes["dataset_from_index"]), np.asarray(episodes["dataset_to_index"])
         )
-        self._episodes = episodes
-        self._video_cache: dict[tuple[str, int], torch.Tensor] = {}
+        self._frame_caches: dict[str, FrameCache] = {}
         tasks = self.meta.tasks
         self.tasks = {int(i): str(t) for t, i in zip(tasks.index, tasks["task_index"], strict=True)}
 
@@ -167,20 +166,17 @@ class FrameTable:
         return self.tasks[int(self.columns["task_index"][frame])]
 
     def video(self, key: str, episode: int) -> torch.Tensor:
-        """All frames of one episode's video as uint8 (T, 3, H, W), decoded once and cached."""
-        cached = self._video_cache.get((key, episode))
-        if cached is None:
-            from lerobot.datasets.video_utils import decode_video_frames
+        """All frames of one episode's video as uint8 (T, 3, H, W), decoded once (`FrameCache`)."""
+        return torch.from_numpy(self._frames(key).episode(episode))
 
-            ep = self._episodes[episode]
-            path = video_file(self.root, self.meta, ep, key)
-            start = ep[f"videos/{key}/from_timestamp"]
-            length = int(self.bounds.end[episode] - self.bounds.start[episode])
-            timestamps = [start + i / self.fps for i in range(length)]
-            frames = decode_video_frames(path, timestamps, 1e-4, backend=VIDEO_BACKEND)
-            cached = (frames * 255).round().to(torch.uint8)  # keep the cache 4x smaller than float
-            self._video_cache[(key, episode)] = cached
-        return cached
+    def video_rows(self, key: str, frames: torch.Tensor) -> torch.Tensor:
+        """Video `key` at dataset frame indices `frames` (any shape): uint8 (*frames.shape, 3, H, W)."""
+        return torch.from_numpy(self._frames(key).rows(frames.numpy()))
+
+    def _frames(self, key: str) -> FrameCache:
+        if key not in self._frame_caches:
+            self._frame_caches[key] = FrameCache(self, key)
+        return self._frame_caches[key]
 
 
 class WindowedDataset(Dataset):
@@ -249,8 +245,7 @@ class WindowedDataset(Dataset):
             wanted = frame[:, None] + offsets[None, :]
             clamped = torch.maximum(torch.minimum(wanted, end[:, None] - 1), start[:, None])
             if key in self.table.video_keys:
-                values = torch.stack([self._video_frames(key, c) for c in clamped])
-                values = values.float() / 255
+                values = self.table.video_rows(key, clamped).float() / 255
             else:
                 values = self.table.columns[key][clamped]
                 if values.dtype == torch.uint8:  # decoded images: float in [0, 1] as LeRobot returns
@@ -263,11 +258,6 @@ class WindowedDataset(Dataset):
         if squeeze:
             batch = {k: v[0] for k, v in batch.items()}
         return batch
-
-    def _video_frames(self, key: str, frames: torch.Tensor) -> torch.Tensor:
-        episode = int(self.table.columns["episode_index"][int(frames[0])])
-        first = int(self.table.bounds.start[episode])
-        return self.table.video(key, episode)[frames - first]
 
 
 def iterate_batches(

@@ -79,3 +79,39 @@ def test_missing_and_non_datasets_are_named(tmp_path, mountaincar_dataset):
         resolve_dataset(tmp_path / "empty")
     with pytest.raises(DatasetError, match=r"no features \['observation.tactile'\]"):
         FrameTable(mountaincar_dataset, keys=["observation.tactile"])
+
+
+def test_video_windows_come_from_one_decoded_frame_file_kept_per_dataset_content(
+    mountaincar_dataset, tmp_path, monkeypatch
+):
+    import shutil
+
+    from lerobot.datasets import video_utils
+
+    from mmhub.datasets.frame_cache import cache_root, content_digest
+
+    key = "observation.images.overview"
+    table = FrameTable(mountaincar_dataset, keys=["observation.state", key])
+    windows = WindowedDataset(table, {key: [-1, 0]}, episodes=[2])
+    batch = windows.get_batch(torch.arange(len(windows)))
+    start = int(table.bounds.start[2])
+    episode = table.video(key, 2).float() / 255
+    torch.testing.assert_close(batch[key][:, 1], episode)  # frame t of every window, in order
+    torch.testing.assert_close(batch[key][1:, 0], episode[:-1])  # and t - 1
+    assert batch[f"{key}_is_pad"][0].tolist() == [True, False]
+    assert table._frames(key).decoded[2] == 1  # decoded on first use, episode by episode
+
+    def no_decoding(*args, **kwargs):
+        raise AssertionError("decoded again")
+
+    monkeypatch.setattr(video_utils, "decode_video_frames", no_decoding)
+    again = FrameTable(mountaincar_dataset, keys=[key])  # another process, the same dataset: the cache
+    torch.testing.assert_close(again.video(key, 2), table.video(key, 2))
+    assert torch.equal(again.video_rows(key, torch.tensor([[start]]))[0, 0], table.video(key, 2)[0])
+    monkeypatch.undo()
+    changed = tmp_path / "ds"
+    shutil.copytree(mountaincar_dataset, changed)
+    (changed / "videos").rglob("*.mp4").__next__().touch()  # a re-recorded video has a new mtime
+    digest = content_digest(changed, FrameTable(changed).meta, key)
+    assert digest != content_digest(mountaincar_dataset, table.meta, key)
+    assert (cache_root() / content_digest(mountaincar_dataset, table.meta, key) / "frames.u8").exists()
