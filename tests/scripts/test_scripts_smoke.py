@@ -27,6 +27,8 @@ SCRIPTS = {
     "eval_tabletop_expert": ["--out", "{out}"],
     "eval_slip": ["--out", "{out}"],
     "bench_dpm": [],
+    "bench_compaction": [],
+    "bench_collect": [],
     "bench_dataset": [],
 }
 # one BLAS / OpenMP thread per process: with two scripts and their workers sharing two cores,
@@ -83,6 +85,19 @@ def test_bench_dataset(smoke_runs):
     assert len(ratios) == 2 and all(r > 0 for r in ratios)
 
 
+def test_bench_collect(smoke_runs):
+    _, output = smoke(smoke_runs, "bench_collect")
+    assert len(numbers(output, r"([\d.]+)x\n")) == 3
+    assert "datasets identical across executors: yes" in output
+
+
+def test_bench_compaction(smoke_runs):
+    _, output = smoke(smoke_runs, "bench_compaction")
+    files = numbers(output, r"ratio files ([\d.]+)x")
+    assert len(files) == 1 and files[0] > 1  # a data, video and index file per episode, packed into one each
+    assert len(numbers(output, r"open ([\d.]+)x")) == 1
+
+
 def test_bench_dpm(smoke_runs):
     _, output = smoke(smoke_runs, "bench_dpm")
     assert "model: untrained" in output
@@ -115,9 +130,13 @@ def test_eval_tabletop_expert(smoke_runs):
 def test_calibrate_slip(smoke_runs):
     out, output = smoke(smoke_runs, "calibrate_slip")
     assert f"calibration written to {out / 'calibration.json'}" in output
+    from mmhub.envs.slip.objects import read_calibration
+
     calibrated = json.loads((out / "calibration.json").read_text())["objects"]
-    assert list(calibrated) == ["1"] and 0 <= calibrated["1"]["loosening_units"] <= 15
-    assert calibrated["1"]["trials"][-1]["seconds_to_90"] is not None
+    assert list(calibrated) == ["1"]  # the grid search reproduces the suite's stored loosening:
+    assert calibrated["1"]["loosening_units"] == read_calibration()[1]
+    trials = calibrated["1"]["trials"]  # the last opening slips past 90 degrees within 7 s, none before
+    assert all(t["seconds_to_90"] is None for t in trials[:-1]) and trials[-1]["seconds_to_90"] < 7
     assert CALIBRATION.read_bytes() == CALIBRATION_BEFORE, "--smoke must not touch the suite's calibration"
 
 

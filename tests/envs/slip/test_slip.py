@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 from mmhub.envs import get_suite, make_env
-from mmhub.envs.slip.env import calibrate_loosening, run_slip
+from mmhub.envs.slip.env import run_slip
 from mmhub.envs.slip.objects import OBJECTS, get_object, read_calibration
 from mmhub.envs.slip.suite import TOLERANCE
 from mmhub.envs.slip.world import FULL_GRIP, squeeze
@@ -154,10 +154,3 @@ def test_collect_writes_a_slip_dataset_with_object_metadata_and_a_card(tmp_path)
     assert dataset.meta.fps == 100
     stored = json.loads((root / "meta" / "info.json").read_text())["features"]
     assert stored["annotation.object_angle"]["names"] == ["angle_deg"]
-
-
-@pytest.mark.slow
-def test_grid_search_reproduces_the_stored_loosening():
-    units, trials = calibrate_loosening(get_object(FAST_OBJECT))
-    assert units == read_calibration()[FAST_OBJECT]
-    assert all(t["seconds_to_90"] is None for t in trials[:-1]) and trials[-1]["seconds_to_90"] < 7
