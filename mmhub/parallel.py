@@ -59,6 +59,12 @@ def ordered_map(
 def _ray_map(function, jobs, workers, initializer, address) -> Iterator:
     """Ray tasks, at most two per cluster CPU in flight (results wait in the object store until the
     caller takes them in order)."""
+    # a cluster started here runs no dashboard, so no metrics agent: not trying to reach one spares
+    # an error per worker; nor does it hide GPUs (the default Ray warns it will change)
+    os.environ.setdefault("RAY_enable_metrics_collection", "0")
+    os.environ.setdefault("RAY_ACCEL_ENV_VAR_OVERRIDE_ON_ZERO", "0")
+    import logging
+
     import ray
 
     started = not ray.is_initialized()
@@ -68,6 +74,7 @@ def _ray_map(function, jobs, workers, initializer, address) -> Iterator:
             num_cpus=None if address else workers or default_workers(),
             include_dashboard=False,
             log_to_driver=False,
+            logging_level=logging.WARNING,
             runtime_env={"env_vars": _forwarded_env()},
         )
     try:
