@@ -4,10 +4,11 @@ The recorder commits every episode as its own data, video and episode-index file
 crash safety, see `mmhub.datasets.recorder`), and stock LeRobot opens a dataset in time that grows
 with its file count. Compaction packs consecutive files of each stream into files of up to the
 dataset's own size limits (`data_files_size_in_mb`, `video_files_size_in_mb` in info.json), as
-LeRobot's writer would have: parquet tables are concatenated, videos are joined without
-re-encoding (LeRobot's `concatenate_video_files`), and the episode index is rewritten to point at
-the new files and time offsets. Frame contents, episode and frame indices, tasks and stats do not
-change.
+LeRobot's writer would have, and video files also up to `MAX_VIDEO_FRAMES` frames (random access
+by stock LeRobot slows with the frames in a file, see there): parquet tables are concatenated,
+videos are joined without re-encoding (LeRobot's `concatenate_video_files`), and the episode index
+is rewritten to point at the new files and time offsets. Frame contents, episode and frame
+indices, tasks and stats do not change.
 
 Files are packed greedily in episode order and a file that stays alone in its group is linked, not
 rewritten, so compacting a compacted dataset again rewrites only its unfilled tail. It is one
@@ -28,6 +29,10 @@ from tqdm import tqdm
 from mmhub.datasets.format import EPISODES_DIR, INFO, lerobot_metadata, read_json, staging_dir
 
 EPISODES_FILE_MB = 100  # LeRobot's own limit for episode-index files (DEFAULT_DATA_FILE_SIZE_IN_MB)
+# Stock LeRobot opens a video file for every sample it reads, and opening parses the file's index of
+# every frame: ~0.5 us per frame here (4 ms at 5,500 frames against 1.4 ms for one 200-frame
+# episode). Small frames fill 200 MB with 100,000+ of them, so a video file also stops at this many.
+MAX_VIDEO_FRAMES = 8192
 
 
 @dataclass(frozen=True)
@@ -48,18 +53,18 @@ def episode_index_files(root: Path) -> list[Path]:
     return sorted((Path(root) / EPISODES_DIR).glob("*/*.parquet"))
 
 
-def pack(sizes: list[float], limit: float) -> list[list[int]]:
-    """Consecutive groups of items whose sizes add up to less than `limit` (an item larger than the
-    limit is a group of its own), in order."""
+def pack(sizes: list[tuple[float, ...]], limits: tuple[float, ...]) -> list[list[int]]:
+    """Consecutive groups of items whose sizes add up to less than `limits` in every dimension (an
+    item over a limit is a group of its own), in order."""
     groups: list[list[int]] = []
-    total = 0.0
+    totals = [0.0] * len(limits)
     for i, size in enumerate(sizes):
-        if groups and total + size < limit:
+        if groups and all(t + s < limit for t, s, limit in zip(totals, size, limits, strict=True)):
             groups[-1].append(i)
-            total += size
+            totals = [t + s for t, s in zip(totals, size, strict=True)]
         else:
             groups.append([i])
-            total = size
+            totals = list(size)
     return groups
 
 
@@ -110,10 +115,18 @@ def _streams(root: Path, meta, info: dict, episodes) -> dict[str, tuple[list[tup
             episodes.column(f"{prefix}/file_index").to_pylist(),
             strict=True,
         )
+        pairs = list(pairs)
         sources = list(dict.fromkeys(pairs))  # unique, in episode order
-        limit = float(info["data_files_size_in_mb" if stream == "data" else "video_files_size_in_mb"])
-        sizes = [_size_mb(_path(root, meta, stream, pair)) for pair in sources]
-        streams[stream] = (sources, pack(sizes, limit))
+        megabytes = [_size_mb(_path(root, meta, stream, pair)) for pair in sources]
+        if stream == "data":
+            sizes, limits = [(mb,) for mb in megabytes], (float(info["data_files_size_in_mb"]),)
+        else:
+            frames = dict.fromkeys(sources, 0)
+            for pair, length in zip(pairs, episodes.column("length").to_pylist(), strict=True):
+                frames[pair] += length
+            sizes = [(mb, frames[pair]) for mb, pair in zip(megabytes, sources, strict=True)]
+            limits = (float(info["video_files_size_in_mb"]), MAX_VIDEO_FRAMES)
+        streams[stream] = (sources, pack(sizes, limits))
     return streams
 
 
@@ -186,7 +199,7 @@ def _repoint(columns: dict[str, list], stream: str, moved: dict) -> None:
 def _meta_groups(root: Path, rows: int) -> list[list[int]]:
     """Rows of the episode index per file, sized like LeRobot's own episode-index files."""
     per_row = sum(_size_mb(p) for p in episode_index_files(root)) / max(rows, 1)
-    return pack([per_row] * rows, EPISODES_FILE_MB)
+    return pack([(per_row,)] * rows, (EPISODES_FILE_MB,))
 
 
 def _write_episode_index(root: Path, staging: Path, schema, columns: dict[str, list], chunks: int) -> None:

@@ -59,9 +59,10 @@ def _bytes(root):
     return {p.relative_to(root): p.read_bytes() for p in root.rglob("*") if p.is_file()}
 
 
-def test_pack_groups_consecutive_files_under_the_limit():
-    assert pack([1, 1, 1, 5, 1], 3) == [[0, 1], [2], [3], [4]]
-    assert pack([], 3) == []
+def test_pack_groups_consecutive_files_under_every_limit():
+    assert pack([(1,), (1,), (1,), (5,), (1,)], (3,)) == [[0, 1], [2], [3], [4]]
+    assert pack([(1, 10), (1, 10), (1, 10)], (9, 25)) == [[0, 1], [2]]  # the second limit binds
+    assert pack([], (3,)) == []
 
 
 def test_compaction_keeps_every_frame_and_packs_each_stream_into_one_file(per_episode, tmp_path):
