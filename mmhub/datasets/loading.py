@@ -186,6 +186,11 @@ class WindowedDataset(Dataset):
     "annotation.object_angle": range(0, 21)}`). Offsets that leave the episode are clamped to its
     edge and flagged in `<key>_is_pad`, as LeRobot does; with `pad=False` such samples are dropped
     instead, so no window crosses an episode boundary.
+
+    Video and image frames come as uint8 (3, H, W), not as LeRobot's floats in [0, 1]: converting
+    a batch of frames costs more than indexing it (60 ms for 256 96x144 frames on one core here)
+    and moves 4x the bytes, so a model converts them, on its own device (`image_batch` in the
+    detector's processor does).
     """
 
     def __init__(
@@ -245,11 +250,9 @@ class WindowedDataset(Dataset):
             wanted = frame[:, None] + offsets[None, :]
             clamped = torch.maximum(torch.minimum(wanted, end[:, None] - 1), start[:, None])
             if key in self.table.video_keys:
-                values = self.table.video_rows(key, clamped).float() / 255
+                values = self.table.video_rows(key, clamped)
             else:
                 values = self.table.columns[key][clamped]
-                if values.dtype == torch.uint8:  # decoded images: float in [0, 1] as LeRobot returns
-                    values = values.float() / 255
             if len(offsets) == 1 and int(offsets[0]) == 0:
                 values = values[:, 0]
             batch[key] = values

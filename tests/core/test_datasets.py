@@ -95,9 +95,10 @@ def test_video_windows_come_from_one_decoded_frame_file_kept_per_dataset_content
     windows = WindowedDataset(table, {key: [-1, 0]}, episodes=[2])
     batch = windows.get_batch(torch.arange(len(windows)))
     start = int(table.bounds.start[2])
-    episode = table.video(key, 2).float() / 255
-    torch.testing.assert_close(batch[key][:, 1], episode)  # frame t of every window, in order
-    torch.testing.assert_close(batch[key][1:, 0], episode[:-1])  # and t - 1
+    episode = table.video(key, 2)
+    assert batch[key].dtype == torch.uint8  # converted by the model, on its device
+    assert torch.equal(batch[key][:, 1], episode)  # frame t of every window, in order
+    assert torch.equal(batch[key][1:, 0], episode[:-1])  # and t - 1
     assert batch[f"{key}_is_pad"][0].tolist() == [True, False]
     assert table._frames(key).decoded[2] == 1  # decoded on first use, episode by episode
 
