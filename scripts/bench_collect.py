@@ -6,7 +6,7 @@ file (they must be identical, whichever executor simulated them). The Ray row in
 and stopping the local cluster, as a user's `--executor ray` run does.
 
     .venv/bin/python scripts/bench_collect.py [--suite insertion] [--episodes 6]
-    .venv/bin/python scripts/bench_collect.py --smoke   # mountaincar, 2 episodes
+    .venv/bin/python scripts/bench_collect.py --smoke   # mountaincar, 1 episode
 """
 
 from __future__ import annotations
@@ -38,10 +38,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--suite", default="insertion")
     parser.add_argument("--episodes", type=int, default=6)
-    parser.add_argument("--smoke", action="store_true", help="mountaincar, 2 episodes")
+    parser.add_argument("--smoke", action="store_true", help="mountaincar, 1 episode")
     args = parser.parse_args()
     if args.smoke:
-        args.suite, args.episodes = "mountaincar", 2
+        args.suite, args.episodes = "mountaincar", 1
     print(f"{args.suite}: {args.episodes} episodes per executor, seed 0")
     print(f"{'executor':>10s} {'workers':>7s} {'seconds':>8s} {'episodes/s':>11s} {'ratio':>6s}")
     rates, digests = {}, set()

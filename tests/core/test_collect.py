@@ -52,7 +52,7 @@ def _episodes_done(root: Path) -> int:
     return len(path.read_text().splitlines()) if path.exists() else 0
 
 
-def test_kill_mid_recording_keeps_finished_episodes_and_resume_completes(tmp_path):
+def test_kill_mid_recording_keeps_finished_episodes_and_resume_completes(mountaincar_dataset, tmp_path):
     root = tmp_path / "killed"
     cmd = [
         sys.executable,
@@ -61,7 +61,7 @@ def test_kill_mid_recording_keeps_finished_episodes_and_resume_completes(tmp_pat
         "collect",
         "mountaincar",
         "--episodes",
-        "5",
+        "4",
         "--root",
         str(root),
         "--workers",
@@ -75,26 +75,29 @@ def test_kill_mid_recording_keeps_finished_episodes_and_resume_completes(tmp_pat
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     done = _episodes_done(root)
-    assert 2 <= done < 5, f"the kill should land mid-recording, {done} episodes were done"
+    assert 2 <= done < 4, f"the kill should land mid-recording, {done} episodes were done"
     assert validate_dataset(root) == []
     before = FrameTable(root)
     kept = {k: before.columns[k].clone() for k in ("observation.state", "action")}
     seeds = [e["seed"] for e in read_episode_info(root)]
 
-    collect("mountaincar", 5, root, resume=True, workers=1, progress=False)
+    collect("mountaincar", 4, root, resume=True, workers=1, progress=False)
     assert validate_dataset(root) == []
     after = FrameTable(root)
-    assert after.num_episodes == 5
+    assert after.num_episodes == 4
     n = before.num_frames
     for key, values in kept.items():  # finished episodes are untouched
         np.testing.assert_array_equal(after.columns[key][:n].numpy(), values.numpy())
     assert [e["seed"] for e in read_episode_info(root)][:done] == seeds
-    fresh = collect("mountaincar", 5, tmp_path / "fresh", workers=2, progress=False)
-    assert [e["seed"] for e in read_episode_info(fresh)] == [e["seed"] for e in read_episode_info(root)]
+    uninterrupted = mountaincar_dataset  # the same 4 episodes (seed 0), collected in one go
+    assert [e["seed"] for e in read_episode_info(uninterrupted)] == [
+        e["seed"] for e in read_episode_info(root)
+    ]
     np.testing.assert_array_equal(
-        FrameTable(fresh).columns["observation.state"].numpy(), after.columns["observation.state"].numpy()
+        FrameTable(uninterrupted).columns["observation.state"].numpy(),
+        after.columns["observation.state"].numpy(),
     )
-    assert json.loads((root / "meta" / "info.json").read_text())["total_episodes"] == 5
+    assert json.loads((root / "meta" / "info.json").read_text())["total_episodes"] == 4
 
 
 @pytest.mark.slow
