@@ -47,6 +47,11 @@ def make_frame(schema: SuiteSchema, rng: np.random.Generator, task: str = "inser
     return frame
 
 
+def file_bytes(root) -> dict[str, bytes]:
+    """Every file under `root` by its relative path: two folders are the same when these are equal."""
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
 @pytest.fixture
 def frame_factory():
     return make_frame

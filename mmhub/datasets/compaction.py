@@ -26,7 +26,15 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from mmhub.datasets.format import EPISODES_DIR, INFO, lerobot_metadata, read_json, staging_dir
+from mmhub.datasets.format import (
+    EPISODES_DIR,
+    INFO,
+    episode_index_files,
+    lerobot_metadata,
+    read_episode_index,
+    read_json,
+    staging_dir,
+)
 
 EPISODES_FILE_MB = 100  # LeRobot's own limit for episode-index files (DEFAULT_DATA_FILE_SIZE_IN_MB)
 # Stock LeRobot opens a video file for every sample it reads, and opening parses the file's index of
@@ -49,10 +57,6 @@ def count_files(root: Path) -> int:
     return sum(len(files) for _, _, files in os.walk(root))
 
 
-def episode_index_files(root: Path) -> list[Path]:
-    return sorted((Path(root) / EPISODES_DIR).glob("*/*.parquet"))
-
-
 def pack(sizes: list[tuple[float, ...]], limits: tuple[float, ...]) -> list[list[int]]:
     """Consecutive groups of items whose sizes add up to less than `limits` in every dimension (an
     item over a limit is a group of its own), in order."""
@@ -70,21 +74,19 @@ def pack(sizes: list[tuple[float, ...]], limits: tuple[float, ...]) -> list[list
 
 def compact(root: str | Path, progress: bool = False) -> Compaction:
     """Pack the dataset at `root` into as few files as its size limits allow (see module doc)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
     from mmhub.datasets.recorder import commit, recover, stage
 
     root = Path(root)
     recover(root)
     meta = lerobot_metadata(root)  # a DatasetError names what is unreadable; nothing is written
     info = read_json(root / INFO)
-    episodes = pa.concat_tables([pq.read_table(p) for p in episode_index_files(root)])
+    episodes = read_episode_index(root)
     before = count_files(root)
     streams = _streams(root, meta, info, episodes)
+    index_groups = _meta_groups(root, episodes.num_rows)
     if all(len(groups) == len(sources) for sources, groups in streams.values()) and len(
         episode_index_files(root)
-    ) == len(_meta_groups(root, episodes.num_rows)):
+    ) == len(index_groups):
         return Compaction(before, before)  # nothing to pack: write nothing
 
     staging = staging_dir(root)
@@ -99,7 +101,7 @@ def compact(root: str | Path, progress: bool = False) -> Compaction:
         for stream, (sources, groups) in streams.items():
             moved = _write_stream(root, stream, sources, groups, staging, meta, chunks, bar)
             _repoint(columns, stream, moved)
-    _write_episode_index(root, staging, episodes.schema, columns, chunks)
+    _write_episode_index(staging, index_groups, episodes.schema, columns, chunks)
     lerobot_metadata(staging)  # LeRobot reads the new version before it replaces the old one
     commit(staging, root)
     return Compaction(before, count_files(root))
@@ -202,13 +204,13 @@ def _meta_groups(root: Path, rows: int) -> list[list[int]]:
     return pack([(per_row,)] * rows, (EPISODES_FILE_MB,))
 
 
-def _write_episode_index(root: Path, staging: Path, schema, columns: dict[str, list], chunks: int) -> None:
+def _write_episode_index(staging: Path, groups, schema, columns: dict[str, list], chunks: int) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
     from lerobot.datasets.utils import DEFAULT_EPISODES_PATH, update_chunk_file_indices
 
     target = (0, 0)
-    for group in _meta_groups(root, len(columns["episode_index"])):
+    for group in groups:
         part = {name: [values[i] for i in group] for name, values in columns.items()}
         part["meta/episodes/chunk_index"] = [target[0]] * len(group)
         part["meta/episodes/file_index"] = [target[1]] * len(group)

@@ -115,6 +115,24 @@ def local_dataset(path: Path) -> Path:
     return path
 
 
+def episode_index_files(root: Path) -> list[Path]:
+    """LeRobot's episode index, `meta/episodes/*/*.parquet`, in chunk and file order."""
+    return sorted((Path(root) / EPISODES_DIR).glob("*/*.parquet"))
+
+
+def read_episode_index(root: Path, stats: bool = True):
+    """The whole episode index as one Arrow table, read straight from its files (no `datasets`
+    cache); `stats=False` leaves out the per-episode `stats/*` columns, as LeRobot's reader does."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    tables = []
+    for path in episode_index_files(root):
+        columns = [c for c in pq.read_schema(path).names if stats or not c.startswith("stats/")]
+        tables.append(pq.read_table(path, columns=columns))
+    return pa.concat_tables(tables)
+
+
 def lerobot_metadata(root: Path):
     """LeRobot's own metadata reader on a local dataset; a DatasetError names what it cannot read.
 
@@ -130,7 +148,7 @@ def lerobot_metadata(root: Path):
         read_json(root / STATS)
     if not (root / TASKS).is_file():
         raise DatasetError(f"{root}: {TASKS} is missing")
-    if not any((root / EPISODES_DIR).glob("*/*.parquet")):
+    if not episode_index_files(root):
         raise DatasetError(f"{root}: {EPISODES_DIR}/ holds no episode index (no parquet file)")
     try:
         return LeRobotDatasetMetadata(f"local/{root.name}", root=root)

@@ -24,8 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mmhub.datasets.compaction import episode_index_files
-from mmhub.datasets.format import INFO, VIDEO_BACKEND, video_file
+from mmhub.datasets.format import INFO, VIDEO_BACKEND, episode_index_files, video_file
 
 
 def cache_root() -> Path:

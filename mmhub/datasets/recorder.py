@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from mmhub.datasets.compaction import compact, episode_index_files
+from mmhub.datasets.compaction import compact
 from mmhub.datasets.format import (
     EPISODE_INFO,
     EPISODES_DIR,
@@ -43,7 +43,9 @@ from mmhub.datasets.format import (
     SUITE_INFO,
     VIDEO_BACKEND,
     WORK_DIR,
+    episode_index_files,
     previous_dir,
+    read_episode_index,
     read_episode_info,
     read_suite_info,
     staging_dir,
@@ -311,14 +313,8 @@ def _episode_index_in_memory(root: Path):
     """LeRobot's `load_episodes` (the episode index without its per-episode stats) as an in-memory
     `datasets.Dataset`: nothing is written to the `datasets` cache."""
     import datasets
-    import pyarrow as pa
-    import pyarrow.parquet as pq
 
-    tables = []
-    for path in episode_index_files(root):
-        columns = [c for c in pq.read_schema(path).names if not c.startswith("stats/")]
-        tables.append(pq.read_table(path, columns=columns))
-    return datasets.Dataset(datasets.table.InMemoryTable(pa.concat_tables(tables)))
+    return datasets.Dataset(datasets.table.InMemoryTable(read_episode_index(root, stats=False)))
 
 
 def _normal_scheduling() -> None:

@@ -19,6 +19,7 @@ from mmhub.datasets.format import (
     STATS,
     DatasetError,
     data_files,
+    episode_index_files,
     lerobot_metadata,
     local_dataset,
     previous_dir,
@@ -209,7 +210,7 @@ def repair_stats(root: Path) -> bool:
     if current is not None and not stats_problems(root, features, current):
         return False
     per_episode = []
-    for path in sorted((root / EPISODES_DIR).glob("*/*.parquet")):
+    for path in episode_index_files(root):
         table = pq.read_table(path)
         table = table.select([c for c in table.column_names if c.startswith("stats/")])
         for row in table.to_pylist():

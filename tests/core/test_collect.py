@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import file_bytes
 
 from mmhub.collect import collect
 from mmhub.datasets import FrameTable
@@ -110,11 +111,7 @@ def test_a_collection_on_a_local_ray_cluster_equals_a_local_one_bit_for_bit(moun
         assert ray.is_initialized()  # it joined this cluster and left it running
     finally:
         ray.shutdown()
-
-    def files(folder):
-        return {p.relative_to(folder): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
-
-    assert mountaincar_dataset.name == root.name and files(root) == files(mountaincar_dataset)
+    assert mountaincar_dataset.name == root.name and file_bytes(root) == file_bytes(mountaincar_dataset)
 
 
 def test_address_without_ray_is_refused_and_writes_nothing(tmp_path, capsys):

@@ -2,13 +2,13 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import ALL_MODALITIES, make_frame
+from conftest import ALL_MODALITIES, file_bytes, make_frame
 
 from mmhub.cli import main
 from mmhub.datasets import FrameTable, open_lerobot
 from mmhub.datasets import recorder as recorder_module
-from mmhub.datasets.compaction import compact, count_files, episode_index_files, pack
-from mmhub.datasets.format import staging_dir, unfinished_write
+from mmhub.datasets.compaction import compact, count_files, pack
+from mmhub.datasets.format import episode_index_files, staging_dir, unfinished_write
 from mmhub.datasets.recorder import DatasetRecorder, recover
 from mmhub.datasets.validation import validate_dataset
 from mmhub.suite import Episode
@@ -55,10 +55,6 @@ def _assert_same_frames(a, b):
         np.testing.assert_array_equal(x, y)
 
 
-def _bytes(root):
-    return {p.relative_to(root): p.read_bytes() for p in root.rglob("*") if p.is_file()}
-
-
 def test_pack_groups_consecutive_files_under_every_limit():
     assert pack([(1,), (1,), (1,), (5,), (1,)], (3,)) == [[0, 1], [2], [3], [4]]
     assert pack([(1, 10), (1, 10), (1, 10)], (9, 25)) == [[0, 1], [2]]  # the second limit binds
@@ -75,8 +71,8 @@ def test_compaction_keeps_every_frame_and_packs_each_stream_into_one_file(per_ep
         assert len(list((root / stream).rglob("*.*"))) == 1, stream
     _assert_same_frames(before, _frames(root))
     assert validate_dataset(root) == [] and unfinished_write(root) is None
-    packed = _bytes(root)
-    assert not compact(root).changed and _bytes(root) == packed  # compact already: nothing written
+    packed = file_bytes(root)
+    assert not compact(root).changed and file_bytes(root) == packed  # compact already: nothing written
 
 
 def test_resume_appends_after_a_compacted_dataset_and_compacts_again(per_episode, tmp_path):
@@ -94,7 +90,7 @@ def test_resume_appends_after_a_compacted_dataset_and_compacts_again(per_episode
 def test_interrupted_compaction_leaves_the_dataset_as_it_was(per_episode, tmp_path, monkeypatch):
     root = tmp_path / "ds"
     shutil.copytree(per_episode, root)
-    before = _bytes(root)
+    before = file_bytes(root)
 
     def die(*args, **kwargs):  # the videos are being joined when the process is killed
         raise KeyboardInterrupt
@@ -102,7 +98,7 @@ def test_interrupted_compaction_leaves_the_dataset_as_it_was(per_episode, tmp_pa
     monkeypatch.setattr("lerobot.datasets.video_utils.concatenate_video_files", die)
     with pytest.raises(KeyboardInterrupt):
         compact(root)
-    assert _bytes(root) == before and validate_dataset(root) == []
+    assert file_bytes(root) == before and validate_dataset(root) == []
     assert unfinished_write(root) == staging_dir(root)
     monkeypatch.undo()
     assert recover(root) and compact(root).changed and validate_dataset(root) == []
@@ -122,9 +118,9 @@ def test_compact_command_refuses_a_damaged_dataset_and_changes_nothing(per_episo
     root = tmp_path / "ds"
     shutil.copytree(per_episode, root)
     sorted((root / "data").rglob("*.parquet"))[1].write_bytes(b"PAR1")
-    before = _bytes(root)
+    before = file_bytes(root)
     assert main(["compact", str(root)]) == 2
-    assert "damaged" in capsys.readouterr().err and _bytes(root) == before
+    assert "damaged" in capsys.readouterr().err and file_bytes(root) == before
     assert main(["compact", str(tmp_path / "absent")]) == 2
 
 

@@ -26,6 +26,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from conftest import file_bytes
 
 from mmhub.cli import main
 from mmhub.collect import collect
@@ -39,10 +40,6 @@ from mmhub.suite import Episode
 FORKSERVER = mp.get_context("forkserver")
 # imported once, by the server (Python 3.11's forkserver ignores sys.path, so not this module itself)
 FORKSERVER.set_forkserver_preload(["pytest", "mmhub.cli", "mmhub.collect", "mmhub.envs.mountaincar.env"])
-
-
-def files(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
 def episodes_done(root: Path) -> int:
@@ -157,12 +154,12 @@ def test_a_kill_mid_write_leaves_every_finished_episode_readable_without_repair(
     phase, mountaincar_dataset, copy_of, capsys
 ):
     root = copy_of(mountaincar_dataset)
-    before = files(root)
+    before = file_bytes(root)
     _killed(_die_when, phase, root, 5)
     if phase == "exchanged":  # committed: episode 4 is in, the previous version is left beside it
         assert episodes_done(root) == 5 and unfinished_write(root) == staging_dir(root)
     else:
-        assert files(root) == before  # byte for byte
+        assert file_bytes(root) == before  # byte for byte
         if phase == "parquet":
             staged = sorted(staging_dir(root).glob("data/*/*.parquet"))[-1]
             with pytest.raises(pa.ArrowException):  # the half-written file exists, only beside the dataset
@@ -183,13 +180,13 @@ def test_a_kill_mid_write_leaves_every_finished_episode_readable_without_repair(
 
 def test_a_kill_between_the_renames_of_a_commit_without_atomic_swap_is_undone(mountaincar_dataset, copy_of):
     root = copy_of(mountaincar_dataset)
-    before = files(root)
+    before = file_bytes(root)
     _killed(_die_when, "between-renames", root, 5)
     assert not root.exists()  # the one window the fallback has: README says so
     with pytest.raises(DatasetError, match=r"ds.previous holds its last version"):
         FrameTable(root)
     assert "puts it back" in validate_dataset(root)[0]
-    assert recover(root) and files(root) == before and unfinished_write(root) is None
+    assert recover(root) and file_bytes(root) == before and unfinished_write(root) is None
 
 
 def test_without_an_atomic_swap_a_commit_is_two_renames(mountaincar_dataset, copy_of, monkeypatch):
@@ -278,7 +275,7 @@ def test_train_resume_applies_more_steps_and_refuses_other_overrides(mountaincar
 
 def test_collect_resume_refuses_another_seed_or_option(mountaincar_dataset, copy_of, capsys):
     root = copy_of(mountaincar_dataset)
-    before = files(root)
+    before = file_bytes(root)
     code, _, err = run_cli(
         ["collect", "mountaincar", "--episodes", 6, "--root", root, "--resume", "--seed", 5], capsys
     )
@@ -292,19 +289,19 @@ def test_collect_resume_refuses_another_seed_or_option(mountaincar_dataset, copy
     )
     assert code == 2 and "object=1 (recorded with 2)" in err
     (root / SUITE_INFO).write_text(before[SUITE_INFO].decode())
-    assert files(root) == before
+    assert file_bytes(root) == before
 
 
 # --- 4. a refused append leaves no batch behind -----------------------------------------------------
 def test_a_refused_or_failed_append_records_no_batch(mountaincar_dataset, copy_of, capsys, monkeypatch):
     root = copy_of(mountaincar_dataset)
-    before = files(root)
+    before = file_bytes(root)
     append = ["collect", "mountaincar", "--root", root, "--append", "--workers", 1]
     code, _, err = run_cli([*append, "--episodes", 5, "--variation"], capsys)
     assert code == 2 and "take no options; got ['variation']" in err
     code, _, err = run_cli([*append, "--episodes", 4], capsys)
     assert code == 2 and "already holds 4 episodes" in err
-    assert files(root) == before
+    assert file_bytes(root) == before
 
     suite = type(SUITES.get("mountaincar")())
 
@@ -314,7 +311,7 @@ def test_a_refused_or_failed_append_records_no_batch(mountaincar_dataset, copy_o
     monkeypatch.setattr(suite, "run_expert", broken)
     with pytest.raises(RuntimeError, match="fell over"):
         collect("mountaincar", 5, root, append=True, seed=3, workers=1, progress=False)
-    assert files(root) == before  # the batch was to be written with its first episode
+    assert file_bytes(root) == before  # the batch was to be written with its first episode
     monkeypatch.undo()
     collect("mountaincar", 5, root, resume=True, workers=1, progress=False)
     assert (
@@ -339,7 +336,7 @@ def _mountaincar_episode(seed: int) -> Episode:
 
 def test_reserved_or_non_json_metadata_is_refused_and_nothing_written(mountaincar_dataset, copy_of):
     root = copy_of(mountaincar_dataset)
-    before = files(root)
+    before = file_bytes(root)
     schema = SUITES.get("mountaincar").schema
     episode = _mountaincar_episode(7)
     for metadata, message in (
@@ -352,7 +349,7 @@ def test_reserved_or_non_json_metadata_is_refused_and_nothing_written(mountainca
         recorder = DatasetRecorder(root, schema, resume=True)
         with pytest.raises(ValueError, match=message):
             recorder.append(Episode(episode.frames, {**episode.metadata, **metadata}))
-    assert files(root) == before and unfinished_write(root) is None
+    assert file_bytes(root) == before and unfinished_write(root) is None
 
 
 def test_episode_records_out_of_order_are_refused_by_validate_and_train(mountaincar_dataset, copy_of, capsys):
@@ -569,7 +566,7 @@ def _assert_finished_episodes_open(root: Path, committed: int) -> int:
 
 
 def _assert_same_as_uninterrupted(root: Path, reference: Path) -> None:
-    got, want = files(root), files(reference)
+    got, want = file_bytes(root), file_bytes(reference)
     assert got.keys() == want.keys()
     for name in want:  # the same frames, and here even the same bytes (one file per episode)
         if name.startswith(("data/", "videos/")) or name == EPISODE_INFO:

@@ -3,7 +3,7 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import ALL_MODALITIES, make_frame
+from conftest import ALL_MODALITIES, file_bytes, make_frame
 
 from mmhub.datasets import FrameTable, open_lerobot
 from mmhub.datasets.format import staging_dir, unfinished_write
@@ -69,13 +69,13 @@ def test_every_modality_reads_back_exactly(recorded):
 def test_bad_frame_is_refused_and_nothing_written_is_lost(recorded, tmp_path):
     root = tmp_path / "copy"
     shutil.copytree(recorded[0], root)
-    before = {p: p.read_bytes() for p in root.rglob("*") if p.is_file()}
+    before = file_bytes(root)
     bad = _episode(2, 5, "insert")
     bad.frames[3]["observation.wrench"] = np.full(12, np.inf, dtype=np.float32)
     recorder = DatasetRecorder(root, ALL_MODALITIES, resume=True)
     with pytest.raises(FrameError, match="episode 2, frame 3: observation.wrench has non-finite"):
         recorder.append(bad)
-    assert {p: p.read_bytes() for p in root.rglob("*") if p.is_file()} == before
+    assert file_bytes(root) == before
     assert validate_dataset(root) == []
 
 
@@ -87,7 +87,7 @@ def test_existing_dataset_needs_resume(recorded):
 def test_interrupted_save_leaves_the_dataset_as_it_was(recorded, tmp_path, monkeypatch):
     root = tmp_path / "copy"
     shutil.copytree(recorded[0], root)
-    before = {p: p.read_bytes() for p in root.rglob("*") if p.is_file()}
+    before = file_bytes(root)
     recorder = DatasetRecorder(root, ALL_MODALITIES, resume=True)
 
     def die(dataset, frames):  # write part of the episode, then "crash" before finalize
@@ -99,7 +99,7 @@ def test_interrupted_save_leaves_the_dataset_as_it_was(recorded, tmp_path, monke
     monkeypatch.setattr(DatasetRecorder, "_add_and_save", staticmethod(die))
     with pytest.raises(KeyboardInterrupt):
         recorder.append(_episode(3, 5, "insert"))
-    assert {p: p.read_bytes() for p in root.rglob("*") if p.is_file()} == before  # no repair needed
+    assert file_bytes(root) == before  # no repair needed
     assert validate_dataset(root) == [] and open_lerobot(root).num_episodes == 2
     assert unfinished_write(root) == staging_dir(root)  # the half-written copy, beside the dataset
     assert recover(root) and unfinished_write(root) is None and not recover(root)
