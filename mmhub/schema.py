@@ -105,11 +105,12 @@ class SuiteSchema:
         return {f.name: f.lerobot() for f in self.features}
 
     def validate_frame(self, frame: dict, where: str) -> dict:
-        """Check a frame against the schema; return it ready for `LeRobotDataset.add_frame`."""
+        """Check a frame against the schema; return it ready for `LeRobotDataset.add_frame`: the
+        features and the instruction `task`, without the other runtime keys (they are not recorded)."""
         missing = [n for n in self.names if n not in frame]
         if missing:
             raise FrameError(f"{where}: missing features {missing}")
-        unknown = sorted(set(frame) - set(self.names) - {"task"})
+        unknown = sorted(set(frame) - set(self.names) - set(self.runtime_keys) - {"task"})
         if unknown:
             raise FrameError(f"{where}: features {unknown} are not in the {self.suite} schema")
         task = frame.get("task")

@@ -22,6 +22,10 @@ from .world import Placement, TabletopWorld
 
 READY_REACH, READY_HEIGHT = 0.5, 0.2  # the neutral start: in front of the base, above the table
 PICK_DONE_STEPS = 3  # a pick ends once the target has been held and lifted this many steps
+# A pour starts where the expert's pick of its scene ends. When that pick's grasp slips (about 1 in
+# 40 scenes), the pick is redrawn with the next style draws, so a pour is never judged from a cup
+# on the table; the pick episode keeps its own (failed) draw.
+PICK_DRAWS = 3
 POUR_TILTED_DEG, POUR_UPRIGHT_DEG = 60.0, 20.0  # a pour ends when the cup has tilted and is back up
 _READY_CACHE: dict[str, np.ndarray] = {}
 
@@ -50,6 +54,13 @@ class TabletopEnv(SuiteEnv):
 
     # --- reset --------------------------------------------------------------------------------
     def reset(self, seed: int) -> dict[str, Any]:
+        for attempt in range(PICK_DRAWS):  # a pour starts from a cup the expert's pick holds
+            observation = self._reset(seed, attempt)
+            if self.subtask != "pour" or self._held_and_lifted():
+                break
+        return observation
+
+    def _reset(self, seed: int, attempt: int) -> dict[str, Any]:
         world = self.world
         rng = world.start(seed)
         world.park_other_arm()
@@ -68,7 +79,7 @@ class TabletopEnv(SuiteEnv):
             "pick": pick_instruction(self.plan.cup, kinds, words, self.words),
             "pour": pour_instruction(self.plan.bowl, self.plan.amount, kinds, words, self.words),
         }
-        self.expert_rng = np.random.default_rng([seed, 1])
+        self.expert_rng = np.random.default_rng([seed, 1] if attempt == 0 else [seed, 1, attempt])
         if self.subtask == "pour":  # start where the expert's pick ends
             expert = TabletopExpert(world, self.expert_rng)
             for joints, grip in expert.pick(self.plan.cup):
@@ -149,11 +160,14 @@ class TabletopEnv(SuiteEnv):
             self.events.first_drop_bowl = self.world.nearest_object(first, kind="bowl")
         self.events.ball_left |= left
 
+    def _held_and_lifted(self) -> bool:
+        cup = self.plan.cup.name
+        return self.world.cup_held(cup) and self.world.cup_lifted(cup, 0.1)
+
     def _finished(self) -> bool:
         cup = self.plan.cup.name
         if self.phase == "pick":
-            ok = self.world.cup_held(cup) and self.world.cup_lifted(cup, 0.1)
-            self._done_count = self._done_count + 1 if ok else 0
+            self._done_count = self._done_count + 1 if self._held_and_lifted() else 0
             return self._done_count >= PICK_DONE_STEPS
         axis = self.world.cup_pose(cup)[1][:, 2]
         upright = np.degrees(np.arccos(np.clip(axis[2], -1, 1))) < POUR_UPRIGHT_DEG
@@ -224,9 +238,11 @@ class TabletopEnv(SuiteEnv):
             "annotation.objects": objects.reshape(-1),
         }
         obs = {k: np.asarray(v, dtype=np.float32) for k, v in obs.items()}
-        obs["annotation.target"] = np.array(
-            [[p.kind.name for p in world.placements].index(self.target)], np.int64
-        )
+        kinds = [p.kind for p in world.placements]
+        obs["annotation.target"] = np.array([[k.name for k in kinds].index(self.target)], np.int64)
+        obs["balls_left"] = np.zeros(SLOTS, np.int64)
+        for i, kind in enumerate(kinds):
+            obs["balls_left"][i] = world.balls_left(kind.name) if kind.kind == "cup" else 0
         if self.render:
             obs["observation.images.overview"] = world.render("overview")
         obs["task"] = self.instruction.text

@@ -109,10 +109,7 @@ class TabletopExpert:
         yield from self._move(grasp + np.array([0, 0, LIFT]), frame, 1.0, GRIPPER_CLOSED)
 
     def _tilt_until_a_ball_leaves(self, cup: ObjectKind, tilt: float, tool_for) -> Iterator[tuple]:
-        watch = getattr(self.world, "balls_in_cup", None)  # the oracle's observed scene has no balls
-        if watch is None:
-            return
-        while watch(cup.name).all() and tilt < LITTLE_MAX_DEG:
+        while self.world.balls_left(cup.name) == 0 and tilt < LITTLE_MAX_DEG:
             tilt += LITTLE_STEP_DEG
             self.joints = self.ik.solve(self.joints, *tool_for(tilt, 0.03), iterations=5)
             yield self.joints.copy(), GRIPPER_CLOSED

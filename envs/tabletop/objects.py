@@ -78,14 +78,16 @@ def get_class(class_id: int) -> ObjectKind:
 
 # --- scenes -----------------------------------------------------------------------------------
 # Where a scene's objects go, in polar coordinates about the acting arm's base (which stands at
-# the table edge): a side grasp of a cup needs 0.52-0.66 m of reach (closer, the UR5e cannot point
+# the table edge): a side grasp of a cup needs 0.54-0.66 m of reach (closer, the UR5e cannot point
 # its tool outward; `scripts/bench_tabletop.py` checks the expert), bowls may lie nearer or further
 # (but not nearer than 0.45 m: on the tuning scenes every pour into a bowl nearer than 0.44 m failed,
 # the cup's mouth could not be held over it at the tilt).
-CUP_REACH, BOWL_REACH = (0.52, 0.66), (0.45, 0.74)
+# Cups start at 0.54 m: the two tilted grasps among 40 tuning scenes (seeds 4,000,000+) were cups at
+# 0.52 and 0.53 m on the arm's outer side, where the path to the pre-grasp pose flipped the wrist.
+CUP_REACH, BOWL_REACH = (0.54, 0.66), (0.45, 0.74)
 CUP_SPREAD, BOWL_SPREAD = np.radians(32), np.radians(48)  # either side of the line to the table centre
 CLEARANCE = 0.035  # between object footprints
-CORRIDOR = 0.07  # a bowl may not lie this close to the path the gripper takes to a cup
+CORRIDOR = 0.07  # no other object may lie this close to the path the gripper takes to a cup
 APPROACH = 0.14  # m the gripper backs off from a cup before it approaches it
 
 
@@ -106,7 +108,7 @@ def footprint(kind: ObjectKind) -> float:
 
 def sample_scene(rng: np.random.Generator, base_xy: np.ndarray, towards: np.ndarray) -> ScenePlan:
     """1-2 cups and 2-4 bowls (at most 6 objects), distinct classes, placed without overlap inside
-    the acting arm's reach, no bowl in the way of a cup's approach."""
+    the acting arm's reach, nothing in the way of a cup's approach."""
     heading = np.arctan2(*(towards - base_xy)[::-1])
     for _ in range(1000):
         cups = list(rng.choice(len(CUPS), size=int(rng.integers(1, 3)), replace=False))
@@ -137,15 +139,15 @@ def _fits(kind: ObjectKind, xy: np.ndarray, placed: list, base_xy: np.ndarray) -
     for other, other_xy, _ in placed:
         if np.linalg.norm(xy - other_xy) < footprint(kind) + footprint(other) + CLEARANCE:
             return False
-        cup, bowl = (kind, other) if kind.kind == "cup" else (other, kind)
-        if cup.kind == "cup" and bowl.kind == "bowl":
-            cup_xy, bowl_xy = (xy, other_xy) if kind.kind == "cup" else (other_xy, xy)
-            if _segment_distance(bowl_xy, base_xy, cup_xy) < footprint(bowl) + CORRIDOR:
+        # nothing, the other cup included, in the way of a cup's approach (a finger that met the
+        # other cup on the way in slipped the grasp on a tuning scene)
+        for cup, cup_xy, thing, thing_xy in ((kind, xy, other, other_xy), (other, other_xy, kind, xy)):
+            if cup.kind == "cup" and distance_to_approach(thing_xy, base_xy, cup_xy) < footprint(thing) + CORRIDOR:
                 return False
     return True
 
 
-def _segment_distance(point: np.ndarray, base_xy: np.ndarray, cup_xy: np.ndarray) -> float:
+def distance_to_approach(point: np.ndarray, base_xy: np.ndarray, cup_xy: np.ndarray) -> float:
     """Distance from `point` to the gripper's approach segment (from APPROACH + 0.1 m before the cup)."""
     direction = (cup_xy - base_xy) / np.linalg.norm(cup_xy - base_xy)
     start = cup_xy - (APPROACH + 0.1) * direction

@@ -94,7 +94,11 @@ SCHEMA = SuiteSchema(
         "fraction_in_target": "pour: fraction of the poured balls inside the target bowl",
         "teaching_modality": "scripted",
     },
-    runtime_keys={"task": "the instruction of the sub-task"},
+    runtime_keys={
+        "task": "the instruction of the sub-task",
+        "balls_left": "per object slot, how many of the cup's balls have left it (0 for a bowl or an "
+        "empty slot): privileged state for scripted policies such as the oracle; not recorded",
+    },
 )
 
 

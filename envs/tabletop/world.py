@@ -206,6 +206,10 @@ class TabletopWorld(DualArmWorld):
             & (local[:, 2] < CUP_HEIGHT / 2)
         )
 
+    def balls_left(self, cup: str) -> int:
+        """How many of `cup`'s balls are outside it now."""
+        return int((~self.balls_in_cup(cup)).sum())
+
     def bowls_holding(self, points: np.ndarray) -> list[str | None]:
         """For each point, the scene bowl it lies inside (within the walls, below the rim), or None."""
         found = []

@@ -2,7 +2,9 @@
 
 It is what a perfect perception and language module would hand the controller: the target's slot
 (`annotation.target`), every slot's class (`annotation.objects`), the object poses
-(`observation.environment_state`) and the amount, read back from the instruction's words. With
+(`observation.environment_state`), how many balls have left each cup (the runtime key
+`balls_left`: the expert's "a little" watches them) and the amount, read back from the
+instruction's words. With
 those it runs the suite's scripted expert (nominal style: no per-demonstration variation), so
 `mmhub eval oracle --env tabletop` shows what the success predicates give a policy that does
 everything right, through the same rollout path every acting family is judged by. A new plan
@@ -49,6 +51,15 @@ class ObservedScene:
         }
         target = int(np.asarray(observation["annotation.target"]).reshape(-1)[0])
         self.target = get_class(int(classes[target]))
+        self.names = [get_class(int(c)).name if c else None for c in classes]
+        self.update(observation)
+
+    def update(self, observation: dict[str, Any]) -> None:
+        """Take the balls' state from a later observation: the expert's pour watches them."""
+        self._balls_left = np.asarray(observation["balls_left"]).reshape(-1)
+
+    def balls_left(self, name: str) -> int:
+        return int(self._balls_left[self.names.index(name)])
 
     def arm_joints(self, arm: str) -> np.ndarray:
         return self.state[:6].copy()
@@ -99,6 +110,7 @@ class OraclePolicy(Policy):
 
     def reset(self) -> None:
         self._goal: str | None = None
+        self._scene: ObservedScene | None = None
         self._plan: Iterator[tuple[np.ndarray, float]] | None = None
         self._last: np.ndarray | None = None
 
@@ -114,8 +126,10 @@ class OraclePolicy(Policy):
         from mmhub.envs.tabletop.language import amount_in
 
         scene = ObservedScene(observation, self.kinematics(acting_arm(observation)))
-        if scene.target.name != self._goal:
-            self._goal = scene.target.name
+        if scene.target.name == self._goal:
+            self._scene.update(observation)
+        else:
+            self._goal, self._scene = scene.target.name, scene
             expert = TabletopExpert(scene, rng=None)
             if scene.target.kind == "cup":
                 self._plan = expert.pick(scene.target)

@@ -139,3 +139,17 @@ def test_appending_reads_nothing_into_the_datasets_cache(recorded, tmp_path, mon
     DatasetRecorder(root, ALL_MODALITIES, resume=True).append(_episode(4, 3, "insert"))
     monkeypatch.undo()
     assert open_lerobot(root).num_episodes == 3 and validate_dataset(root) == []
+
+
+def test_runtime_keys_other_than_the_instruction_are_not_recorded(tmp_path):
+    import dataclasses
+
+    schema = dataclasses.replace(
+        ALL_MODALITIES, runtime_keys={"task": "the instruction", "goal": "privileged, for scripted policies"}
+    )
+    episode = _episode(0, 3, "insert the bracket")
+    for frame in episode.frames:
+        frame["goal"] = np.ones(2, np.float32)
+    DatasetRecorder(tmp_path / "ds", schema).append(episode)
+    frame = open_lerobot(tmp_path / "ds")[0]
+    assert "goal" not in frame and frame["task"] == "insert the bracket"

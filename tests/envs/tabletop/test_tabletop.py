@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 from mmhub.envs import get_suite, make_env
-from mmhub.envs.tabletop.objects import BY_NAME, sample_scene
+from mmhub.envs.tabletop.objects import BY_NAME, CORRIDOR, distance_to_approach, footprint, sample_scene
 from mmhub.envs.tabletop.success import EpisodeEvents, pick_success, pour_outcome
 
 from mmhub.suite import OptionError
@@ -45,6 +45,30 @@ def test_scenes_are_seeded_hold_one_to_two_cups_and_two_to_four_bowls_without_ov
         gaps = np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.eye(len(xy))
         assert gaps.min() > 0.09  # two small footprints and the clearance
         assert np.abs(xy).max() < 0.4
+        for cup, cup_xy, _ in plan.objects:  # nothing, the other cup included, in a cup's way
+            for thing, thing_xy, _ in plan.objects:
+                if cup.kind == "cup" and thing != cup:
+                    clear = distance_to_approach(np.array(thing_xy), base, np.array(cup_xy))
+                    assert clear >= footprint(thing) + CORRIDOR
+
+
+def test_a_pour_whose_starting_pick_slipped_starts_from_a_redrawn_pick(monkeypatch):
+    from mmhub.envs.tabletop import env as tabletop_env
+
+    attempts = []
+
+    def fake_reset(self, seed, attempt):
+        attempts.append(attempt)
+        return {"attempt": attempt}
+
+    monkeypatch.setattr(tabletop_env.TabletopEnv, "_reset", fake_reset)
+    monkeypatch.setattr(tabletop_env.TabletopEnv, "_held_and_lifted", lambda self: attempts[-1] == 1)
+    env = object.__new__(tabletop_env.TabletopEnv)
+    env.subtask = "pour"
+    assert env.reset(seed=5) == {"attempt": 1} and attempts == [0, 1]
+    attempts.clear()
+    env.subtask = "pick"  # a pick episode keeps its own draw, slipped or not
+    assert env.reset(seed=5) == {"attempt": 0} and attempts == [0]
 
 
 def test_boxes_are_projected_from_the_geometry():
@@ -122,6 +146,7 @@ def test_collect_writes_linked_pick_and_pour_episodes_stock_lerobot_opens(tmp_pa
     frame = dataset[0]
     assert frame["observation.images.overview"].shape == (3, 144, 256)
     assert frame["observation.state"].shape == (7,) and frame["annotation.objects"].shape == (30,)
+    assert "balls_left" not in frame  # a runtime key for scripted policies, not a feature
     tasks = {dataset[i]["task"] for i in (0, len(dataset) - 1)}
     assert len(tasks) == 2 and all(t.strip() for t in tasks)
     assert BY_NAME[info[1]["target"]].kind == "bowl"
