@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 from typing import Any
 
 import mujoco
@@ -270,14 +271,32 @@ def run_expert(env: TabletopEnv, seed: int) -> tuple[list, list]:
     return observations, actions
 
 
+_ENVS: dict[tuple, TabletopEnv] = {}
+
+
+def cached_env(subtask: str, **settings: Any) -> TabletopEnv:
+    """A rendering env for `settings`, built once per process (building one costs 3 s) and set to
+    `subtask`. A reused env records what a fresh one would: `reset` restores the whole state."""
+    key = tuple(sorted(settings.items()))
+    if key not in _ENVS:
+        _ENVS[key] = TabletopEnv(render=True, **settings)
+        _ENVS[key].world.images()  # creates the GL context, whose module registers EGL's exit hook,
+        if len(_ENVS) == 1:  # so that this one, registered after it, runs before it
+            atexit.register(_close_cached_envs)
+    _ENVS[key].subtask = subtask
+    return _ENVS[key]
+
+
+def _close_cached_envs() -> None:
+    while _ENVS:
+        _ENVS.popitem()[1].close()
+
+
 def record_demonstration(seed: int, options) -> Episode:
     """The expert's pick or pour of the scene `seed`, as a recorded episode."""
-    env = TabletopEnv(render=True, **options.to_dict("env"))
-    try:
-        observations, actions = run_expert(env, seed)
-        success, info = env.success(), env.info()
-    finally:
-        env.close()
+    env = cached_env(**options.to_dict("env"))
+    observations, actions = run_expert(env, seed)
+    success, info = env.success(), env.info()
     n = len(observations)
     frames = [
         {**o, "action": a, "annotation.phase": np.array([i / max(n - 1, 1)], dtype=np.float32)}

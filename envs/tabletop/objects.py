@@ -142,7 +142,9 @@ def _fits(kind: ObjectKind, xy: np.ndarray, placed: list, base_xy: np.ndarray) -
         # nothing, the other cup included, in the way of a cup's approach (a finger that met the
         # other cup on the way in slipped the grasp on a tuning scene)
         for cup, cup_xy, thing, thing_xy in ((kind, xy, other, other_xy), (other, other_xy, kind, xy)):
-            if cup.kind == "cup" and distance_to_approach(thing_xy, base_xy, cup_xy) < footprint(thing) + CORRIDOR:
+            if cup.kind != "cup":
+                continue
+            if distance_to_approach(thing_xy, base_xy, cup_xy) < footprint(thing) + CORRIDOR:
                 return False
     return True
 

@@ -70,18 +70,11 @@ def pose(world, joints: np.ndarray | None = None) -> None:
     mujoco.mj_camlight(world.mj_model, world.mj_data)
 
 
-_ENVS: dict[tuple, object] = {}  # one rendering env per worker process and options: building one costs 3 s
-
-
 def record_views(seed: int, options) -> Episode:
     """`VIEW_FRAMES` kinematically posed, rendered frames of scene `seed` along the expert's plan."""
-    settings = {**options.to_dict("env"), "subtask": "pick"}
-    key = tuple(sorted(settings.items()))
-    if key not in _ENVS:
-        from .env import TabletopEnv
+    from .env import cached_env
 
-        _ENVS[key] = TabletopEnv(render=True, **settings)
-    return Episode(*_views(_ENVS[key], seed))
+    return Episode(*_views(cached_env(**{**options.to_dict("env"), "subtask": "pick"}), seed))
 
 
 def _views(env, seed: int) -> tuple[list[dict], dict]:

@@ -37,11 +37,13 @@ def average_precision(scores: np.ndarray, hits: np.ndarray, positives: int) -> f
     return float((precision * steps).sum())
 
 
-def detection_metrics(policy, dataset) -> dict:
+def detection_metrics(policy, *datasets) -> dict:
+    """Per-class accuracy and AP@0.5 over the frames of `datasets`, pooled."""
     classes = policy.config.num_classes
     found, total = np.zeros(classes), np.zeros(classes)
     ranked: list[list[tuple[float, bool]]] = [[] for _ in range(classes)]
-    for batch in iterate_batches(dataset, 64, shuffle=False, seed=0):
+    batches = (batch for dataset in datasets for batch in iterate_batches(dataset, 64, shuffle=False, seed=0))
+    for batch in batches:
         out = {k: v.numpy() for k, v in policy.detect(batch[IMAGE]).items()}
         labels = batch[LABELS].numpy().reshape(len(batch["index"]), -1, 5)
         for b in range(len(labels)):

@@ -152,6 +152,25 @@ def test_collect_writes_linked_pick_and_pour_episodes_stock_lerobot_opens(tmp_pa
     assert BY_NAME[info[1]["target"]].kind == "bowl"
 
 
+@pytest.mark.slow
+def test_a_reused_env_records_what_a_fresh_one_does():
+    from mmhub.envs.tabletop.env import TabletopEnv, run_expert
+
+    # collection workers keep their env (`cached_env`): a scene must not depend on the one before
+    fresh = TabletopEnv(subtask="pick")
+    expected = run_expert(fresh, 11)
+    fresh.close()
+    reused = TabletopEnv(subtask="pick")
+    run_expert(reused, 12)
+    observations, actions = run_expert(reused, 11)
+    reused.close()
+    assert len(actions) == len(expected[1])
+    np.testing.assert_array_equal(np.stack(actions), np.stack(expected[1]))
+    for got, want in zip(observations, expected[0], strict=True):
+        for key in want:
+            np.testing.assert_array_equal(np.asarray(got[key]), np.asarray(want[key]), err_msg=key)
+
+
 def test_collection_pairs_pick_and_pour_per_scene_and_views_give_each_episode_a_scene():
     suite = get_suite("tabletop")
     jobs = [suite.episode_job(0, i, {}) for i in range(4)]

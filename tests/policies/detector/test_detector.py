@@ -88,11 +88,11 @@ def test_a_few_hundred_steps_learn_to_find_the_squares_and_a_round_trip_keeps_it
         rows = torch.as_tensor(rng.choice(64, 16, replace=False))
         policy.train()
         loss = policy({IMAGE: images[rows], LABELS: labels[rows]})["loss"]
-        first = first if first is not None else float(loss)
+        first = first if first is not None else loss.item()
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
-    assert float(loss) < 0.3 * first
+    assert loss.item() < 0.3 * first
     test_images, test_labels = scenes(8, np.random.default_rng(1))
     found = policy.detect(test_images, top_k=2)
     for b in range(8):
