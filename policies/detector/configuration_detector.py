@@ -29,7 +29,7 @@ class DetectorConfig(PolicyConfig):
     flip: float = 0.5  # probability of a horizontal flip per training image (boxes flipped with it)
     jitter: float = 0.3  # training images' brightness and contrast scale by U(1 - j, 1 + j) ...
     colour_jitter: float = 0.08  # ... and each channel's gain by U(1 - c, 1 + c): lighting varies
-    steps: int = 4000  # on 1,200 view scenes (28,800 frames: 2.2 epochs), cosine to 0: see the README
+    steps: int = 2500  # on 1,200 view scenes (28,800 frames: 1.4 epochs), cosine to 0: see the README
     batch_size: int = 16
     lr: float = 1e-3
     lr_schedule: str = "cosine"
