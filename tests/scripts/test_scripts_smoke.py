@@ -26,6 +26,7 @@ SCRIPTS = {
     "bench_tabletop": [],
     "eval_tabletop_expert": ["--out", "{out}"],
     "eval_slip": ["--out", "{out}"],
+    "eval_tabletop_detector": ["--out", "{out}"],
     "bench_dpm": [],
     "bench_compaction": [],
     "bench_collect": [],
@@ -181,3 +182,13 @@ def test_eval_slip(smoke_runs):
     assert list(static["per_object"]) == ["1"]
     assert json.loads((out / "offline" / "metrics.json").read_text())["offline"]["mae_deg"] >= 0
     assert "## Lookahead search" in (out / "report.md").read_text()
+
+
+def test_eval_tabletop_detector(smoke_runs):
+    out, output = smoke(smoke_runs, "eval_tabletop_detector")
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert {"default light", "lighting=random"} <= set(metrics)
+    rows = metrics["per_dataset"]
+    assert [r["condition"] for r in rows] == ["default light", "lighting=random"]
+    assert all(0.0 <= r["found_with_class"] <= 1.0 and r["objects"] > 0 for r in rows)
+    assert "Per class, pooled" in (out / "report.md").read_text()
