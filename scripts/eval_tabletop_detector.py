@@ -52,15 +52,15 @@ def main() -> None:
 
 def table(policy, conditions: dict[str, list[Path]], out: Path) -> None:
     from mmhub.envs.tabletop.objects import get_class
-    from mmhub.policies.detector.evaluation_detector import detection_metrics
+    from mmhub.policies.detector.evaluation_detector import Matches, match_detections, summarize
 
     out.mkdir(parents=True, exist_ok=True)
     report = Report("Tabletop detector on held-out scenes")
     rows, pooled = [], {}
     for name, roots in conditions.items():
-        frames = {root: held_out_frames(policy, root) for root in roots}
-        parts = [(root.name, detection_metrics(policy, f)) for root, f in frames.items()]
-        pooled[name] = detection_metrics(policy, *frames.values()) if len(roots) > 1 else parts[0][1]
+        matches = [match_detections(policy, held_out_frames(policy, root)) for root in roots]
+        parts = [(root.name, summarize(m)) for root, m in zip(roots, matches, strict=True)]
+        pooled[name] = summarize(Matches.pooled(matches))
         if len(roots) > 1:
             parts.append(("all (pooled)", pooled[name]))
         for dataset, r in parts:

@@ -4,6 +4,7 @@ average precision per class at IoU 0.5 (all-point interpolation) and its mean ov
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -37,13 +38,30 @@ def average_precision(scores: np.ndarray, hits: np.ndarray, positives: int) -> f
     return float((precision * steps).sum())
 
 
-def detection_metrics(policy, *datasets) -> dict:
-    """Per-class accuracy and AP@0.5 over the frames of `datasets`, pooled."""
+@dataclass
+class Matches:
+    """Per class: objects found with their class, objects present, and every detection's (score,
+    hit); what the metrics are computed from, so that test sets can be pooled without detecting twice."""
+
+    found: np.ndarray
+    total: np.ndarray
+    ranked: list[list[tuple[float, bool]]]
+
+    @classmethod
+    def pooled(cls, parts: list[Matches]) -> Matches:
+        return cls(
+            sum(p.found for p in parts),
+            sum(p.total for p in parts),
+            [sum(ranks, []) for ranks in zip(*(p.ranked for p in parts), strict=True)],
+        )
+
+
+def match_detections(policy, dataset) -> Matches:
+    """Detect on every frame of `dataset` and match greedily by score against its labels."""
     classes = policy.config.num_classes
     found, total = np.zeros(classes), np.zeros(classes)
     ranked: list[list[tuple[float, bool]]] = [[] for _ in range(classes)]
-    batches = (batch for dataset in datasets for batch in iterate_batches(dataset, 64, shuffle=False, seed=0))
-    for batch in batches:
+    for batch in iterate_batches(dataset, 64, shuffle=False, seed=0):
         out = {k: v.numpy() for k, v in policy.detect(batch[IMAGE]).items()}
         labels = batch[LABELS].numpy().reshape(len(batch["index"]), -1, 5)
         for b in range(len(labels)):
@@ -64,10 +82,16 @@ def detection_metrics(policy, *datasets) -> dict:
                 ranked[cls - 1].append((float(out["scores"][b][d]), bool(hit)))
             for t in truth:
                 total[int(t[0]) - 1] += 1
+    return Matches(found, total, ranked)
+
+
+def summarize(matches: Matches) -> dict:
+    """Per-class accuracy and AP@0.5, and their summary over all objects."""
+    found, total = matches.found, matches.total
     ap = np.array(
         [
             average_precision(np.array([s for s, _ in r]), np.array([h for _, h in r], float), int(n))
-            for r, n in zip(ranked, total, strict=True)
+            for r, n in zip(matches.ranked, total, strict=True)
         ]
     )
     present = total > 0
@@ -82,6 +106,11 @@ def detection_metrics(policy, *datasets) -> dict:
         "accuracy": np.where(present, found / np.maximum(total, 1), np.nan),
         "count": total,
     }
+
+
+def detection_metrics(policy, dataset) -> dict:
+    """Per-class accuracy and AP@0.5 over the frames of `dataset`."""
+    return summarize(match_detections(policy, dataset))
 
 
 def report_detections(policy, dataset, report, out: Path) -> None:
