@@ -4,12 +4,16 @@ A cup is named by colour only when the scene holds more than one cup; a bowl by 
 features (colour, size, shape) that makes it unique among the scene's bowls, ties broken at random,
 spoken as "size shape colour bowl". Training instructions use the training synonyms; with
 `words="test"` every word that has a test synonym (../shared/reference/tabletop_language.md) uses
-it instead, so evaluation sentences hold words no training sentence had. Deterministic from the
-generator it is given.
+it instead, so evaluation sentences hold words no training sentence had. With `words="free_form"`
+the sentence is one of the free-form phrasings in dataset_cards/tabletop_free_form.txt (written the
+way a person would say it, not from these templates), its object reference spoken with plain words.
+Deterministic from the generator it is given.
 """
 
 from __future__ import annotations
 
+import functools
+import importlib.resources
 import itertools
 import re
 from collections.abc import Sequence
@@ -21,7 +25,7 @@ from .objects import ObjectKind
 
 FEATURES = ("colour", "size", "shape")  # the order a bowl's description speaks them: size shape colour
 SPOKEN_ORDER = ("size", "shape", "colour")
-WORD_SETS = ("train", "test")
+WORD_SETS = ("train", "test", "free_form")
 AMOUNTS = {"little": 110.0, "everything": 180.0}  # wrist rotation (deg) of the research's pour
 
 TRAIN = {
@@ -77,6 +81,9 @@ POUR_TEMPLATES = (
 )
 
 
+FREE_FORM = "tabletop_free_form.txt"  # in mmhub.dataset_cards
+
+
 class InstructionError(ValueError):
     """An instruction the generator cannot fill (its target is not in the scene, a bad amount...)."""
 
@@ -86,13 +93,48 @@ class Instruction:
     text: str
     subtask: str  # "pick" or "pour"
     features: tuple[str, ...]  # which of colour / size / shape the sentence names for its target
-    template: int  # index into PICK_TEMPLATES / POUR_TEMPLATES
+    template: int  # index into PICK_TEMPLATES / POUR_TEMPLATES, or the free-form sentences of its key
 
 
 def synonyms(word: str, words: str) -> list[str]:
+    """The words that may say `word`: its training synonyms, its test word, or (free-form) the plain
+    word itself, the first training synonym."""
     if words not in WORD_SETS:
         raise InstructionError(f"unknown word set {words!r}; choose from {WORD_SETS}")
+    if words == "free_form":
+        return TRAIN[word][:1]
     return TEST.get(word, TRAIN[word]) if words == "test" else TRAIN[word]
+
+
+@functools.cache
+def free_form_sentences() -> dict[str, list[str]]:
+    """The free-form phrasings by key ("pick", "pour little", "pour everything"), in file order."""
+    text = (importlib.resources.files("mmhub.dataset_cards") / FREE_FORM).read_text()
+    sentences: dict[str, list[str]] = {"pick": [], **{f"pour {a}": [] for a in AMOUNTS}}
+    for number, line in enumerate(text.splitlines(), 1):
+        if not line.strip() or line.startswith("#"):
+            continue
+        key, _, sentence = line.partition(":")
+        if key not in sentences or not re.search(r"\{(cup|bowl)(=\w+)?\}", sentence):
+            raise InstructionError(
+                f"{FREE_FORM}, line {number}: expected '<key>: sentence with {{cup}} "
+                f"or {{bowl}}' with key one of {tuple(sentences)}, got {line!r}"
+            )
+        sentences[key].append(sentence.strip())
+    return sentences
+
+
+def _free_form(key: str, slot: str, noun: str, rng: np.random.Generator) -> tuple[str, int]:
+    """A free-form sentence for `key` with its {slot} reference spoken as `noun` (the features and
+    the plain noun, or the line's own noun after '='); and its index in the file's list."""
+    options = free_form_sentences()[key]
+    index = int(rng.integers(len(options)))
+    features, _, plain = noun.rpartition(" ")
+
+    def reference(match: re.Match) -> str:
+        return " ".join(filter(None, [features, match.group(1) or plain]))
+
+    return re.sub(rf"\{{{slot}(?:=(\w+))?\}}", reference, options[index]), index
 
 
 def unique_features(
@@ -138,6 +180,10 @@ def pick_instruction(
         raise InstructionError(
             f"cannot ask to pick the {cup.name}: the scene's cups are {[c.name for c in cups]}"
         )
+    if words == "free_form":
+        noun, features = describe_cup(cup, cups, rng, words)
+        text, index = _free_form("pick", "cup", noun, rng)
+        return Instruction(_clean(text), "pick", features, index)
     template = int(rng.integers(len(PICK_TEMPLATES)))
     noun, features = describe_cup(cup, cups, rng, words)
     verb = _choice(synonyms("pick", words), rng)
@@ -156,6 +202,10 @@ def pour_instruction(
         raise InstructionError(f"cannot ask to pour into the {bowl.name}: it is not in the scene")
     if amount not in AMOUNTS:
         raise InstructionError(f"unknown amount {amount!r}; choose from {tuple(AMOUNTS)}")
+    if words == "free_form":
+        noun, features = describe_bowl(bowl, bowls, rng, words)
+        text, index = _free_form(f"pour {amount}", "bowl", noun, rng)
+        return Instruction(_clean(text), "pour", features, index)
     template = int(rng.integers(len(POUR_TEMPLATES)))
     noun, features = describe_bowl(bowl, bowls, rng, words)
     text = (
@@ -175,20 +225,6 @@ def amount_in(text: str) -> str | None:
             if re.search(rf"\b{re.escape(phrase)}\b", text.lower()):
                 return amount
     return None
-
-
-def vocabulary(words: str) -> set[str]:
-    """Every word the generator can use with a word set (templates included)."""
-    found = set()
-    for template in PICK_TEMPLATES + POUR_TEMPLATES:
-        found |= set(re.sub(r"<\w+>", " ", template).split())
-    table = TRAIN if words == "train" else {**TRAIN, **TEST}
-    for word, options in table.items():
-        if words == "test" and word in TEST:
-            options = TEST[word]
-        for option in options:
-            found |= set(option.split())
-    return found
 
 
 def feature_label(features: Sequence[str]) -> str:

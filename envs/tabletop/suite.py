@@ -85,7 +85,7 @@ SCHEMA = SuiteSchema(
         "amount": "pour: little or everything",
         "features": "which of colour / size / shape the instruction names (C, S, F combination)",
         "objects": "class names of the scene's objects, in slot order",
-        "words": "train or test vocabulary",
+        "words": "train or test vocabulary, or free_form sentences",
         "lighting": "default or random",
         "arm": "the acting arm",
         "template": "index of the instruction's template",
@@ -116,7 +116,12 @@ class TabletopOptions(SuiteOptions):
     lighting: str = option(
         "default", "random: light colour, direction, intensity per episode", ("default", "random")
     )
-    words: str = option("train", "test: instructions use only the held-out test words", ("train", "test"))
+    words: str = option(
+        "train",
+        "test: instructions use only the held-out test words; free_form: the free-form sentences of "
+        "dataset_cards/tabletop_free_form.txt",
+        ("train", "test", "free_form"),
+    )
 
 
 class TabletopSuite(Suite):

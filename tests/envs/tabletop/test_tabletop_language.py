@@ -4,7 +4,6 @@ from mmhub.envs.tabletop.language import (
     AMOUNTS,
     TEST,
     TRAIN,
-    WORD_SETS,
     InstructionError,
     feature_label,
     pick_instruction,
@@ -134,8 +133,33 @@ def test_the_amount_is_read_back_from_every_pour_instruction():
         rng = np.random.default_rng(seed)
         plan = sample_scene(rng, np.array([0.0, -0.56]), np.zeros(2))
         kinds = [k for k, _, _ in plan.objects]
-        for words in WORD_SETS:
+        for words in ("train", "test"):  # free-form sentences say amounts in words of their own
             for amount in AMOUNTS:
                 text = pour_instruction(plan.bowl, amount, kinds, rng, words).text
                 assert amount_in(text) == amount, text
     assert amount_in("pick up the small cup") is None
+
+
+def test_free_form_sentences_name_the_scene_target_in_plain_words():
+    from mmhub.envs.tabletop.language import free_form_sentences
+
+    sentences = free_form_sentences()
+    assert sum(map(len, sentences.values())) >= 50 and all(sentences.values())
+    scene = [RED_CUP, BLUE_CUP, bowl("small", "round", "red"), bowl("large", "round", "red")]
+    seen = set()
+    for seed in range(60):
+        pick = pick_instruction(BLUE_CUP, scene, np.random.default_rng(seed), "free_form")
+        pour = pour_instruction(
+            bowl("large", "round", "red"), "little", scene, np.random.default_rng(seed), "free_form"
+        )
+        assert (
+            "{" not in pick.text + pour.text and pick.features == ("colour",) and pour.features == ("size",)
+        )
+        assert "blue" in pick.text.split() and "large" in pour.text.split(), (pick.text, pour.text)
+        assert pick == pick_instruction(BLUE_CUP, scene, np.random.default_rng(seed), "free_form")
+        seen |= {pick.text, pour.text}
+    assert len(seen) > 40  # many phrasings, not one
+    alone = pick_instruction(
+        RED_CUP, [RED_CUP, bowl("small", "round", "red")], np.random.default_rng(0), "free_form"
+    )
+    assert alone.features == () and "red" not in alone.text.split()
