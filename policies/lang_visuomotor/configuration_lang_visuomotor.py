@@ -16,6 +16,9 @@ TASK = "task"  # the instruction, per frame in a dataset and per step from the e
 # batch keys that `select_samples` adds: each episode's first-frame detections and the attention label
 DETECTIONS, ATTENTION_TARGET = "detections", "attention_target"
 DETECTION_SOURCES = ("ground_truth", "detector")
+# the research's ablations (Table 4.1) and its Full RNN baseline (Table 4.3) are these two switches
+ATTENTIONS = ("gated", "feedforward")  # feedforward: one dense layer over all candidates, no attention
+CONTROLLERS = ("primitive", "rnn")  # rnn: a 3-layer LSTM that predicts the next configuration
 
 
 def _below_one(value: float) -> str | None:
@@ -46,6 +49,8 @@ class LangVisuomotorConfig(PolicyConfig):
     slots: int = config_field(6, minimum=1)  # candidate objects: the top 6 detections
     attention_size: int = config_field(64, minimum=1)  # units of the gated tanh attention network
     task_size: int = config_field(32, minimum=1)  # e = ReLU(W[e'; s] + b)
+    # gated: the attention above; feedforward (ablation): e' = ReLU(W[f_1..f_6; s]), no attention loss
+    attention: str = config_field("gated", check=one_of(ATTENTIONS))
     # --- control model
     robot_state_size: int = config_field(32, minimum=1)  # GRU over the robot state (the text says 7)
     basis_functions: int = config_field(11, minimum=1)  # Gaussian kernels per controlled value
@@ -54,6 +59,11 @@ class LangVisuomotorConfig(PolicyConfig):
     phase_hidden: int = config_field(16, minimum=1)  # phase head: dense(16, relu) -> 1 (half the GRU width)
     progression_sizes: list[int] = field(default_factory=lambda: [42, 64])  # Delta: 42, dropout, 64, 1
     dropout: float = config_field(0.25, minimum=0, check=_below_one)  # in Delta; MC dropout in `predict`
+    # primitive: the motor primitive above; rnn (ablation; with feedforward attention the research's
+    # "Full RNN" baseline): an LSTM over [e; r_0; state] predicting the next joint targets directly,
+    # trained on the trajectory loss (and the attention's) only
+    controller: str = config_field("primitive", check=one_of(CONTROLLERS))
+    rnn_size: int = config_field(64, minimum=1)  # width of each of its three LSTM layers
     # --- samples: one per episode (sub-task), padded to a fixed length with a mask
     max_length: int = config_field(300, minimum=2)  # the suite's step limit: every demonstrated sub-task fits
     pad_windows: bool = config_field(True, check=_must_pad)  # shorter episodes padded, steps masked

@@ -62,11 +62,17 @@ class SemanticModel(nn.Module):
         # frozen and rebuilt from the pinned package, so it stays out of model.safetensors
         self.register_buffer("glove", glove_matrix, persistent=False)
         self.sentence = nn.GRU(GLOVE_DIM, config.sentence_size, batch_first=True)
+        self.gated = config.attention == "gated"
         width = CANDIDATE + config.sentence_size
-        self.attention_tanh = nn.Linear(width, config.attention_size)
-        self.attention_gate = nn.Linear(width, config.attention_size)
-        self.attention_score = nn.Linear(config.attention_size, 1, bias=False)
-        self.embedding = nn.Linear(width, config.task_size)
+        if self.gated:
+            self.attention_tanh = nn.Linear(width, config.attention_size)
+            self.attention_gate = nn.Linear(width, config.attention_size)
+            self.attention_score = nn.Linear(config.attention_size, 1, bias=False)
+            self.embedding = nn.Linear(width, config.task_size)
+        else:  # the ablation: every candidate at once through one dense layer, no attention
+            everything = config.slots * CANDIDATE + config.sentence_size
+            self.feedforward = nn.Linear(everything, config.attention_size)
+            self.embedding = nn.Linear(config.attention_size + config.sentence_size, config.task_size)
 
     def sentence_embedding(self, rows: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
         """s: the GRU's output after the last word read (padding after it is not read)."""
@@ -77,12 +83,15 @@ class SemanticModel(nn.Module):
         self, rows: torch.Tensor, lengths: torch.Tensor, candidates: torch.Tensor, present: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         s = self.sentence_embedding(rows, lengths)
-        x = torch.cat([candidates, s[:, None].expand(-1, candidates.shape[1], -1)], -1)
-        gated = torch.tanh(self.attention_tanh(x)) * torch.sigmoid(self.attention_gate(x))
-        logits = self.attention_score(gated)[..., 0]
         # empty slots get no attention, unless no slot holds an object (then none is left out)
         keep = present | ~present.any(-1, keepdim=True)
-        logits = logits.masked_fill(~keep, float("-inf"))
+        if not self.gated:  # uniform "attention" over the objects, for the reports
+            logits = torch.zeros(keep.shape, device=s.device).masked_fill(~keep, float("-inf"))
+            mixed = F.relu(self.feedforward(torch.cat([candidates.flatten(1), s], -1)))
+            return F.relu(self.embedding(torch.cat([mixed, s], -1))), logits
+        x = torch.cat([candidates, s[:, None].expand(-1, candidates.shape[1], -1)], -1)
+        gated = torch.tanh(self.attention_tanh(x)) * torch.sigmoid(self.attention_gate(x))
+        logits = self.attention_score(gated)[..., 0].masked_fill(~keep, float("-inf"))
         attended = (logits.softmax(-1)[..., None] * candidates).sum(1)  # e'
         return F.relu(self.embedding(torch.cat([attended, s], -1))), logits
 
@@ -119,13 +128,33 @@ class ControlModel(nn.Module):
         return torch.sigmoid(self.progression_out(F.relu(self.progression_hidden(x))))[..., 0]
 
 
+class RecurrentController(nn.Module):
+    """The ablation's controller (the research's Table 4.1 "RNN controller"; with feed-forward
+    attention its Table 4.3 "Full RNN"): three LSTM layers over [task; state_t] and a dense layer
+    that predicts the next joint targets, with no primitive, phase or progression."""
+
+    def __init__(self, config: LangVisuomotorConfig, state_dim: int, dofs: int, task_dim: int) -> None:
+        super().__init__()
+        self.lstm = nn.LSTM(task_dim + state_dim, config.rnn_size, num_layers=3, batch_first=True)
+        self.out = nn.Linear(config.rnn_size, dofs)
+
+    def forward(
+        self, task: torch.Tensor, states: torch.Tensor, hidden: tuple | None = None
+    ) -> tuple[torch.Tensor, tuple]:
+        """task (B, task_dim), normalized states (B, T, state_dim) -> actions (B, T, dofs), state."""
+        x = torch.cat([task[:, None].expand(-1, states.shape[1], -1), states], -1)
+        outputs, hidden = self.lstm(x, hidden)
+        return self.out(outputs), hidden
+
+
 @dataclass
 class Rollout:
-    """One pass over whole episodes (B, T): everything the losses compare with the demonstration."""
+    """One pass over whole episodes (B, T): everything the losses compare with the demonstration
+    (the RNN controller has no primitive: weights, phase and progression are None)."""
 
-    weights: torch.Tensor  # (B, T, dofs, kernels), in normalized action units
-    phase: torch.Tensor  # (B, T): phi_t, where each step's action is read
-    progression: torch.Tensor  # (B,): Delta
+    weights: torch.Tensor | None  # (B, T, dofs, kernels), in normalized action units
+    phase: torch.Tensor | None  # (B, T): phi_t, where each step's action is read
+    progression: torch.Tensor | None  # (B,): Delta
     actions: torch.Tensor  # (B, T, dofs), normalized
     attention_logits: torch.Tensor  # (B, slots)
 
@@ -138,7 +167,7 @@ class Subtask:
     detections: torch.Tensor  # (slots, 5)
     task: torch.Tensor  # (1, task_dim): [e; r_0]
     attention: torch.Tensor  # (slots,)
-    hidden: torch.Tensor | None = None  # the robot GRU's state
+    hidden: torch.Tensor | tuple | None = None  # the robot GRU's (or the RNN controller's) state
 
 
 def masked_mean(value: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -170,7 +199,8 @@ class LangVisuomotorPolicy(Policy):
         self.processor = RobotNormalizer(config.feature_shapes, stats)
         self.semantic = SemanticModel(config, matrix)
         task_dim = config.task_size + state_dim
-        self.control = ControlModel(config, state_dim, dofs, task_dim)
+        controller = ControlModel if config.controller == "primitive" else RecurrentController
+        self.control = controller(config, state_dim, dofs, task_dim)
         centres = torch.linspace(0.0, config.basis_end, config.basis_functions)
         self.register_buffer("centres", centres, persistent=False)  # fixed by the config
         self.register_buffer("dof_weights", torch.tensor(config.dof_weights), persistent=False)
@@ -212,6 +242,9 @@ class LangVisuomotorPolicy(Policy):
         detections = self._batch_detections(batch)[0]
         instructions = [self.instruction(text) for text in batch[TASK]]
         task, logits = self.task_embedding(instructions, detections, states[:, 0])
+        if self.config.controller == "rnn":
+            actions, _ = self.control(task, self.processor.state(states))
+            return Rollout(None, None, None, actions, logits)
         robot, _ = self.control.robot(self.processor.state(states))
         steps = states.shape[1]
         weights, reached = self.control.primitive(task[:, None].expand(-1, steps, -1), robot)
@@ -226,16 +259,17 @@ class LangVisuomotorPolicy(Policy):
         lengths = valid.sum(1).float()
         demonstrated = self.processor.action(batch[ACTION])
         error = ((out.actions - demonstrated) ** 2 * self.dof_weights).mean(-1)
-        parts = {
-            "trajectory": masked_mean(error, valid),
-            "phase": masked_mean((out.phase - batch[PHASE].float()[..., 0]) ** 2, valid),
-            "smoothness": masked_mean(
+        parts = {"trajectory": masked_mean(error, valid)}
+        if out.weights is not None:  # the primitive's own losses
+            parts["phase"] = masked_mean((out.phase - batch[PHASE].float()[..., 0]) ** 2, valid)
+            parts["smoothness"] = masked_mean(
                 ((out.weights[:, 1:] - out.weights[:, :-1]) ** 2).mean((-2, -1)), valid[:, 1:] & valid[:, :-1]
-            ),
-            "progression": ((out.progression - lengths / c.max_length) ** 2).mean(),
-        }
+            )
+            parts["progression"] = ((out.progression - lengths / c.max_length) ** 2).mean()
         labels = self._batch_detections(batch)[1]
-        parts["attention"], accuracy = self._attention_loss(out.attention_logits, labels)
+        accuracy = torch.zeros(())
+        if c.attention == "gated":
+            parts["attention"], accuracy = self._attention_loss(out.attention_logits, labels)
         weights = {
             "attention": c.attention_weight,
             "trajectory": c.trajectory_weight,
@@ -243,7 +277,7 @@ class LangVisuomotorPolicy(Policy):
             "smoothness": c.smoothness_weight,
             "progression": c.progression_weight,
         }
-        loss = sum(weights[k] * v for k, v in parts.items() if weights[k] > 0)
+        loss = sum((weights[k] * v for k, v in parts.items() if weights[k] > 0), torch.zeros(()))
         return {"loss": loss, **{k: v.detach() for k, v in parts.items()}, "attention_accuracy": accuracy}
 
     def _batch_detections(self, batch: dict[str, Any]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -299,6 +333,8 @@ class LangVisuomotorPolicy(Policy):
         if self._subtask is None or self._subtask.instruction.text != text:
             self._subtask = self._start_subtask(observation, text, state)
         sub = self._subtask
+        if self.config.controller == "rnn":
+            return self._rnn_step(sub, state, samples)
         robot, sub.hidden = self.control.robot(self.processor.state(state)[None, None], sub.hidden)
         weights, reached = self.control.primitive(sub.task, robot[:, 0])
         progression = self.control.progression(sub.task.expand(max(samples, 1), -1), sample=samples > 1)
@@ -314,12 +350,24 @@ class LangVisuomotorPolicy(Policy):
             "phase": float(phase.mean()),
             "phase_std": float(spread(phase)),
             "progression": float(progression.mean()),
+            **self._subtask_extras(sub),
+        }
+        return Prediction(mean=actions.mean(0), std=spread(actions), samples=actions, extras=extras)
+
+    def _rnn_step(self, sub: Subtask, state: torch.Tensor, samples: int) -> Prediction:
+        """The RNN controller's next joint targets: deterministic, so every copy is the same."""
+        action, sub.hidden = self.control(sub.task, self.processor.state(state)[None, None], sub.hidden)
+        action = self.processor.action_values(action[0, 0])
+        copies = action.expand(max(samples, 1), -1)
+        return Prediction(action, torch.zeros_like(action), copies, self._subtask_extras(sub))
+
+    def _subtask_extras(self, sub: Subtask) -> dict[str, Any]:
+        return {
             "attention": sub.attention,
             "detections": sub.detections,
             "unknown_words": len(sub.instruction.unknown),
             "unknown": list(sub.instruction.unknown),
         }
-        return Prediction(mean=actions.mean(0), std=spread(actions), samples=actions, extras=extras)
 
     def _future(
         self, weights: torch.Tensor, phase: torch.Tensor, step: torch.Tensor

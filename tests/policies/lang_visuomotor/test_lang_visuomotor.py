@@ -238,6 +238,45 @@ def test_a_safetensors_round_trip_acts_identically(tmp_path):
     np.testing.assert_array_equal(np.stack(after), np.stack(before))
 
 
+@pytest.mark.parametrize(
+    "variant",
+    [
+        {"attention": "feedforward"},  # Table 4.1: attention replaced by a dense layer
+        {"controller": "rnn"},  # Table 4.1: the RNN controller
+        {"attention": "feedforward", "controller": "rnn"},  # Table 4.3: the Full RNN baseline
+    ],
+)
+def test_the_ablations_and_the_full_rnn_baseline_train_and_act(tmp_path, variant):
+    policy = small_policy(**variant)
+    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-2)
+    batch = episode_batch(np.random.default_rng(0), 8)
+    policy.train()
+    losses = []
+    for _ in range(30):
+        out = policy(batch)
+        optimizer.zero_grad()
+        out["loss"].backward()
+        optimizer.step()
+        losses.append(float(out["loss"].detach()))
+    assert losses[-1] < 0.8 * losses[0]
+    if variant.get("controller") == "rnn":  # no primitive: only the trajectory loss (and attention's)
+        assert "phase" not in out and "progression" not in out
+    if variant.get("attention") == "feedforward":
+        assert "attention" not in out
+    obs = observation(np.random.default_rng(1))
+    policy.reset()
+    prediction = policy.predict(obs, samples=4)
+    assert prediction.mean.shape == (7,) and prediction.samples.shape == (4, 7)
+    attention = prediction.extras["attention"]
+    torch.testing.assert_close(attention.sum(), torch.tensor(1.0))
+    steps = [observation(np.random.default_rng(2)) for _ in range(3)]
+    policy.reset()
+    before = [policy.select_action(o) for o in steps]
+    policy.save_pretrained(tmp_path)
+    loaded = load_policy(tmp_path)
+    np.testing.assert_array_equal(np.stack([loaded.select_action(o) for o in steps]), np.stack(before))
+
+
 # --- bad input -------------------------------------------------------------------------------------
 def test_a_state_of_another_shape_is_refused():
     obs = observation(np.random.default_rng(0))
