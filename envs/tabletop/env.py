@@ -138,8 +138,10 @@ class TabletopEnv(SuiteEnv):
         grip = GRIPPER_CLOSED if action[6] > 0 else GRIPPER_OPEN
         if grip == GRIPPER_CLOSED and not self._closed:
             self._closed = True
-            self.events.nearest_at_close = self.world.nearest_object(
-                self.world.tcp_pose(self.world.acting)[0]
+            tcp = self.world.tcp_pose(self.world.acting)[0]
+            self.events.nearest_at_close = self.world.nearest_object(tcp)
+            self.events.target_distance = float(
+                np.linalg.norm(tcp - self.world.object_position(self.plan.cup.name))
             )
         self._act(action[:6], grip)
         self.steps += 1
@@ -147,6 +149,7 @@ class TabletopEnv(SuiteEnv):
         done = self._finished()
         if done and self.subtask == "sequence" and self.phase == "pick":
             self.pick_ok, self.phase, done = self._pick_success(), "pour", False
+            self.events.target_distance = None  # the sequence reports its pour's
         return StepResult(self.observation(), float(done and self.success()), done, self.info())
 
     def _track_pour(self) -> None:
@@ -159,6 +162,9 @@ class TabletopEnv(SuiteEnv):
         if left.any() and not self.events.ball_left.any():  # the first drop
             first = self.world.balls(cup)[np.flatnonzero(left)[0]]
             self.events.first_drop_bowl = self.world.nearest_object(first, kind="bowl")
+            tcp = self.world.tcp_pose(self.world.acting)[0]
+            bowl = self.world.object_position(self.plan.bowl.name)
+            self.events.target_distance = float(np.linalg.norm((tcp - bowl)[:2]))
         self.events.ball_left |= left
 
     def _held_and_lifted(self) -> bool:
@@ -201,6 +207,7 @@ class TabletopEnv(SuiteEnv):
             "target": self.target,
             "features": feature_label(self.instruction.features),
             "nearest_at_close": self.events.nearest_at_close,
+            "target_distance": self.events.target_distance,
         }
         if self.subtask == "sequence":
             info["pick_success"] = bool(self.pick_ok)

@@ -4,7 +4,9 @@ Each rollout brings its env options (`subtask`) and the env's final info. Pick, 
 success rates of the three kinds of rollout; Dtc is the share of sub-tasks that went for the right
 object (a pick that closed nearest the target cup, a pour whose first ball fell nearest the target
 bowl); PIn the mean fraction of poured balls inside the target bowl; QDif the share of pours that
-delivered the amount asked for. Pour success is also broken down by the features the instruction
+delivered the amount asked for; Dst the mean distance (cm) of the tcp to the target when the gripper
+closed (pick) or, horizontally, to the target bowl's centre when the first ball fell (pour, sequence),
+over the sub-tasks that got that far. Pour success is also broken down by the features the instruction
 needed to name the bowl (the research's error statistics: None, C, S, F, C+S, ...).
 """
 
@@ -15,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-COLUMNS = ("Pick", "Pour", "Seq", "Dtc", "PIn", "QDif")
+COLUMNS = ("Pick", "Pour", "Seq", "Dtc", "PIn", "QDif", "Dst")
 FEATURE_COLUMNS = ("None", "C", "S", "F", "C+S", "C+F", "S+F", "C+S+F")
 
 
@@ -26,7 +28,7 @@ def _mean(values: Sequence[float]) -> float | None:
 def task_scores(rollouts: Iterable[tuple[str, bool, dict[str, Any]]]) -> dict[str, Any]:
     """`rollouts`: (subtask, success, final info) each. Columns with no rollout behind them are None."""
     success: dict[str, list[float]] = {"pick": [], "pour": [], "sequence": []}
-    detected, in_target, quantity = [], [], []
+    detected, in_target, quantity, distance = [], [], [], []
     by_features: dict[str, list[float]] = {}
     for subtask, ok, info in rollouts:
         success[subtask].append(float(ok))
@@ -36,6 +38,8 @@ def task_scores(rollouts: Iterable[tuple[str, bool, dict[str, Any]]]) -> dict[st
             detected.append(float(info.get("first_drop_bowl") == info["target"]))
             in_target.append(float(info["fraction_in_target"]))
             quantity.append(float(info["amount_delivered"] == info["amount"]))
+        if info.get("target_distance") is not None:
+            distance.append(100.0 * float(info["target_distance"]))
         if subtask == "pour":
             by_features.setdefault(info["features"], []).append(float(ok))
     return {
@@ -45,6 +49,7 @@ def task_scores(rollouts: Iterable[tuple[str, bool, dict[str, Any]]]) -> dict[st
         "Dtc": _mean(detected),
         "PIn": _mean(in_target),
         "QDif": _mean(quantity),
+        "Dst": _mean(distance),
         "counts": {k: len(v) for k, v in success.items()},
         "pour_by_features": {k: (_mean(v), len(v)) for k, v in by_features.items()},
     }

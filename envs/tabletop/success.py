@@ -24,6 +24,9 @@ class EpisodeEvents:
     nearest_at_close: str | None = None  # the object nearest the gripper when it first closed
     first_drop_bowl: str | None = None  # the bowl nearest the first ball that left the cup
     max_tilt_deg: float = 0.0
+    # the research's Dst (m): the tcp's distance to the target cup when the gripper first closed, or
+    # its horizontal distance to the target bowl's centre when the first ball left the cup
+    target_distance: float | None = None
     ball_left: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 

@@ -149,7 +149,7 @@ class TabletopSuite(Suite):
         return [{**options, "subtask": subtask} for subtask in (*SUBTASKS, "sequence")]
 
     def report_rollouts(self, report, results: list, out) -> None:
-        """Pick / Pour / Seq / Dtc / PIn / QDif, and pour success by the features naming the bowl."""
+        """Pick / Pour / Seq / Dtc / PIn / QDif / Dst, and pour success by the features naming the bowl."""
         from mmhub.reports import Table
 
         from .scoring import COLUMNS, FEATURE_COLUMNS, feature_row, table_row, task_scores

@@ -125,7 +125,7 @@ def test_eval_tabletop_expert(smoke_runs):
     metrics = json.loads((out / "metrics.json").read_text())
     assert 0.0 <= metrics["pick_success_rate"] <= 1.0 and 0.0 <= metrics["pour_success_rate"] <= 1.0
     assert set(metrics["tabletop"]) >= {"Pick", "Pour", "Dtc", "PIn", "QDif"}
-    assert "| Pick | Pour | Seq | Dtc | PIn | QDif |" in (out / "report.md").read_text()
+    assert "| Pick | Pour | Seq | Dtc | PIn | QDif | Dst |" in (out / "report.md").read_text()
 
 
 def test_calibrate_slip(smoke_runs):

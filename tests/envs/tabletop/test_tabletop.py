@@ -130,6 +130,8 @@ def test_the_expert_pours_into_the_named_bowl_and_a_wrong_bowl_fails():
             env.close()
     assert results["target"][0] and results["target"][1]["fraction_in_target"] > 0.5
     assert not results["other"][0] and results["other"][1]["fraction_in_target"] < 0.5
+    # Dst: the first ball fell with the tcp over the target bowl, and away from it over the other
+    assert results["target"][1]["target_distance"] < 0.1 < results["other"][1]["target_distance"]
 
 
 @pytest.mark.slow
@@ -231,12 +233,22 @@ def test_scores_are_the_research_columns():
 
     pour = {"phase": "pour", "cup": "red_cup", "target": TARGET, "amount": "little", "features": "C"}
     rollouts = [
-        ("pick", True, {"phase": "pick", "cup": "red_cup", "nearest_at_close": "red_cup"}),
+        (
+            "pick",
+            True,
+            {"phase": "pick", "cup": "red_cup", "nearest_at_close": "red_cup", "target_distance": 0.01},
+        ),
         ("pick", False, {"phase": "pick", "cup": "red_cup", "nearest_at_close": "blue_cup"}),
         (
             "pour",
             True,
-            {**pour, "first_drop_bowl": TARGET, "fraction_in_target": 1.0, "amount_delivered": "little"},
+            {
+                **pour,
+                "first_drop_bowl": TARGET,
+                "fraction_in_target": 1.0,
+                "amount_delivered": "little",
+                "target_distance": 0.05,
+            },
         ),
         (
             "pour",
@@ -249,7 +261,8 @@ def test_scores_are_the_research_columns():
     assert (scores["Pick"], scores["Pour"], scores["Seq"]) == (0.5, 0.5, 0.0)
     assert scores["Dtc"] == pytest.approx(2 / 5)  # 3 picks (one in the sequence), 2 pours
     assert (scores["PIn"], scores["QDif"]) == (0.5, 0.5)
-    assert table_row(scores) == ["0.50", "0.50", "0.00", "0.40", "0.50", "0.50"]
+    assert scores["Dst"] == pytest.approx(3.0)  # cm, over the two sub-tasks that got that far
+    assert table_row(scores) == ["0.50", "0.50", "0.00", "0.40", "0.50", "0.50", "3.00"]
     assert feature_row(scores)[1] == "0.50 (2)" and feature_row(scores)[0] == "-"
 
 
@@ -280,4 +293,4 @@ def test_the_oracle_does_the_sequence_through_mmhub_eval(tmp_path):
     assert metrics["tabletop"]["Seq"] == 1.0 and metrics["tabletop"]["Dtc"] == 1.0
     rollout = metrics["rollouts"][0]
     assert rollout["pick_success"] and rollout["phase"] == "pour"
-    assert "| Pick | Pour | Seq | Dtc | PIn | QDif |" in (tmp_path / "report.md").read_text()
+    assert "| Pick | Pour | Seq | Dtc | PIn | QDif | Dst |" in (tmp_path / "report.md").read_text()
