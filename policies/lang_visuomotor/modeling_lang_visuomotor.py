@@ -52,6 +52,7 @@ from .processor_lang_visuomotor import (
 )
 
 CANDIDATE = 5  # class and box per detection
+FUTURE_GRID = 2048  # phase points the predicted future is interpolated from (steps of <= 0.0005)
 
 
 class SemanticModel(nn.Module):
@@ -170,6 +171,12 @@ class Subtask:
     hidden: torch.Tensor | tuple | None = None  # the robot GRU's (or the RNN controller's) state
 
 
+def copy_std(x: torch.Tensor) -> torch.Tensor:
+    """The sample std over the copies (dim 0), two-pass: several times faster on the CPU than
+    torch's std for a few hundred copies."""
+    return ((x - x.mean(0)).square().sum(0) / (len(x) - 1)).sqrt()
+
+
 def masked_mean(value: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return (value * mask).sum() / mask.sum().clamp_min(1)
 
@@ -234,7 +241,8 @@ class LangVisuomotorPolicy(Policy):
     def primitive_actions(self, weights: torch.Tensor, phase: torch.Tensor) -> torch.Tensor:
         """sum_b psi_b(phi) W[:, b]: weights (..., dofs, kernels) at phases (...) -> (..., dofs)."""
         basis = gaussian_basis(phase, self.centres, self.config.basis_variance)
-        return (basis[..., None, :] * weights).sum(-1)
+        # a matrix product: broadcasting basis x weights would build (..., dofs, kernels) first
+        return torch.einsum("...k,...dk->...d", basis, weights)
 
     def rollout(self, batch: dict[str, Any]) -> Rollout:
         """Whole episodes, the robot GRU fed the demonstrated states (teacher forcing)."""
@@ -342,7 +350,7 @@ class LangVisuomotorPolicy(Policy):
         phase = reached + step
         actions = self.processor.action_values(self.primitive_actions(weights, phase))
         phases, future = self._future(weights, phase, step)
-        spread = lambda x: x.std(0) if samples > 1 else torch.zeros_like(x[0])  # noqa: E731
+        spread = lambda x: copy_std(x) if samples > 1 else torch.zeros_like(x[0])  # noqa: E731
         extras = {
             "trajectory_mean": future.mean(0),
             "trajectory_std": spread(future),
@@ -374,12 +382,22 @@ class LangVisuomotorPolicy(Policy):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """The primitive's remaining trajectory: the phases (N, K) of the coming steps, advanced by
         each copy's progression until they reach 1 (as many steps as the slowest copy needs, at most
-        max_length), and the actions there (N, K, dofs)."""
+        max_length), and the actions there (N, K, dofs). The copies share W (only the progression
+        has dropout), so the primitive is evaluated once on a fine phase grid and each copy's future
+        read off it by linear interpolation: 250 copies x 300 steps of kernels would take longer
+        than the control step may."""
         remaining = ((1 - phase) / step).ceil().clamp(0, self.config.max_length - 1)
         ahead = torch.arange(int(remaining.max()) + 1, device=phase.device)
         end = torch.maximum(phase, torch.ones_like(phase))
         phases = torch.minimum(phase[:, None] + ahead * step[:, None], end[:, None])
-        return phases, self.processor.action_values(self.primitive_actions(weights[:, None], phases))
+        low, high = phases.min(), phases.max()
+        grid = torch.linspace(float(low), float(high), FUTURE_GRID, device=phase.device)
+        curve = self.processor.action_values(self.primitive_actions(weights[0], grid))  # (grid, dofs)
+        position = (phases - low) / (high - low).clamp_min(1e-12) * (FUTURE_GRID - 1)
+        left = position.floor().long().clamp(0, FUTURE_GRID - 2)
+        rows = lambda table: table.index_select(0, left.reshape(-1)).reshape(*left.shape, -1)  # noqa: E731
+        future = torch.addcmul(rows(curve[:-1]), (position - left)[..., None], rows(curve.diff(dim=0)))
+        return phases, future
 
     def _instruction_text(self, observation: dict[str, Any]) -> str:
         text = observation.get(TASK)

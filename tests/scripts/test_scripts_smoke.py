@@ -28,6 +28,7 @@ SCRIPTS = {
     "eval_slip": ["--out", "{out}"],
     "eval_tabletop_detector": ["--out", "{out}"],
     "bench_dpm": [],
+    "bench_lang_visuomotor": ["--out", "{out}"],
     "bench_compaction": [],
     "bench_collect": [],
     "bench_dataset": [],
@@ -104,6 +105,13 @@ def test_bench_dpm(smoke_runs):
     assert "model: untrained" in output
     assert numbers(output, r"simulation step \(baseline\): ([\d.]+) ms")[0] > 0
     assert numbers(output, r"\(([\d.]+)x slower unbatched\)")[0] > 0
+
+
+def test_bench_lang_visuomotor(smoke_runs):
+    out, output = smoke(smoke_runs, "bench_lang_visuomotor")
+    assert "model: untrained" in output
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["goal_samples"] == 250 and {"1", "250"} <= set(map(str, metrics["samples"]))
 
 
 def test_bench_insertion(smoke_runs):
