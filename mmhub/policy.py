@@ -318,13 +318,24 @@ def load_config(directory: str | Path) -> PolicyConfig:
 
 def load_policy(directory: str | Path, overrides: dict[str, str] | None = None) -> Policy:
     """Rebuild a policy from `config.json` alone (with `overrides` of its fields, for this load
-    only), then load `model.safetensors` into it."""
+    only), then load `model.safetensors` into it. A LeRobot `pretrained_model` folder (or a
+    lerobot-train output folder) loads as a `LeRobotPolicy`, with `overrides` of LeRobot's config."""
     directory = Path(directory)
     if not directory.exists() and str(directory) in POLICIES.names():
         family = POLICIES.get(str(directory))
         if family.scripted:  # e.g. `mmhub eval oracle --env tabletop`
             config = family.config_class()
             return family(config.with_overrides(overrides) if overrides else config).eval()
+    from mmhub.lerobot_policy import LeRobotPolicy, lerobot_pretrained_dir  # it imports this module
+
+    pretrained = lerobot_pretrained_dir(directory)
+    if pretrained is not None:  # trained by lerobot-train, e.g. its ACT as a baseline
+        return LeRobotPolicy(pretrained, overrides)
+    if not (directory / CONFIG_NAME).exists():
+        raise CheckpointError(
+            f"{directory} holds no policy: {CONFIG_NAME} is missing (it is neither an mmhub policy or run "
+            "nor a LeRobot pretrained_model or lerobot-train output folder)"
+        )
     config = load_config(directory)
     if overrides:
         config = config.with_overrides(overrides)
