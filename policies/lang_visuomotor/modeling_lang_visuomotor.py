@@ -373,6 +373,7 @@ class LangVisuomotorPolicy(Policy):
         return {
             "attention": sub.attention,
             "detections": sub.detections,
+            "objects_found": int((sub.detections[:, 0] > 0).sum()),
             "unknown_words": len(sub.instruction.unknown),
             "unknown": list(sub.instruction.unknown),
         }
@@ -439,9 +440,11 @@ class LangVisuomotorPolicy(Policy):
                 raise KeyError(
                     f"detections=detector reads observation[{IMAGE!r}]; render the overview camera"
                 )
+            # a detector that finds nothing is a failure of the rollout, not of the caller's input:
+            # the attention then spreads over all slots (`objects_found` says so in the extras)
             detections = self.detector.predict({IMAGE: observation[IMAGE]}).mean.float()
-        if not (detections[:, 0] > 0).any():
-            raise ValueError(f"no object among the {self.config.detections} detections of the overview image")
+        if self.config.detections == "ground_truth" and not (detections[:, 0] > 0).any():
+            raise ValueError(f"{OBJECTS} holds no object (every class id is 0)")
         return detections
 
     # --- data: one sample per episode ------------------------------------------------------------

@@ -20,6 +20,7 @@ CALIBRATION_BEFORE = CALIBRATION.read_bytes()  # read at collection, before any 
 # script: its arguments besides --smoke ({out}: a fresh folder of its own); longest first
 SCRIPTS = {
     "eval_insertion_table": ["--out", "{out}"],
+    "eval_lang_visuomotor": ["--out", "{out}"],
     "eval_insertion_expert": ["--out", "{out}"],
     "calibrate_slip": ["--out", "{out}/calibration.json"],
     "bench_insertion": [],
@@ -105,6 +106,19 @@ def test_bench_dpm(smoke_runs):
     assert "model: untrained" in output
     assert numbers(output, r"simulation step \(baseline\): ([\d.]+) ms")[0] > 0
     assert numbers(output, r"\(([\d.]+)x slower unbatched\)")[0] > 0
+
+
+def test_eval_lang_visuomotor(smoke_runs):
+    out, _ = smoke(smoke_runs, "eval_lang_visuomotor")
+    report = (out / "report.md").read_text()
+    for table in ("4.1", "4.2", "4.3"):
+        assert f"Table {table} shape" in report
+    assert "| row | Pick | Pour | Seq | Dtc | PIn | QDif | Dst | MAE |" in report
+    assert "LeRobot ACT" in report and "Full RNN" in report and "ground-truth detections" in report
+    for figure in ("attention.png", "future.png", "data_size.png", "training.png"):
+        assert (out / figure).stat().st_size > 0
+    cells = json.loads((out / "metrics.json").read_text())["cells"]
+    assert {"ours | test words", "ours | free-form", "act | test words"} <= set(cells)
 
 
 def test_bench_lang_visuomotor(smoke_runs):

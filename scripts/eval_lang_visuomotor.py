@@ -1,0 +1,458 @@
+"""The language visuomotor policy's tables on the tabletop suite (the research's Tables 4.1, 4.2 and
+4.3) and its figures: attention over the detected objects, Monte Carlo future trajectories, success
+against data size, the training curve.
+
+Trains every model it needs on `--dataset` (`mmhub train lang_visuomotor`, and LeRobot's ACT with
+`lerobot-train`), then rolls each row out closed loop on `--scenes` new scenes per sub-task (pick,
+pour, and the pick-then-pour sequence; seeds from mmhub's EVAL_SEED, which no collection uses) and
+writes metrics.json, report.md and report.html. Resumable: a trained run and a finished cell of
+rollouts are kept under --out and reused, so run the same command again to continue.
+
+    .venv/bin/python scripts/eval_lang_visuomotor.py --dataset outputs/tabletop/demos \\
+        --detector outputs/runs/detector2 --out outputs/lang_visuomotor --scenes 100 --workers 2
+    .venv/bin/python scripts/eval_lang_visuomotor.py --smoke       # the same path on 2 scenes, minutes
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from mmhub.envs.tabletop.scoring import COLUMNS, FEATURE_COLUMNS, feature_row, table_row, task_scores
+from mmhub.envs.tabletop.suite import IMAGE_SIZE
+from mmhub.policies.lang_visuomotor.configuration_lang_visuomotor import ACTION, IMAGE, OBJECTS, STATE, TASK
+from mmhub.policies.lang_visuomotor.processor_lang_visuomotor import first_image
+
+from mmhub.datasets.loading import FrameTable
+from mmhub.evaluation import EVAL_SEED, rollout
+from mmhub.policy import load_policy
+from mmhub.reports import Report, Table, plt, write_report
+from mmhub.runs import read_metrics, read_run_info
+from mmhub.training import train
+
+SUBTASKS = ("pick", "pour", "sequence")
+PRIMITIVE_OFF = {"phase_weight": "0", "smoothness_weight": "0", "progression_weight": "0"}
+SIZES = (1 / 8, 1 / 4, 1 / 2)  # of the training episodes, for the data-size curve (and 1: ours_gt)
+TRAIN_SHARE, VAL_SHARE = 0.8, 0.1  # the config's default split; smaller runs keep the same val share
+# name: the `mmhub train lang_visuomotor` overrides ("detector" in `detections` is the trained one)
+MODELS: dict[str, dict[str, str]] = {
+    "ours": {"detections": "detector"},
+    "ours_gt": {},
+    "trj_only": {"attention_weight": "0", **PRIMITIVE_OFF},
+    "no_attention_loss": {"attention_weight": "0"},
+    "att_trj": dict(PRIMITIVE_OFF),
+    "ff_attention": {"attention": "feedforward"},
+    "rnn_controller": {"controller": "rnn"},
+    "full_rnn": {"attention": "feedforward", "controller": "rnn"},
+    **{
+        f"size_{f:.3f}": {"split": f"[{TRAIN_SHARE * f}, {VAL_SHARE}, {1 - TRAIN_SHARE * f - VAL_SHARE}]"}
+        for f in SIZES
+    },
+}
+ACT = "act"  # LeRobot's ACT, trained by lerobot-train: images and joints, no instruction
+ACT_INPUTS = {
+    STATE: {"type": "STATE", "shape": [7]},
+    IMAGE: {"type": "VISUAL", "shape": [3, *IMAGE_SIZE]},
+}
+CONDITIONS = {
+    "test words": {"words": "test"},
+    "free-form": {"words": "free_form"},
+    "random light": {"words": "test", "lighting": "random"},
+}
+GT = "ground-truth detections"
+# table: (model, condition, row label); the research's rows, in its order
+TABLES = {
+    "4.3": [
+        ("full_rnn", "test words", f"Full RNN (3-layer LSTM; {GT})"),
+        (ACT, "test words", "LeRobot ACT (overview images + joints; no instruction)"),
+        ("ours_gt", "test words", f"Our model ({GT})"),
+        ("ours", "test words", "Our model (detector)"),
+    ],
+    "4.1": [
+        ("trj_only", "test words", "losses: Trj"),
+        ("no_attention_loss", "test words", "losses: Delta, phi, W, Trj (no Att)"),
+        ("att_trj", "test words", "losses: Att, Trj"),
+        ("ff_attention", "test words", "feed-forward instead of attention"),
+        ("rnn_controller", "test words", "RNN controller (next configuration)"),
+        *[(f"size_{f:.3f}", "test words", f"{f:.3g} of the training episodes") for f in SIZES],
+        ("ours_gt", "test words", "Our model (all losses, all episodes)"),
+    ],
+    "4.2": [
+        ("ours", "random light", "Random illumination (detector as trained)"),
+        ("ours_gt", "random light", f"Random illumination ({GT})"),
+        ("ours", "free-form", "Free-form sentences (dataset_cards/tabletop_free_form.txt; detector)"),
+        ("ours", "test words", "Our model (detector)"),
+    ],
+}
+TITLES = {
+    "4.3": "Table 4.3 shape: against the baselines (closed loop, test words)",
+    "4.1": f"Table 4.1 shape: ablations of losses, structure and data size (closed loop, test words, {GT})",
+    "4.2": "Table 4.2 shape: new sentences and changes of illumination (closed loop)",
+}
+SMOKE_MODELS = ("ours", "ours_gt", "full_rnn", f"size_{SIZES[-1]:.3f}", ACT)
+MAE_EPISODES = 40  # held-out demonstrations for the teacher-forced joint error
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dataset", help="a tabletop demonstration dataset (mmhub collect tabletop)")
+    parser.add_argument("--detector", help="a trained tabletop detector run (detections=detector rows)")
+    parser.add_argument("--out", default=None, help="output folder (default outputs/lang_visuomotor)")
+    parser.add_argument("--scenes", type=int, default=100, help="new scenes per sub-task and row")
+    parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--act-steps", type=int, default=3000, help="lerobot-train steps for ACT")
+    parser.add_argument("--tables", nargs="+", default=list(TABLES), choices=list(TABLES))
+    parser.add_argument("--smoke", action="store_true", help="2 scenes, a few steps: the code path")
+    args = parser.parse_args()
+    args.workers = args.workers or os.cpu_count()
+    out = Path(
+        args.out or (tempfile.mkdtemp(prefix="mmhub-lang-") if args.smoke else "outputs/lang_visuomotor")
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    max_steps, train_steps = (3, "4") if args.smoke else (None, None)
+    if args.smoke:
+        args.scenes, args.act_steps = 1, 2
+        args.dataset, args.detector = smoke_inputs(out / "smoke")
+    elif not (args.dataset and args.detector):
+        parser.error("--dataset and --detector are required (or --smoke)")
+    rows = {t: [r for r in TABLES[t] if not args.smoke or r[0] in SMOKE_MODELS] for t in args.tables}
+    needed = sorted({m for table in rows.values() for m, _, _ in table})
+    runs = {m: train_model(m, args, out, train_steps) for m in needed}
+
+    report = Report("Language visuomotor policy on the tabletop suite (the research's Tables 4.1-4.3)")
+    report.notes += [
+        f"Training data: {args.dataset}. Every row: {args.scenes} new scenes per sub-task "
+        f"(seeds {EVAL_SEED:,}+, never collected), closed loop, success by the suite's predicates.",
+        "MAE: joint error (rad) teacher-forced on up to "
+        f"{MAE_EPISODES} of the run's held-out test-split demonstrations (the research's GT mode).",
+    ]
+    if args.smoke:
+        report.notes.append("--smoke: tiny data, cut-off rollouts; the numbers mean nothing")
+    cells: dict[tuple[str, str], dict] = {}
+    for table, entries in rows.items():
+        body, features = [], []
+        for model, condition, label in entries:
+            if (model, condition) not in cells:
+                cells[model, condition] = evaluate_cell(runs[model], model, condition, args, out, max_steps)
+            scores = cells[model, condition]
+            body.append([label, *table_row(scores), mae_cell(runs[model], model)])
+            features.append([label, *feature_row(scores)])
+        report.tables.append(Table(TITLES[table], ["row", *COLUMNS, "MAE"], body))
+        report.tables.append(
+            Table(
+                f"Table {table}: pour success by the features naming the bowl",
+                ["row", *FEATURE_COLUMNS],
+                features,
+            )
+        )
+    report.metrics["cells"] = {f"{m} | {c}": s for (m, c), s in cells.items()}
+    report.metrics["training"] = {m: training_summary(runs[m]) for m in needed if m != ACT}
+    figures(report, runs, cells, args, out)
+    print(write_report(report, out))
+
+
+# --- training ------------------------------------------------------------------------------------
+def train_model(model: str, args, out: Path, steps: str | None) -> Path:
+    """The model's run folder, trained unless it holds a policy already (a finished run is reused;
+    an interrupted one resumes from its last checkpoint)."""
+    run = out / "runs" / model
+    if model == ACT:
+        return train_act(Path(args.dataset), run, args.act_steps)
+    if (
+        (run / "model.safetensors").exists()
+        and (run / "run.json").exists()
+        and read_run_info(run).get("done")
+    ):
+        return run
+    overrides = dict(MODELS[model])
+    if overrides.get("detections") == "detector":
+        overrides["detector_run"] = str(args.detector)
+    if steps:
+        overrides.update(steps=steps, eval_every=steps)
+    started = time.time()
+    resume = (run / "checkpoints").exists()
+    train("lang_visuomotor", args.dataset, run, overrides={} if resume else overrides, resume=resume)
+    info = read_run_info(run)
+    info.update(done=True, train_seconds=info.get("train_seconds", 0) + time.time() - started)
+    (run / "run.json").write_text(json.dumps(info, indent=2))
+    return run
+
+
+def train_act(dataset: Path, run: Path, steps: int) -> Path:
+    """LeRobot's ACT through its own training script on the same dataset (its defaults but for a
+    CPU-sized model; it reads the overview images and the joints, and has no language input)."""
+    if (run / "checkpoints" / "last" / "pretrained_model").exists():
+        return run
+    command = [
+        str(Path(sys.executable).with_name("lerobot-train")),
+        f"--dataset.repo_id=local/{dataset.name}",
+        f"--dataset.root={dataset}",
+        "--dataset.video_backend=pyav",
+        "--policy.type=act",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        # the joints and the camera only: by default ACT would also read the objects' true poses
+        f"--policy.input_features={json.dumps(ACT_INPUTS)}",
+        "--policy.pretrained_backbone_weights=null",  # nothing downloaded: the ResNet trains from scratch
+        "--policy.chunk_size=20",
+        "--policy.n_action_steps=20",
+        f"--steps={steps}",
+        "--batch_size=8",
+        "--num_workers=0",
+        "--log_freq=100",
+        "--eval_freq=0",
+        f"--save_freq={max(steps // 4, 1)}",
+        f"--output_dir={run}",
+        "--wandb.enable=false",
+    ]
+    started = time.time()
+    subprocess.run(command, check=True, env={**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"})
+    (run / "mmhub_train.json").write_text(json.dumps({"train_seconds": time.time() - started}))
+    return run
+
+
+def training_summary(run: Path) -> dict:
+    info = read_run_info(run)
+    val = [r for r in read_metrics(run) if r.get("split") == "val"]
+    return {
+        "train_seconds": info.get("train_seconds"),
+        "train_episodes": len(info.get("splits", {}).get("train", [])),
+        "best_val_loss": min((r["loss"] for r in val), default=None),
+        "steps": val[-1]["step"] if val else 0,
+    }
+
+
+# --- evaluation ----------------------------------------------------------------------------------
+def evaluate_cell(run: Path, model: str, condition: str, args, out: Path, max_steps: int | None) -> dict:
+    """The Table 4.3 columns of one row: `--scenes` rollouts of each sub-task, each sub-task's
+    results kept in a file of its own (a finished one is read back, not rolled out again)."""
+    results = []
+    for subtask in SUBTASKS:
+        path = out / "rollouts" / f"{model}__{condition.replace(' ', '_')}__{subtask}.json"
+        if not path.exists():
+            done = rollout(
+                run,
+                "tabletop",
+                args.scenes,
+                workers=args.workers,
+                max_steps=max_steps,
+                subtask=subtask,
+                **CONDITIONS[condition],
+            )
+            path.parent.mkdir(parents=True, exist_ok=True)
+            records = [
+                {
+                    "seed": r.seed,
+                    "success": bool(r.success),
+                    "length": r.length,
+                    "task": r.task,
+                    "info": r.info,
+                }
+                for r in done
+            ]
+            path.write_text(json.dumps(records, indent=1, default=_plain))
+        results += [(subtask, r["success"], r["info"]) for r in json.loads(path.read_text())]
+    return task_scores(results)
+
+
+def _plain(value):
+    return value.item() if hasattr(value, "item") else str(value)
+
+
+def mae_cell(run: Path, model: str) -> str:
+    if model == ACT:
+        return "-"  # it would need every frame's image decoded; its closed-loop rows say enough
+    value = teacher_forced_mae(run)
+    return f"{value:.3f}"
+
+
+def teacher_forced_mae(run: Path) -> float:
+    """Mean absolute joint error (rad) of the policy's actions given the demonstrated states, on the
+    run's held-out test-split episodes (the research's "GT" mode)."""
+    cache = run / "teacher_forced_mae.json"
+    if cache.exists():
+        return json.loads(cache.read_text())["mae"]
+    policy = load_policy(run)
+    info = read_run_info(run)
+    episodes = info["splits"]["test"][:MAE_EPISODES]
+    table = FrameTable(info["dataset"], keys=[STATE, ACTION, OBJECTS])
+    errors = []
+    with torch.no_grad():
+        for episode in episodes:
+            frames = table.episode_frames(episode)
+            policy.reset()
+            first = {TASK: table.task(frames.start), OBJECTS: table.columns[OBJECTS][frames.start].numpy()}
+            if policy.config.detections == "detector":
+                first[IMAGE] = first_image(table, episode)
+            for frame in frames:
+                action = policy.select_action({**first, STATE: table.columns[STATE][frame].numpy()})
+                errors.append(np.abs(action[:6] - table.columns[ACTION][frame, :6].numpy()))
+    mae = float(np.mean(errors)) if errors else float("nan")
+    cache.write_text(json.dumps({"mae": mae, "episodes": len(episodes)}))
+    return mae
+
+
+# --- figures -------------------------------------------------------------------------------------
+def figures(report: Report, runs: dict[str, Path], cells: dict, args, out: Path) -> None:
+    if "ours" in runs:
+        attention_figure(report, runs["ours"], out)
+        future_figure(report, runs["ours"], out, args.smoke)
+        curve_figure(report, runs["ours"], out)
+    sizes = [(f, f"size_{f:.3f}") for f in SIZES] + [(1.0, "ours_gt")]
+    points = [(f, cells[m, "test words"]) for f, m in sizes if (m, "test words") in cells]
+    if len(points) > 1:
+        figure, axis = plt.subplots(figsize=(6, 4))
+        episodes = [
+            training_summary(runs[m])["train_episodes"] for f, m in sizes if (m, "test words") in cells
+        ]
+        for column in ("Pick", "Pour", "Seq"):
+            axis.plot(episodes, [s[column] for _, s in points], marker="o", label=column)
+        axis.set_xscale("log")
+        axis.set_xlabel("training episodes (sub-tasks)")
+        axis.set_ylabel("success rate")
+        axis.set_ylim(0, 1.02)
+        axis.legend()
+        report.add_figure(out, "data_size.png", f"Success against data size ({GT}, test words)", figure)
+
+
+def _first_scene(subtask: str):
+    from mmhub.registry import SUITES
+
+    env = SUITES.get("tabletop")().make_env(render=True, subtask=subtask, words="test")
+    return env, env.reset(seed=EVAL_SEED)
+
+
+def attention_figure(report: Report, run: Path, out: Path) -> None:
+    """The overview image of one new scene with the detector's boxes, and the attention each of a
+    few instructions puts on them: the scene's own pick and pour, and pours into its other bowls."""
+    from mmhub.envs.tabletop.language import pour_instruction
+    from mmhub.envs.tabletop.objects import get_class
+
+    policy = load_policy(run)
+    env, obs = _first_scene("pick")
+    try:
+        kinds = env.world.kinds()
+        rng = np.random.default_rng(0)
+        texts = [obs[TASK], env.instructions["pour"].text]
+        texts += [pour_instruction(b, "little", kinds, rng, "test").text for b in kinds if b.kind == "bowl"][
+            :3
+        ]
+        attention, detections = [], None
+        for text in dict.fromkeys(texts):
+            policy.reset()
+            extras = policy.predict({**obs, TASK: text}).extras
+            attention.append((text, extras["attention"].numpy()))
+            detections = extras["detections"].numpy()
+    finally:
+        env.close()
+    image = obs[IMAGE]
+    figure, (left, right) = plt.subplots(1, 2, figsize=(13, 4.5), gridspec_kw={"width_ratios": [1, 1.3]})
+    left.imshow(image)
+    h, w = image.shape[:2]
+    names = []
+    for slot, (cls, y0, x0, y1, x1) in enumerate(detections):
+        name = get_class(int(round(cls))).name if cls >= 1 else "-"
+        names.append(f"{slot}: {name}")
+        if cls >= 1:
+            left.add_patch(
+                plt.Rectangle((x0 * w, y0 * h), (x1 - x0) * w, (y1 - y0) * h, fill=False, color="w")
+            )
+            left.text(x0 * w, y0 * h, str(slot), color="w", fontsize=9, va="bottom")
+    left.set_axis_off()
+    width = 0.8 / len(attention)
+    for i, (text, weights) in enumerate(attention):
+        right.bar(np.arange(len(weights)) + i * width, weights, width, label=text)
+    right.set_xticks(np.arange(len(names)) + 0.4 - width / 2, names, rotation=30, ha="right", fontsize=8)
+    right.set_ylabel("attention")
+    right.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.25), ncol=2)
+    report.add_figure(
+        out, "attention.png", "Attention over the detected objects for a few instructions", figure
+    )
+
+
+def future_figure(report: Report, run: Path, out: Path, smoke: bool) -> None:
+    """A closed-loop pick on a new scene; at three points the 250-copy Monte Carlo prediction of the
+    remaining trajectory (mean and two standard deviations) against what the robot then did."""
+    policy = load_policy(run)
+    env, obs = _first_scene("pick")
+    policy.reset()
+    executed, forecasts = [], []
+    limit = 6 if smoke else 300
+    marks = {0, limit // 5, 2 * limit // 5} if smoke else {0, 30, 60}
+    try:
+        for step in range(limit):
+            prediction = policy.predict(obs, samples=250 if step in marks else 1)
+            if step in marks:
+                forecasts.append(
+                    (step, prediction.extras["trajectory_mean"], prediction.extras["trajectory_std"])
+                )
+            result = env.step(prediction.mean.numpy())
+            executed.append(obs[STATE][:3])
+            obs = result.observation
+            if result.done:
+                break
+    finally:
+        env.close()
+    executed = np.array(executed)
+    figure, axes = plt.subplots(1, 3, figsize=(13, 3.8), sharex=True)
+    for joint, axis in enumerate(axes):
+        axis.plot(executed[:, joint], color="k", label="executed")
+        for step, mean, std in forecasts:
+            t = step + np.arange(len(mean))
+            axis.plot(t, mean[:, joint], label=f"predicted at step {step}")
+            axis.fill_between(
+                t, mean[:, joint] - 2 * std[:, joint], mean[:, joint] + 2 * std[:, joint], alpha=0.25
+            )
+        axis.set_title(["shoulder pan", "shoulder lift", "elbow"][joint])
+        axis.set_xlabel("step (20 Hz)")
+    axes[0].set_ylabel("rad")
+    axes[0].legend(fontsize=7)
+    report.add_figure(
+        out,
+        "future.png",
+        "Predicted future trajectories with their Monte Carlo spread (250 copies, +-2 std)",
+        figure,
+    )
+
+
+def curve_figure(report: Report, run: Path, out: Path) -> None:
+    records = read_metrics(run)
+    figure, axis = plt.subplots(figsize=(6, 4))
+    for split in ("train", "val"):
+        points = [(r["step"], r["loss"]) for r in records if r.get("split") == split]
+        if points:
+            axis.plot(*zip(*points, strict=True), label=split)
+    axis.set_xlabel("step")
+    axis.set_ylabel("loss")
+    axis.set_yscale("log")
+    axis.legend()
+    seconds = read_run_info(run).get("train_seconds") or 0
+    report.add_figure(
+        out, "training.png", f"Training curve of our model ({seconds / 60:.0f} min on this CPU)", figure
+    )
+
+
+def smoke_inputs(tmp: Path) -> tuple[Path, Path]:
+    from mmhub.collect import collect
+
+    data = tmp / "tabletop"
+    if not data.exists():
+        collect("tabletop", 4, data, seed=0, workers=1, progress=False)
+    detector = tmp / "detector"
+    if not (detector / "model.safetensors").exists():
+        train(
+            "detector", data, detector, {"steps": "2", "eval_every": "2", "batch_size": "4"}, progress=False
+        )
+    return data, detector
+
+
+if __name__ == "__main__":
+    main()
