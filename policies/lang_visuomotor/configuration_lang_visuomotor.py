@@ -47,6 +47,9 @@ class LangVisuomotorConfig(PolicyConfig):
     # --- semantic model
     num_classes: int = config_field(23, minimum=1)  # tabletop class ids 1..23 (0 = no object)
     slots: int = config_field(6, minimum=1)  # candidate objects: the top 6 detections
+    # how f_i carries the class id: one_hot (24 values; measured to generalize from far fewer
+    # episodes than the research had) or scalar (the research's id / 23, one value)
+    class_encoding: str = config_field("one_hot", check=one_of(("one_hot", "scalar")))
     attention_size: int = config_field(64, minimum=1)  # units of the gated tanh attention network
     task_size: int = config_field(32, minimum=1)  # e = ReLU(W[e'; s] + b)
     # gated: the attention above; feedforward (ablation): e' = ReLU(W[f_1..f_6; s]), no attention loss

@@ -44,6 +44,7 @@ from .processor_lang_visuomotor import (
     Instruction,
     RobotNormalizer,
     candidate_features,
+    candidate_width,
     detected_candidates,
     encode_instruction,
     gaussian_basis,
@@ -64,14 +65,15 @@ class SemanticModel(nn.Module):
         self.register_buffer("glove", glove_matrix, persistent=False)
         self.sentence = nn.GRU(GLOVE_DIM, config.sentence_size, batch_first=True)
         self.gated = config.attention == "gated"
-        width = CANDIDATE + config.sentence_size
+        feature = candidate_width(config.num_classes, config.class_encoding)
+        width = feature + config.sentence_size
         if self.gated:
             self.attention_tanh = nn.Linear(width, config.attention_size)
             self.attention_gate = nn.Linear(width, config.attention_size)
             self.attention_score = nn.Linear(config.attention_size, 1, bias=False)
             self.embedding = nn.Linear(width, config.task_size)
         else:  # the ablation: every candidate at once through one dense layer, no attention
-            everything = config.slots * CANDIDATE + config.sentence_size
+            everything = config.slots * feature + config.sentence_size
             self.feedforward = nn.Linear(everything, config.attention_size)
             self.embedding = nn.Linear(config.attention_size + config.sentence_size, config.task_size)
 
@@ -229,7 +231,9 @@ class LangVisuomotorPolicy(Policy):
         (B, slots, 5) detections and the raw start joints (B, state_dim)."""
         rows = torch.tensor([i.rows for i in instructions], dtype=torch.long, device=start.device)
         lengths = torch.tensor([i.length for i in instructions], dtype=torch.long, device=start.device)
-        candidates, present = candidate_features(detections, self.config.num_classes)
+        candidates, present = candidate_features(
+            detections, self.config.num_classes, self.config.class_encoding
+        )
         embedding, logits = self.semantic(rows, lengths, candidates, present)
         return torch.cat([embedding, self.processor.state(start)], -1), logits
 

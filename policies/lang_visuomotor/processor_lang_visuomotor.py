@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch.utils.data import Dataset
 
 from mmhub.errors import CheckpointError, DatasetError
@@ -103,12 +104,24 @@ class RobotNormalizer(Normalizer):
 
 
 # --- detections ----------------------------------------------------------------------------------
-def candidate_features(detections: torch.Tensor, num_classes: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """(B, slots, 5) (class id, ymin, xmin, ymax, xmax) -> the attention's inputs f_i, the class id
-    scaled to [0, 1] like the box so the first layer does not start saturated, and a mask of slots
-    that hold an object (class > 0)."""
-    classes = detections[..., :1].float()
-    return torch.cat([classes / num_classes, detections[..., 1:].float()], -1), classes[..., 0] > 0
+def candidate_features(
+    detections: torch.Tensor, num_classes: int, encoding: str = "one_hot"
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, slots, 5) (class id, ymin, xmin, ymax, xmax) -> the attention's inputs f_i and a mask of
+    slots that hold an object (class > 0). The class id as a one-hot over 0..num_classes (an empty
+    slot is class 0), or (`scalar`, the research's vector) scaled to [0, 1] like the box so the
+    first layer does not start saturated."""
+    classes = detections[..., 0].round().long().clamp(0, num_classes)
+    if encoding == "one_hot":
+        code = F.one_hot(classes, num_classes + 1).float()
+    else:
+        code = classes[..., None].float() / num_classes
+    return torch.cat([code, detections[..., 1:].float()], -1), classes > 0
+
+
+def candidate_width(num_classes: int, encoding: str) -> int:
+    """The width of one f_i: the class code and the 4 box coordinates."""
+    return (num_classes + 1 if encoding == "one_hot" else 1) + 4
 
 
 def box_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

@@ -176,6 +176,8 @@ def test_attention_learns_to_pick_the_slot_the_instruction_names():
     held_out = policy(episode_batch(np.random.default_rng(7), 200))
     assert held_out["attention_accuracy"] >= 0.95
     obs = observation(np.random.default_rng(3), task="Pick up the cobalt cup")
+    classes = obs[OBJECTS][::5]
+    classes[classes == NAMED["cobalt"]] = NAMED["yellow"]  # no other slot holds a blue cup
     obs[OBJECTS][:5] = (NAMED["cobalt"], 0.1, 0.1, 0.2, 0.2)  # slot 0 holds the named cup
     obs[OBJECTS][25:] = 0  # slot 5 stays empty
     attention = policy.predict(obs).extras["attention"]
