@@ -33,9 +33,9 @@ from mmhub.policies.lang_visuomotor.processor_lang_visuomotor import first_image
 
 from mmhub.datasets.loading import FrameTable
 from mmhub.evaluation import EVAL_SEED, rollout
-from mmhub.policy import load_policy
+from mmhub.policy import load_config, load_policy
 from mmhub.reports import Report, Table, plt, write_report
-from mmhub.runs import read_metrics, read_run_info
+from mmhub.runs import latest_checkpoint, read_metrics, read_run_info
 from mmhub.training import train
 
 SUBTASKS = ("pick", "pour", "sequence")
@@ -110,6 +110,9 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--act-steps", type=int, default=3000, help="lerobot-train steps for ACT")
     parser.add_argument("--tables", nargs="+", default=list(TABLES), choices=list(TABLES))
+    parser.add_argument(
+        "--models", nargs="+", choices=[*MODELS, ACT], help="only the rows of these models (default: all)"
+    )
     parser.add_argument("--smoke", action="store_true", help="2 scenes, a few steps: the code path")
     args = parser.parse_args()
     args.workers = args.workers or os.cpu_count()
@@ -123,7 +126,8 @@ def main() -> None:
         args.dataset, args.detector = smoke_inputs(out / "smoke")
     elif not (args.dataset and args.detector):
         parser.error("--dataset and --detector are required (or --smoke)")
-    rows = {t: [r for r in TABLES[t] if not args.smoke or r[0] in SMOKE_MODELS] for t in args.tables}
+    chosen = set(SMOKE_MODELS if args.smoke else args.models or [*MODELS, ACT])
+    rows = {t: [r for r in TABLES[t] if r[0] in chosen] for t in args.tables}
     needed = sorted({m for table in rows.values() for m, _, _ in table})
     runs = {m: train_model(m, args, out, train_steps) for m in needed}
 
@@ -138,6 +142,8 @@ def main() -> None:
         report.notes.append("--smoke: tiny data, cut-off rollouts; the numbers mean nothing")
     cells: dict[tuple[str, str], dict] = {}
     for table, entries in rows.items():
+        if not entries:
+            continue
         body, features = [], []
         for model, condition, label in entries:
             if (model, condition) not in cells:
@@ -161,29 +167,35 @@ def main() -> None:
 
 # --- training ------------------------------------------------------------------------------------
 def train_model(model: str, args, out: Path, steps: str | None) -> Path:
-    """The model's run folder, trained unless it holds a policy already (a finished run is reused;
-    an interrupted one resumes from its last checkpoint)."""
+    """The model's run folder under --out, trained unless it is finished (an interrupted run
+    resumes from its last checkpoint). Runs may also be trained beforehand with `mmhub train
+    lang_visuomotor --out OUT/runs/NAME` and MODELS[NAME]'s --set overrides, e.g. in parallel."""
     run = out / "runs" / model
     if model == ACT:
         return train_act(Path(args.dataset), run, args.act_steps)
-    if (
-        (run / "model.safetensors").exists()
-        and (run / "run.json").exists()
-        and read_run_info(run).get("done")
-    ):
+    if finished(run):
         return run
     overrides = dict(MODELS[model])
     if overrides.get("detections") == "detector":
         overrides["detector_run"] = str(args.detector)
     if steps:
         overrides.update(steps=steps, eval_every=steps)
-    started = time.time()
-    resume = (run / "checkpoints").exists()
+    resume = latest_checkpoint(run) is not None
     train("lang_visuomotor", args.dataset, run, overrides={} if resume else overrides, resume=resume)
-    info = read_run_info(run)
-    info.update(done=True, train_seconds=info.get("train_seconds", 0) + time.time() - started)
-    (run / "run.json").write_text(json.dumps(info, indent=2))
     return run
+
+
+def finished(run: Path) -> bool:
+    checkpoint = latest_checkpoint(run)
+    if checkpoint is None or not (run / "model.safetensors").exists():
+        return False
+    return read_metrics(run)[-1]["step"] >= load_config(checkpoint).steps
+
+
+def train_seconds(run: Path) -> float:
+    """Wall time of a run: from run.json's start to its last metrics record (resumes included)."""
+    started = time.mktime(time.strptime(read_run_info(run)["started"], "%Y-%m-%dT%H:%M:%S"))
+    return (run / "metrics.jsonl").stat().st_mtime - started
 
 
 def train_act(dataset: Path, run: Path, steps: int) -> Path:
@@ -223,7 +235,7 @@ def training_summary(run: Path) -> dict:
     info = read_run_info(run)
     val = [r for r in read_metrics(run) if r.get("split") == "val"]
     return {
-        "train_seconds": info.get("train_seconds"),
+        "train_seconds": train_seconds(run),
         "train_episodes": len(info.get("splits", {}).get("train", [])),
         "best_val_loss": min((r["loss"] for r in val), default=None),
         "steps": val[-1]["step"] if val else 0,
@@ -434,7 +446,7 @@ def curve_figure(report: Report, run: Path, out: Path) -> None:
     axis.set_ylabel("loss")
     axis.set_yscale("log")
     axis.legend()
-    seconds = read_run_info(run).get("train_seconds") or 0
+    seconds = train_seconds(run)
     report.add_figure(
         out, "training.png", f"Training curve of our model ({seconds / 60:.0f} min on this CPU)", figure
     )

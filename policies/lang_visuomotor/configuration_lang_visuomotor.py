@@ -47,9 +47,9 @@ class LangVisuomotorConfig(PolicyConfig):
     # --- semantic model
     num_classes: int = config_field(23, minimum=1)  # tabletop class ids 1..23 (0 = no object)
     slots: int = config_field(6, minimum=1)  # candidate objects: the top 6 detections
-    # how f_i carries the class id: one_hot (24 values; measured to generalize from far fewer
-    # episodes than the research had) or scalar (the research's id / 23, one value)
-    class_encoding: str = config_field("one_hot", check=one_of(("one_hot", "scalar")))
+    # how f_i carries the class id: attributes (its kind, colour, size and shape from the suite's
+    # class table, 11 values), one_hot (24 values) or scalar (the research's id / 23, one value)
+    class_encoding: str = config_field("attributes", check=one_of(("attributes", "one_hot", "scalar")))
     attention_size: int = config_field(64, minimum=1)  # units of the gated tanh attention network
     task_size: int = config_field(32, minimum=1)  # e = ReLU(W[e'; s] + b)
     # gated: the attention above; feedforward (ablation): e' = ReLU(W[f_1..f_6; s]), no attention loss
@@ -73,15 +73,19 @@ class LangVisuomotorConfig(PolicyConfig):
     # --- losses (research weights; 0 switches one off, for ablations)
     attention_weight: float = config_field(1.0, minimum=0)  # cross-entropy of a against the target slot
     trajectory_weight: float = config_field(5.0, minimum=0)  # per-DoF weighted MSE of the actions
-    phase_weight: float = config_field(1.0, minimum=0)  # MSE of phi against annotation.phase
+    # MSE of phi against annotation.phase; the research's 1 left the phase flat at 0.5 (the
+    # trajectory loss pulls it there); 20 brings the validation phase MSE from 0.07 to 0.001
+    phase_weight: float = config_field(20.0, minimum=0)
     smoothness_weight: float = config_field(50.0, minimum=0)  # mean squared change of W between steps
     progression_weight: float = config_field(14.0, minimum=0)  # MSE of Delta against length / max_length
     # per action value (6 joints, gripper); the research's for its 7-DoF arm, the last its gripper
     dof_weights: list[float] = config_field(factory=lambda: [3.0, 3.0, 3.0, 1.0, 0.5, 1.0, 0.1])
     # --- optimisation (the research's Adam, 1e-4, batch 16)
-    steps: int = 4000  # about 500 passes over ~120 training episodes; not tuned here yet
+    # chosen on the validation split of a 196-episode collection (outputs of 1000-step pilots):
+    # 1e-4 had not started to learn the attention or the phase by step 1000; 1e-3 had
+    steps: int = 3000
     batch_size: int = 16
-    lr: float = 1e-4
+    lr: float = 1e-3
     weight_decay: float = 0.0  # AdamW without decay is Adam
     eval_every: int = 200
 

@@ -104,15 +104,33 @@ class RobotNormalizer(Normalizer):
 
 
 # --- detections ----------------------------------------------------------------------------------
+@functools.cache
+def class_attributes(num_classes: int) -> torch.Tensor:
+    """(num_classes + 1, 11): per tabletop class id its kind (cup, bowl), colour (5), size (2) and
+    shape (2) as indicator values, from the suite's class table; row 0 (no object) all zeros."""
+    from mmhub.envs.tabletop.objects import COLOURS, SHAPES, SIZES, get_class
+
+    values = ("cup", "bowl", *COLOURS, *SIZES, *SHAPES)
+    table = torch.zeros(num_classes + 1, len(values))
+    for i in range(1, num_classes + 1):
+        kind = get_class(i)
+        for attribute in (kind.kind, kind.colour, kind.size, kind.shape):
+            if attribute:
+                table[i, values.index(attribute)] = 1.0
+    return table
+
+
 def candidate_features(
-    detections: torch.Tensor, num_classes: int, encoding: str = "one_hot"
+    detections: torch.Tensor, num_classes: int, encoding: str = "attributes"
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(B, slots, 5) (class id, ymin, xmin, ymax, xmax) -> the attention's inputs f_i and a mask of
-    slots that hold an object (class > 0). The class id as a one-hot over 0..num_classes (an empty
-    slot is class 0), or (`scalar`, the research's vector) scaled to [0, 1] like the box so the
-    first layer does not start saturated."""
+    slots that hold an object (class > 0). The class id as its attributes (kind, colour, size,
+    shape), as a one-hot over 0..num_classes (an empty slot is class 0), or (`scalar`, the
+    research's vector) scaled to [0, 1] like the box so the first layer does not start saturated."""
     classes = detections[..., 0].round().long().clamp(0, num_classes)
-    if encoding == "one_hot":
+    if encoding == "attributes":
+        code = class_attributes(num_classes).to(detections.device)[classes]
+    elif encoding == "one_hot":
         code = F.one_hot(classes, num_classes + 1).float()
     else:
         code = classes[..., None].float() / num_classes
@@ -121,7 +139,8 @@ def candidate_features(
 
 def candidate_width(num_classes: int, encoding: str) -> int:
     """The width of one f_i: the class code and the 4 box coordinates."""
-    return (num_classes + 1 if encoding == "one_hot" else 1) + 4
+    code = {"attributes": class_attributes(num_classes).shape[1], "one_hot": num_classes + 1, "scalar": 1}
+    return code[encoding] + 4
 
 
 def box_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

@@ -145,7 +145,7 @@ def test_losses_ignore_padding_and_a_zero_weight_switches_one_off():
     losses = policy(batch)
     expected = sum(
         weight * losses[name]
-        for name, weight in [("attention", 1), ("phase", 1), ("smoothness", 50), ("progression", 14)]
+        for name, weight in [("attention", 1), ("phase", 20), ("smoothness", 50), ("progression", 14)]
     )
     torch.testing.assert_close(losses["loss"], expected)
     assert losses["trajectory"] > 0  # still reported
