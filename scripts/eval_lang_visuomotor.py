@@ -86,9 +86,9 @@ TABLES = {
         ("ours_gt", "test words", "Our model (all losses, all episodes)"),
     ],
     "4.2": [
+        ("ours", "free-form", "Free-form sentences (dataset_cards/tabletop_free_form.txt; detector)"),
         ("ours", "random light", "Random illumination (detector as trained)"),
         ("ours_gt", "random light", f"Random illumination ({GT})"),
-        ("ours", "free-form", "Free-form sentences (dataset_cards/tabletop_free_form.txt; detector)"),
         ("ours", "test words", "Our model (detector)"),
     ],
 }
@@ -314,10 +314,11 @@ def teacher_forced_mae(run: Path) -> float:
 
 # --- figures -------------------------------------------------------------------------------------
 def figures(report: Report, runs: dict[str, Path], cells: dict, args, out: Path) -> None:
-    if "ours" in runs:
-        attention_figure(report, runs["ours"], out)
-        future_figure(report, runs["ours"], out, args.smoke)
-        curve_figure(report, runs["ours"], out)
+    model = next((m for m in ("ours", "ours_gt") if m in runs), None)  # the detector's, if it ran
+    if model:
+        attention_figure(report, runs[model], out, model)
+        future_figure(report, runs[model], out, args.smoke, model)
+        curve_figure(report, runs[model], out, model)
     sizes = [(f, f"size_{f:.3f}") for f in SIZES] + [(1.0, "ours_gt")]
     points = [(f, cells[m, "test words"]) for f, m in sizes if (m, "test words") in cells]
     if len(points) > 1:
@@ -342,7 +343,7 @@ def _first_scene(subtask: str):
     return env, env.reset(seed=EVAL_SEED)
 
 
-def attention_figure(report: Report, run: Path, out: Path) -> None:
+def attention_figure(report: Report, run: Path, out: Path, model: str) -> None:
     """The overview image of one new scene with the detector's boxes, and the attention each of a
     few instructions puts on them: the scene's own pick and pour, and pours into its other bowls."""
     from mmhub.envs.tabletop.language import pour_instruction
@@ -390,7 +391,7 @@ def attention_figure(report: Report, run: Path, out: Path) -> None:
     )
 
 
-def future_figure(report: Report, run: Path, out: Path, smoke: bool) -> None:
+def future_figure(report: Report, run: Path, out: Path, smoke: bool, model: str) -> None:
     """A closed-loop pick on a new scene; at three points the 250-copy Monte Carlo prediction of the
     remaining trajectory (mean and two standard deviations) against what the robot then did."""
     policy = load_policy(run)
@@ -430,12 +431,12 @@ def future_figure(report: Report, run: Path, out: Path, smoke: bool) -> None:
     report.add_figure(
         out,
         "future.png",
-        "Predicted future trajectories with their Monte Carlo spread (250 copies, +-2 std)",
+        f"Predicted future trajectories with their Monte Carlo spread (250 copies, +-2 std; {model})",
         figure,
     )
 
 
-def curve_figure(report: Report, run: Path, out: Path) -> None:
+def curve_figure(report: Report, run: Path, out: Path, model: str) -> None:
     records = read_metrics(run)
     figure, axis = plt.subplots(figsize=(6, 4))
     for split in ("train", "val"):
@@ -448,7 +449,10 @@ def curve_figure(report: Report, run: Path, out: Path) -> None:
     axis.legend()
     seconds = train_seconds(run)
     report.add_figure(
-        out, "training.png", f"Training curve of our model ({seconds / 60:.0f} min on this CPU)", figure
+        out,
+        "training.png",
+        f"Training curve of {model} ({seconds / 60:.0f} min on this CPU, one thread)",
+        figure,
     )
 
 

@@ -2,13 +2,10 @@
 dataset, image + state) in the tabletop suite, through `LeRobotPolicy`."""
 
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
-from test_lerobot_train import lerobot_train_args  # the ACT command of README.md
+from test_lerobot_train import lerobot_train_args, run_lerobot_train  # the ACT command of README.md
 
 from mmhub.errors import CheckpointError, ConfigError
 from mmhub.lerobot_policy import lerobot_pretrained_dir
@@ -42,16 +39,7 @@ def test_an_act_trained_by_lerobot_train_acts_in_tabletop_through_mmhub_eval(rec
     output_dir = tmp_path / "train"
     args = lerobot_train_args(recorded("tabletop", 2), output_dir)
     args.append(f"--policy.input_features={json.dumps(IMAGE_AND_STATE)}")
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"}
-    result = subprocess.run(
-        [sys.executable, "-m", "lerobot.scripts.lerobot_train", *args],
-        cwd=tmp_path,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        timeout=600,
-    )
+    result = run_lerobot_train(args, tmp_path)
     assert result.returncode == 0, result.stdout[-4000:]
 
     policy = load_policy(output_dir)

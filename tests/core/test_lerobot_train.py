@@ -43,29 +43,28 @@ def lerobot_train_args(dataset_root, output_dir) -> list[str]:
     ]
 
 
+def run_lerobot_train(args: list[str], cwd) -> subprocess.CompletedProcess:
+    """`lerobot-train` with `args`, offline, its output (stdout and stderr) in `.stdout`."""
+    return subprocess.run(
+        [sys.executable, "-m", "lerobot.scripts.lerobot_train", *args],
+        cwd=cwd,
+        env={**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        timeout=600,
+    )
+
+
 @pytest.mark.slow
 def test_lerobot_train_act_on_mountaincar(tmp_path):
     from mmhub.collect import collect
 
     dataset_root = collect("mountaincar", 3, tmp_path / "ds", workers=1, progress=False)
     output_dir = tmp_path / "train"  # lerobot-train refuses an existing output dir
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"}
 
     start = time.monotonic()
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "lerobot.scripts.lerobot_train",
-            *lerobot_train_args(dataset_root, output_dir),
-        ],
-        cwd=tmp_path,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        timeout=600,
-    )
+    result = run_lerobot_train(lerobot_train_args(dataset_root, output_dir), tmp_path)
     elapsed = time.monotonic() - start
     log = result.stdout
     print(f"lerobot-train took {elapsed:.1f}s")
