@@ -244,23 +244,25 @@ def training_summary(run: Path) -> dict:
 
 # --- evaluation ----------------------------------------------------------------------------------
 def evaluate_cell(run: Path, model: str, condition: str, args, out: Path, max_steps: int | None) -> dict:
-    """The Table 4.3 columns of one row: `--scenes` rollouts of each sub-task, each sub-task's
-    results kept in a file of its own (a finished one is read back, not rolled out again)."""
+    """The Table 4.3 columns of one row: the first `--scenes` rollouts of each sub-task. Each
+    sub-task's rollouts are kept in a file of their own, and only the scenes it lacks are rolled
+    out (so a larger --scenes extends a cell instead of starting it again)."""
     results = []
     for subtask in SUBTASKS:
         path = out / "rollouts" / f"{model}__{condition.replace(' ', '_')}__{subtask}.json"
-        if not path.exists():
+        records = json.loads(path.read_text()) if path.exists() else []
+        if len(records) < args.scenes:
             done = rollout(
                 run,
                 "tabletop",
-                args.scenes,
+                args.scenes - len(records),
+                seed=EVAL_SEED + len(records),
                 workers=args.workers,
                 max_steps=max_steps,
                 subtask=subtask,
                 **CONDITIONS[condition],
             )
-            path.parent.mkdir(parents=True, exist_ok=True)
-            records = [
+            records += [
                 {
                     "seed": r.seed,
                     "success": bool(r.success),
@@ -270,8 +272,9 @@ def evaluate_cell(run: Path, model: str, condition: str, args, out: Path, max_st
                 }
                 for r in done
             ]
+            path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(records, indent=1, default=_plain))
-        results += [(subtask, r["success"], r["info"]) for r in json.loads(path.read_text())]
+        results += [(subtask, r["success"], r["info"]) for r in records[: args.scenes]]
     return task_scores(results)
 
 
