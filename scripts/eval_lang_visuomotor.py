@@ -225,9 +225,7 @@ def train_act(dataset: Path, run: Path, steps: int) -> Path:
         f"--output_dir={run}",
         "--wandb.enable=false",
     ]
-    started = time.time()
     subprocess.run(command, check=True, env={**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"})
-    (run / "mmhub_train.json").write_text(json.dumps({"train_seconds": time.time() - started}))
     return run
 
 
