@@ -30,6 +30,14 @@ def classify(positions: np.ndarray) -> str:
     return "bottom"
 
 
+def classes_so_far(positions: np.ndarray) -> np.ndarray:
+    """Per frame, the class of the trajectory up to and including it (indices into BEHAVIOURS):
+    it only rises, bottom -> middle -> top, and its last value is the episode's class."""
+    amplitude = np.maximum.accumulate(np.abs(positions - VALLEY))
+    reached = np.maximum.accumulate(positions) >= GOAL
+    return np.where(reached, 2, np.where(amplitude >= BOTTOM_AMPLITUDE, 1, 0)).astype(np.int64)
+
+
 def _right_turning_point(position: float, velocity: float) -> float:
     """Where the car would stop climbing on the right if nobody pushed (energy conservation)."""
     energy = 0.5 * velocity**2 + 0.0025 / 3 * np.sin(3 * position)
@@ -129,11 +137,13 @@ def record_demonstration(seed: int) -> Episode:
     behaviour = classify(positions)
     task = describe(TEMPLATES[behaviour], rng)
     n = len(observations)
+    so_far = classes_so_far(positions)[1:]  # frame i: up to the state its action led to
     frames = [
         {
             **o,
             "action": a,
             "annotation.behaviour": np.array([BEHAVIOURS.index(behaviour)], dtype=np.int64),
+            "annotation.behaviour_so_far": so_far[i : i + 1],
             "annotation.progress": np.array([i / max(n - 1, 1)], dtype=np.float32),
             "task": task,
         }

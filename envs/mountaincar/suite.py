@@ -70,6 +70,14 @@ SCHEMA = SuiteSchema(
             ("behaviour",),
             "0 bottom, 1 middle, 2 top: the episode's class by its thresholds",
         ),
+        Feature(
+            "annotation.behaviour_so_far",
+            "int64",
+            (1,),
+            ("behaviour",),
+            "the class of the trajectory up to the state this frame's action led to (rises bottom -> middle -> top; the "
+            "reward model trains on prefixes with it)",
+        ),
         Feature("annotation.progress", "float32", (1,), ("progress",), "frame index / (episode length - 1)"),
     ),
     episode_metadata={
