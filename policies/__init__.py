@@ -12,4 +12,5 @@ POLICIES.declare(
     "lang_visuomotor", "mmhub.policies.lang_visuomotor.modeling_lang_visuomotor:LangVisuomotorPolicy"
 )
 POLICIES.declare("oracle", "mmhub.policies.oracle.modeling_oracle:OraclePolicy")
+POLICIES.declare("reward", "mmhub.policies.reward.modeling_reward:RewardPolicy")
 POLICIES.declare("promp", "mmhub.policies.promp.modeling_promp:ProMPPolicy")

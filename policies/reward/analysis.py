@@ -1,0 +1,97 @@
+"""How well rewards separate matching from non-matching (trajectory, sentence) pairs: per-behaviour
+statistics, the AUROC, the research's Table 6.1 row shape, and the violins of its Fig. 6.3."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mmhub.reports import Report, Table
+
+
+def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
+    """Area under the ROC curve of `scores` as a detector of `positive` (nan with one class only)."""
+    from sklearn.metrics import roc_auc_score
+
+    positive = np.asarray(positive, dtype=bool)
+    if positive.all() or not positive.any():
+        return float("nan")
+    return float(roc_auc_score(positive, scores))
+
+
+def _stats(values: np.ndarray) -> tuple[float, float]:
+    return (float(values.mean()), float(values.std())) if len(values) else (float("nan"), float("nan"))
+
+
+def separation_metrics(scores: dict[str, Any], names: list[str]) -> dict[str, float]:
+    """From `behaviour_scores`: per behaviour the mean and std of matching and non-matching rewards,
+    their separation (matching mean minus non-matching mean, in non-matching stds), the AUROC of
+    reward as a detector of a match, and `described_<b>_vs_<c>` (the Table 6.1 cells)."""
+    rewards, behaviour, classes = scores["rewards"], scores["behaviour"], scores["classes"]
+    matching = behaviour[:, None] == np.asarray(classes)[None, :]
+    out: dict[str, float] = {
+        "episodes": float(len(behaviour)),
+        "auroc": auroc(rewards.ravel(), matching.ravel()),
+    }
+    for column, c in enumerate(classes):
+        name = names[c] if c < len(names) else str(c)
+        match, other = _stats(rewards[behaviour == c, column]), _stats(rewards[behaviour != c, column])
+        out[f"{name}_matching_mean"], out[f"{name}_matching_std"] = match
+        out[f"{name}_nonmatching_mean"], out[f"{name}_nonmatching_std"] = other
+        out[f"{name}_separation_std"] = (match[0] - other[0]) / max(other[1], 1e-9)
+        for executed in classes:
+            mean, std = _stats(rewards[behaviour == executed, column])
+            label = names[executed] if executed < len(names) else str(executed)
+            out[f"described_{name}_vs_{label}_mean"], out[f"described_{name}_vs_{label}_std"] = mean, std
+    return out
+
+
+def separation_table(scores: dict[str, Any], names: list[str], where: str) -> Table:
+    metrics = separation_metrics(scores, names)
+    rows = []
+    for c in scores["classes"]:
+        name = names[c] if c < len(names) else str(c)
+        rows.append(
+            [
+                name,
+                f"{metrics[f'{name}_matching_mean']:.2f} ± {metrics[f'{name}_matching_std']:.2f}",
+                f"{metrics[f'{name}_nonmatching_mean']:.2f} ± {metrics[f'{name}_nonmatching_std']:.2f}",
+                f"{metrics[f'{name}_separation_std']:.1f}",
+            ]
+        )
+    return Table(
+        f"Reward for matching vs non-matching descriptions ({where}; AUROC {metrics['auroc']:.3f})",
+        ["described behaviour", "matching trajectories", "other trajectories", "separation (std)"],
+        rows,
+    )
+
+
+def violin_figure(
+    report: Report, out: Path, scores: dict[str, Any], names: list[str], file: str, title: str = ""
+) -> None:
+    """Fig. 6.3: per executed behaviour, the reward of its own description (green) and of the other
+    behaviours' descriptions (orange)."""
+    import matplotlib.pyplot as plt
+
+    rewards, behaviour, classes = scores["rewards"], scores["behaviour"], scores["classes"]
+    figure, axis = plt.subplots(figsize=(6, 3.5))
+    for k, c in enumerate(classes):
+        rows = behaviour == c
+        if not rows.any():
+            continue
+        own = rewards[rows][:, k]
+        others = np.delete(rewards[rows], k, axis=1).ravel()
+        for values, offset, colour in ((own, -0.2, "tab:green"), (others, 0.2, "tab:orange")):
+            parts = axis.violinplot([values], positions=[k + offset], widths=0.35, showmeans=True)
+            for body in parts["bodies"]:
+                body.set_facecolor(colour)
+                body.set_alpha(0.6)
+    axis.set_xticks(range(len(classes)), [names[c] if c < len(names) else str(c) for c in classes])
+    axis.set_xlabel("executed behaviour")
+    axis.set_ylabel("reward")
+    axis.set_title(title or "green: matching description, orange: the others")
+    report.add_figure(
+        out, file, title or "Reward of matching (green) vs non-matching (orange) descriptions", figure
+    )

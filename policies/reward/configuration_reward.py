@@ -1,0 +1,138 @@
+"""The language-conditioned reward model (research chapter 6): R(trajectory, sentence) -> a scalar,
+every hyper-parameter with its default and a one-line reason."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from mmhub.errors import ConfigError
+from mmhub.policy import PolicyConfig, config_field, one_of
+
+LANGUAGE = "language"  # channel 0 is always the sentence
+TASK = "task"
+LANGUAGE_ENCODERS = ("minilm", "learned")
+LOSSES = ("contrastive", "mse")
+# "feature" or "feature[a:b]" (a slice of its dimensions)
+CHANNEL_ITEM = re.compile(r"^(?P<key>[A-Za-z0-9_.]+)(\[(?P<start>\d+):(?P<stop>\d+)\])?$")
+
+
+def parse_channels(value: list[str]) -> dict[str, list[str]]:
+    """["name=feature,feature[a:b]", ...] -> {name: [items]}, in order (a list, not a JSON object:
+    config.json is written with sorted keys, and the order of the channels is the routing's)."""
+    channels = {}
+    for entry in value:
+        name, _, items = entry.partition("=")
+        channels[name.strip()] = [i.strip() for i in items.split(",") if i.strip()]
+    return channels
+
+
+def _channels(value: list[str]) -> str | None:
+    if not value:
+        return "must name at least one trajectory channel"
+    if any("=" not in entry for entry in value):
+        return f"entries are 'name=feature,feature[a:b]', got {value}"
+    parsed = parse_channels(value)
+    if len(parsed) != len(value):
+        return f"names a channel twice: {value}"
+    for name, items in parsed.items():
+        if not name:
+            return f"has a channel without a name: {value}"
+        if name == LANGUAGE:
+            return f"must not name a channel {LANGUAGE!r}: channel 0 is always the sentence"
+        if not items:
+            return f"channel {name!r} has no feature"
+        bad = [item for item in items if not CHANNEL_ITEM.match(item)]
+        if bad:
+            return f"channel {name!r}: {bad} are not 'feature' or 'feature[a:b]'"
+    return None
+
+
+def _fraction(value: float) -> str | None:
+    return None if 0 <= value <= 1 else f"must be within [0, 1], got {value}"
+
+
+@dataclass
+class RewardConfig(PolicyConfig):
+    type: ClassVar[str] = "reward"
+    # --- inputs: the sentence (channel 0) and the trajectory split into semantic channels, each
+    # dimension normalized to [0, 1] with the dataset's min and max
+    channels: list[str] = config_field(
+        factory=lambda: ["motion=observation.state", "action=action"], check=_channels
+    )
+    # routing[i][j] = 1: channel i (0 = language, then `channels` in order) attends to channel j;
+    # empty = the default: the sentence attends to every trajectory channel and each of them to the
+    # sentence (the research: "language should attend to the robot's motion")
+    routing: list[list[int]] = field(default_factory=list)
+    behaviour_key: str = "annotation.behaviour"  # per-episode class: pairs are of different classes
+    # per-frame class of the trajectory so far; "" trains on whole episodes only
+    prefix_key: str = "annotation.behaviour_so_far"
+    # share of training trajectories cut to a random prefix (labelled with its class so far), so that
+    # the reward of an unfinished episode means something (the Sarsa(lambda) agent scores every step)
+    prefix_fraction: float = config_field(0.5, check=_fraction)
+    min_prefix: int = config_field(10, minimum=1)  # shortest prefix trained on (frames)
+    behaviour_names: list[str] = field(default_factory=lambda: ["bottom", "middle", "top"])
+    max_length: int = config_field(200, minimum=2)  # frames per trajectory (mountaincar's step limit)
+    # --- language: WordPiece tokens of the MiniLM wheel's tokenizer.json (no padding), then either
+    # the frozen MiniLM encoder's token states ("minilm": meaning shared across synonyms) or a
+    # trainable embedding of the token ids ("learned": the research's BERT-tokens-only input)
+    language_encoder: str = config_field("minilm", check=one_of(LANGUAGE_ENCODERS))
+    max_tokens: int = config_field(32, minimum=2)  # longer sentences are cut (with a warning-free [SEP])
+    learned_embedding_size: int = config_field(32, minimum=1)
+    # --- model (the research's routed cross-modal transformer)
+    model_size: int = config_field(32, minimum=1)  # d_m: every channel's width after its Conv1D
+    heads: int = config_field(4, minimum=1)
+    kernel_size: int = config_field(4, minimum=1)  # of the per-channel Conv1D (at least `stride`)
+    # steps per trajectory token: 4 turns mountaincar's 200 steps (20 Hz) into 50 tokens (5 Hz); the
+    # attention over 200 was 2.7 s per batch of 32 pairs on this CPU
+    stride: int = config_field(4, minimum=1)
+    feedforward_factor: int = config_field(2, minimum=1)  # hidden width of each block's GELU FFN
+    mlp_hidden: int = config_field(64, minimum=1)  # the two-layer reward head
+    dropout: float = config_field(0.1, minimum=0, check=lambda v: None if v < 1 else "must be below 1")
+    # --- loss: eq. 6.3 (contrastive pairs of different behaviours) or, for the ablation, MSE of
+    # R against +1 for matching and -1 for non-matching pairs
+    loss: str = config_field("contrastive", check=one_of(LOSSES))
+    # --- optimisation (the research: Adam 1e-5 "until convergence"; chosen here on validation)
+    steps: int = 1500
+    batch_size: int = 32
+    lr: float = 3e-4
+    eval_every: int = 100
+    split: list[float] = field(default_factory=lambda: [0.7, 0.15, 0.15])
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self.input_features = sorted(
+            {CHANNEL_ITEM.match(i)["key"] for items in self.channel_items().values() for i in items}
+        )
+        self.output_features = [self.behaviour_key]
+        if self.model_size % self.heads:
+            raise ConfigError(f"model_size {self.model_size} must be a multiple of heads {self.heads}")
+        if not self.routing:
+            n = len(self.channels) + 1
+            self.routing = [[0] + [1] * (n - 1)] + [[1] + [0] * (n - 1) for _ in range(n - 1)]
+        check_routing(self.routing, self.channel_names())
+
+    def channel_items(self) -> dict[str, list[str]]:
+        return parse_channels(self.channels)
+
+    def channel_names(self) -> list[str]:
+        return [LANGUAGE, *self.channel_items()]
+
+    def windows(self) -> dict[str, list[int]]:
+        """Current frames only: `select_samples` reads whole episodes from the table itself."""
+        keys = [*self.input_features, self.behaviour_key] + ([self.prefix_key] if self.prefix_key else [])
+        return {key: [0] for key in dict.fromkeys(keys)}
+
+
+def check_routing(routing: list[list[int]], names: list[str]) -> None:
+    """A square 0/1 matrix over the channels in which every channel attends to at least one other."""
+    n = len(names)
+    if len(routing) != n or any(len(row) != n for row in routing):
+        shape = f"{len(routing)}x{len(routing[0]) if routing else 0}"
+        raise ConfigError(f"routing must be {n}x{n} over the channels {names}, got {shape}")
+    if any(v not in (0, 1) for row in routing for v in row):
+        raise ConfigError(f"routing holds only 0 and 1, got {routing}")
+    silent = [names[i] for i, row in enumerate(routing) if not any(row)]
+    if silent:
+        raise ConfigError(f"routing: channel(s) {silent} attend to nothing (a row of zeros)")

@@ -1,0 +1,269 @@
+"""The language-conditioned reward model (research section 6.3.2): per channel a Conv1D, a class
+token and positions; routed cross-modal attention between channels; self-attention per channel;
+the pooled class tokens through a two-layer MLP give R(trajectory, sentence)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from mmhub.errors import DatasetError
+from mmhub.policy import Policy, Prediction
+
+from .configuration_reward import LANGUAGE, TASK, RewardConfig
+from .processor_reward import (
+    ChannelNormalizer,
+    PairSamples,
+    SentenceFeatures,
+    channel_parts,
+    pad_sequences,
+    read_episodes,
+    wordpiece_tokenizer,
+)
+
+
+class ChannelEmbedding(nn.Module):
+    """e_i: a Conv1D to d_m whose stride shortens the sequence (attention cost grows with its square),
+    a learned class token first, learned positions."""
+
+    def __init__(self, width: int, config: RewardConfig, max_length: int, stride: int) -> None:
+        super().__init__()
+        self.stride = stride
+        kernel = max(config.kernel_size, stride)
+        self.pad = kernel - stride  # left context so the last window ends at the last step
+        self.conv = nn.Conv1d(width, config.model_size, kernel, stride=stride)
+        self.token = nn.Parameter(torch.randn(1, 1, config.model_size) * 0.02)
+        self.positions = nn.Parameter(torch.randn(1, -(-max_length // stride) + 1, config.model_size) * 0.02)
+
+    def forward(self, x: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, T, width), (B, T) valid -> (B, ceil(T / stride) + 1, d_m) and its mask (the class token
+        and every window holding a real step are valid)."""
+        right = -x.shape[1] % self.stride
+        x = F.pad((x * mask[..., None]).transpose(1, 2), (self.pad, right))
+        features = self.conv(x).transpose(1, 2)
+        valid = F.pad(mask, (0, right)).reshape(len(mask), -1, self.stride).any(-1)
+        tokens = torch.cat([self.token.expand(len(features), -1, -1), features], 1)
+        tokens = tokens + self.positions[:, : tokens.shape[1]]
+        return tokens, torch.cat([valid.new_ones(len(valid), 1), valid], 1)
+
+
+class AttentionBlock(nn.Module):
+    """Multi-head attention from `query` to `source` (cross-modal, or self when they are the same),
+    residual and LayerNorm, then a two-layer GELU feed-forward with its own residual and norm."""
+
+    def __init__(self, width: int, source_width: int, config: RewardConfig) -> None:
+        super().__init__()
+        # no dropout on the attention weights: it forces PyTorch's slow attention path (the MC
+        # spread comes from the feed-forward and head dropout)
+        self.attention = nn.MultiheadAttention(
+            width,
+            config.heads,
+            kdim=source_width,
+            vdim=source_width,
+            batch_first=True,
+        )
+        self.norm1, self.norm2 = nn.LayerNorm(width), nn.LayerNorm(width)
+        hidden = width * config.feedforward_factor
+        self.feedforward = nn.Sequential(
+            nn.Linear(width, hidden), nn.GELU(), nn.Dropout(config.dropout), nn.Linear(hidden, width)
+        )
+
+    def forward(self, query: torch.Tensor, source: torch.Tensor, source_mask: torch.Tensor) -> torch.Tensor:
+        attended, _ = self.attention(query, source, source, key_padding_mask=~source_mask, need_weights=False)
+        z = self.norm1(query + attended)
+        return self.norm2(z + self.feedforward(z))
+
+
+class RoutedTransformer(nn.Module):
+    """Channels attend to the channels the routing matrix names (eq. 6.1-6.2); each channel's
+    concatenated cross outputs go through self-attention; the class tokens are pooled and
+    concatenated (d_m * sum(R) values) and a two-layer MLP gives the reward."""
+
+    def __init__(self, widths: dict[str, int], config: RewardConfig) -> None:
+        super().__init__()
+        self.names = list(widths)
+        self.routing = [[j for j, on in enumerate(row) if on] for row in config.routing]
+        d = config.model_size
+        lengths = {name: config.max_length for name in self.names}
+        lengths[LANGUAGE] = config.max_tokens
+        strides = {name: config.stride for name in self.names}
+        strides[LANGUAGE] = 1
+        self.embed = nn.ModuleDict(
+            {n: ChannelEmbedding(widths[n], config, lengths[n], strides[n]) for n in self.names}
+        )
+        self.cross = nn.ModuleDict(
+            {
+                f"{self.names[i]}<-{self.names[j]}": AttentionBlock(d, d, config)
+                for i, row in enumerate(self.routing)
+                for j in row
+            }
+        )
+        self.self_attention = nn.ModuleDict(
+            {
+                self.names[i]: AttentionBlock(d * len(row), d * len(row), config)
+                for i, row in enumerate(self.routing)
+            }
+        )
+        pooled = d * sum(len(row) for row in self.routing)
+        self.head = nn.Sequential(
+            nn.Linear(pooled, config.mlp_hidden),
+            nn.GELU(),
+            nn.Dropout(config.dropout),
+            nn.Linear(config.mlp_hidden, 1),
+        )
+
+    def channel_tokens(self, inputs: dict[str, tuple[torch.Tensor, torch.Tensor]]) -> dict[str, torch.Tensor]:
+        """Each channel's pooled class token after its cross and self attention: (B, d_m * gamma)."""
+        embedded = {n: self.embed[n](*inputs[n]) for n in self.names}
+        pooled = {}
+        for i, row in enumerate(self.routing):
+            target, _ = embedded[self.names[i]]
+            crossed = [
+                self.cross[f"{self.names[i]}<-{self.names[j]}"](target, *embedded[self.names[j]]) for j in row
+            ]
+            y = torch.cat(crossed, -1)
+            pooled[self.names[i]] = self.self_attention[self.names[i]](y, y, embedded[self.names[i]][1])[:, 0]
+        return pooled
+
+    def forward(self, inputs: dict[str, tuple[torch.Tensor, torch.Tensor]]) -> torch.Tensor:
+        tokens = self.channel_tokens(inputs)
+        return self.head(torch.cat([tokens[n] for n in self.names], -1))[:, 0]
+
+
+class RewardPolicy(Policy):
+    """R(trajectory, sentence): how well a trajectory matches a description (higher is better)."""
+
+    name = "reward"
+    config_class = RewardConfig
+
+    def __init__(self, config: RewardConfig, stats: dict | None = None) -> None:
+        super().__init__(config, stats)
+        missing = [k for k in config.input_features if k not in config.feature_shapes]
+        if missing:
+            raise ValueError(f"reward config lacks feature_shapes for {missing}; train it on a dataset")
+        self.processor = ChannelNormalizer(channel_parts(config, config.feature_shapes), stats)
+        self.sentences = SentenceFeatures(config)
+        widths = {LANGUAGE: self.sentences.width, **self.processor.widths()}
+        if config.language_encoder == "learned":
+            vocabulary = wordpiece_tokenizer().get_vocab_size()
+            self.token_embedding = nn.Embedding(vocabulary, config.learned_embedding_size)
+            widths[LANGUAGE] = config.learned_embedding_size
+        self.model = RoutedTransformer(widths, config)
+
+    # --- scoring -----------------------------------------------------------------------------------
+    def _language(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
+        features, mask = self.sentences.batch(texts)
+        if self.config.language_encoder == "learned":
+            features = self.token_embedding(features[..., 0].long())
+        return features, mask
+
+    def score_channels(self, channels: list[dict[str, torch.Tensor]], texts: list[str]) -> torch.Tensor:
+        """Rewards (B,) of normalized trajectories (each {channel: (T, width)}) against sentences."""
+        if len(channels) != len(texts):
+            raise ValueError(f"{len(channels)} trajectories but {len(texts)} sentences")
+        inputs = {LANGUAGE: self._language(texts)}
+        for name in self.processor.parts:
+            inputs[name] = pad_sequences([c[name][-self.config.max_length :] for c in channels])
+        return self.model(inputs)
+
+    def score(
+        self, trajectories: list[dict[str, Any]], texts: list[str], batch_size: int = 256
+    ) -> np.ndarray:
+        """Rewards of raw trajectories ({feature: (T, dim)}) against sentences, in batches, eval mode."""
+        channels = [self.processor(t) for t in trajectories]
+        self.eval()
+        with torch.no_grad():
+            out = [
+                self.score_channels(channels[i : i + batch_size], texts[i : i + batch_size])
+                for i in range(0, len(channels), batch_size)
+            ]
+        return torch.cat(out).numpy() if out else np.zeros(0, dtype=np.float32)
+
+    def predict(self, observation: Any, samples: int = 1) -> Prediction:
+        """The reward of one (trajectory, sentence): `observation` is (trajectory, sentence) or a dict
+        of the trajectory's features with the sentence under `task`. With samples > 1 the dropout
+        stays on and the spread over that many copies comes back."""
+        if isinstance(observation, tuple):
+            trajectory, text = observation
+        else:
+            trajectory = {k: v for k, v in observation.items() if k != TASK}
+            text = observation.get(TASK, "")
+        channels = self.processor(trajectory)
+        self.train(samples > 1)
+        with torch.no_grad():
+            rewards = self.score_channels([channels] * samples, [text] * samples)
+        self.eval()
+        return Prediction(
+            mean=rewards.mean(), std=rewards.std() if samples > 1 else torch.zeros(()), samples=rewards
+        )
+
+    # --- training ----------------------------------------------------------------------------------
+    def forward(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+        """Eq. 6.3 on pairs (tau_a, v_a), (tau_b, v_b): -log sigma(R(a, v_a) - R(b, v_a)) and
+        -log sigma(R(b, v_b) - R(a, v_b)), averaged; or (ablation) MSE to +1 / -1."""
+        a, b, va, vb = batch["a"], batch["b"], batch["text_a"], batch["text_b"]
+        n = len(a)
+        rewards = self.score_channels(a + b + b + a, va + va + vb + vb)
+        r_a_va, r_b_va, r_b_vb, r_a_vb = rewards.split(n)
+        if self.config.loss == "contrastive":
+            loss = 0.5 * (-F.logsigmoid(r_a_va - r_b_va).mean() - F.logsigmoid(r_b_vb - r_a_vb).mean())
+        else:
+            matching, other = torch.cat([r_a_va, r_b_vb]), torch.cat([r_b_va, r_a_vb])
+            loss = 0.5 * (((matching - 1) ** 2).mean() + ((other + 1) ** 2).mean())
+        accuracy = 0.5 * ((r_a_va > r_b_va).float().mean() + (r_b_vb > r_a_vb).float().mean())
+        return {"loss": loss, "pair_accuracy": accuracy.detach()}
+
+    def select_samples(self, dataset, split: str) -> PairSamples:
+        """One pair per episode of the split (see PairSamples)."""
+        for key in [self.config.behaviour_key] + ([self.config.prefix_key] if self.config.prefix_key else []):
+            if key not in dataset.table.columns:
+                raise DatasetError(f"{dataset.table.root} has no {key!r} to pair behaviours by")
+        episodes = read_episodes(dataset, self.config, self.processor)
+        return PairSamples(episodes, self.config, random=split == "train")
+
+    # --- offline evaluation ------------------------------------------------------------------------
+    def behaviour_scores(self, samples: PairSamples) -> dict[str, Any]:
+        """Every held-out whole episode scored against one description of each behaviour (its own,
+        and one drawn per other class from the split, seeded): rewards (episodes, classes)."""
+        generator = torch.Generator().manual_seed(self.config.seed)
+        classes = sorted(samples.by_class)
+        texts = {}
+        for c in classes:
+            pool = samples.by_class[c]
+            texts[c] = [
+                samples.episodes[pool[int(torch.randint(len(pool), (), generator=generator))]].sentence
+                for _ in samples.episodes
+            ]
+        channels, sentences = [], []
+        for i, episode in enumerate(samples.episodes):
+            for c in classes:
+                channels.append(episode.channels)
+                sentences.append(episode.sentence if c == episode.behaviour else texts[c][i])
+        self.eval()
+        with torch.no_grad():
+            rewards = torch.cat(
+                [
+                    self.score_channels(channels[i : i + 256], sentences[i : i + 256])
+                    for i in range(0, len(channels), 256)
+                ]
+            ).reshape(len(samples.episodes), len(classes))
+        behaviour = np.array([e.behaviour for e in samples.episodes])
+        return {"classes": classes, "rewards": rewards.numpy(), "behaviour": behaviour}
+
+    def evaluate_offline(self, samples: PairSamples) -> dict[str, float]:
+        from .analysis import separation_metrics
+
+        scores = self.behaviour_scores(samples)
+        return separation_metrics(scores, self.config.behaviour_names)
+
+    def report_offline(self, samples: PairSamples, report, out: Path) -> None:
+        from .analysis import separation_table, violin_figure
+
+        scores = self.behaviour_scores(samples)
+        report.tables.append(separation_table(scores, self.config.behaviour_names, "held-out episodes"))
+        violin_figure(report, out, scores, self.config.behaviour_names, "reward_separation.png")

@@ -1,0 +1,205 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+from mmhub.policies.reward.configuration_reward import RewardConfig
+from mmhub.policies.reward.modeling_reward import RewardPolicy
+from mmhub.policies.reward.processor_reward import Episode, PairSamples, SentenceFeatures, token_ids
+from mmhub.policies.reward.sarsa import SarsaLambda, TileCoder
+
+from mmhub.errors import ConfigError, DatasetError
+from mmhub.policy import load_policy
+
+SHAPES = {"observation.state": [2], "action": [3], "annotation.behaviour": [1]}
+STATS = {
+    "observation.state": {"min": np.array([-1.2, -0.07]), "max": np.array([0.6, 0.07])},
+    "action": {"min": np.zeros(3), "max": np.ones(3)},
+}
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def small_policy(**overrides) -> RewardPolicy:
+    torch.manual_seed(0)
+    options = {"language_encoder": "learned", "max_length": 40, "model_size": 16, "mlp_hidden": 16}
+    config = RewardConfig(feature_shapes=SHAPES, **{**options, **overrides})
+    return RewardPolicy(config, stats=STATS).eval()
+
+
+def trajectory(rng: np.random.Generator, steps: int = 24) -> dict[str, np.ndarray]:
+    state = np.stack([rng.uniform(-1.2, 0.6, steps), rng.uniform(-0.07, 0.07, steps)], 1)
+    return {"observation.state": state, "action": np.eye(3)[rng.integers(0, 3, steps)]}
+
+
+def test_tokenizer_is_the_wheels_wordpiece_and_refuses_an_empty_sentence():
+    ids = token_ids("The car reaches the TOP!", max_tokens=32)
+    assert ids[0] == 101 and ids[-1] == 102  # [CLS] ... [SEP] of the BERT vocabulary
+    assert len(token_ids(" ".join(["top"] * 50), max_tokens=10)) == 10
+    assert token_ids(" ".join(["top"] * 50), max_tokens=10)[-1] == 102
+    for empty in ("", "   ", "\t"):
+        with pytest.raises(ValueError, match="empty sentence"):
+            token_ids(empty, max_tokens=32)
+
+
+def test_minilm_features_are_the_frozen_encoders_and_cached():
+    features = SentenceFeatures(RewardConfig(feature_shapes=SHAPES))
+    top, summit = features("the car reaches the top"), features("the car reaches the summit")
+    assert top.shape == (7, 384) and not top.requires_grad
+    assert features("the car reaches the top") is top  # cached per sentence
+    stays = features("the car stays in the valley")
+    cosine = lambda a, b: float(torch.nn.functional.cosine_similarity(a.mean(0), b.mean(0), dim=0))  # noqa: E731
+    assert cosine(top, summit) > cosine(top, stays)  # synonyms lie closer than another behaviour
+
+
+def test_routing_mask_blocks_what_is_not_routed():
+    rng = np.random.default_rng(0)
+    text = "the car reaches the top"
+    base = trajectory(rng)
+    changed = {**base, "action": np.eye(3)[rng.integers(0, 3, 24)]}
+    # the sentence reads the motion only; nobody reads the actions but their own channel
+    policy = small_policy(routing=[[0, 1, 0], [1, 0, 0], [1, 0, 0]])
+
+    def tokens(t):
+        channels = policy.processor(t)
+        inputs = {"language": policy._language([text])}
+        from mmhub.policies.reward.processor_reward import pad_sequences
+
+        inputs.update({n: pad_sequences([channels[n]]) for n in ("motion", "action")})
+        return policy.model.channel_tokens(inputs)
+
+    with torch.no_grad():
+        before, after = tokens(base), tokens(changed)
+    assert torch.equal(before["language"], after["language"])
+    assert torch.equal(before["motion"], after["motion"])
+    assert not torch.allclose(before["action"], after["action"])
+    routed = small_policy()  # default: the sentence reads the actions too
+    with torch.no_grad():
+        assert routed.score([base], [text])[0] != routed.score([changed], [text])[0]
+        policy_out = [policy.score([t], [text])[0] for t in (base, changed)]
+    assert policy_out[0] != policy_out[1]  # the action channel's own token still reaches the head
+
+
+def test_contrastive_loss_rewards_the_matching_pair(monkeypatch):
+    policy = small_policy()
+    rng = np.random.default_rng(1)
+    channels = [policy.processor(trajectory(rng)) for _ in range(2)]
+    batch = {"a": channels[:1], "b": channels[1:], "text_a": ["the car reaches the top"], "text_b": ["stays"]}
+    # score order in forward: (a, va), (b, va), (b, vb), (a, vb)
+    monkeypatch.setattr(policy, "score_channels", lambda c, t: torch.tensor([3.0, -3.0, 2.0, -2.0]))
+    right = float(policy(batch)["loss"])
+    monkeypatch.setattr(policy, "score_channels", lambda c, t: torch.tensor([-3.0, 3.0, -2.0, 2.0]))
+    wrong = float(policy(batch)["loss"])
+    assert right < math.log(2) < wrong
+    expected = 0.5 * (math.log1p(math.exp(-6)) + math.log1p(math.exp(-4)))
+    assert right == pytest.approx(expected, rel=1e-5)
+
+
+def _episodes(rng, per_class: int = 3) -> list[Episode]:
+    policy = small_policy()
+    episodes = []
+    for behaviour, text in enumerate(["stays at the bottom", "swings in the middle", "reaches the top"]):
+        for _ in range(per_class):
+            so_far = torch.tensor(sorted(rng.integers(0, behaviour + 1, 30)))
+            so_far[-1] = behaviour
+            episodes.append(
+                Episode(policy.processor(trajectory(rng, 30)), behaviour, so_far, f"the car {text}")
+            )
+    return episodes
+
+
+def test_pairs_are_of_different_behaviours_and_prefixes_carry_their_class():
+    rng = np.random.default_rng(2)
+    episodes = _episodes(rng)
+    samples = PairSamples(episodes, small_policy(prefix_fraction=1.0, min_prefix=5).config, random=False)
+    for row in range(len(samples)):
+        pair = samples.pair(row, torch.Generator().manual_seed(row))
+        assert pair["class_a"] != pair["class_b"]
+        length = len(pair["a"]["motion"])
+        assert 5 <= length <= 30
+        assert pair["class_a"] == int(episodes[row].so_far[length - 1])
+        described = {e.sentence for e in episodes if e.behaviour == pair["class_a"]}
+        assert pair["text_a"] in described
+    first, again = samples.get_batch(torch.arange(4)), samples.get_batch(torch.arange(4))
+    assert first["text_b"] == again["text_b"] and torch.equal(first["class_b"], again["class_b"])
+    with pytest.raises(DatasetError, match="at least two behaviours"):
+        PairSamples([e for e in episodes if e.behaviour == 0], samples.config, random=True)
+
+
+def test_training_separates_behaviours_and_round_trips(tmp_path):
+    rng = np.random.default_rng(3)
+    policy = small_policy(prefix_fraction=0.0)
+    samples = PairSamples(_episodes(rng, per_class=4), policy.config, random=True)
+    # the behaviours differ in where the car is: bottom near the valley, top near the goal
+    for e in samples.episodes:
+        e.channels["motion"][:, 0] = 0.2 + 0.3 * e.behaviour + 0.05 * torch.rand(len(e.channels["motion"]))
+    optimizer = torch.optim.Adam(policy.parameters(), lr=3e-3)
+    policy.train()
+    for _ in range(60):
+        loss = policy(samples.get_batch(torch.arange(len(samples))))["loss"]
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    metrics = policy.evaluate_offline(samples)
+    assert metrics["auroc"] > 0.9
+    assert metrics["top_separation_std"] > 1
+    policy.save_pretrained(tmp_path / "run")
+    loaded = load_policy(tmp_path / "run")
+    t = trajectory(rng)
+    assert loaded.score([t], ["the car reaches the top"]) == pytest.approx(
+        policy.score([t], ["the car reaches the top"])
+    )
+    spread = loaded.predict((t, "the car reaches the top"), samples=16)
+    assert spread.samples.shape == (16,) and float(spread.std) > 0  # MC dropout
+    assert float(loaded.predict((t, "the car reaches the top")).std) == 0
+
+
+def test_bad_inputs_are_refused_with_what_is_wrong():
+    policy = small_policy()
+    rng = np.random.default_rng(4)
+    with pytest.raises(ValueError, match="empty sentence"):
+        policy.predict((trajectory(rng), "  "))
+    narrow = {**trajectory(rng), "observation.state": np.zeros((24, 1))}
+    with pytest.raises(ValueError, match="'observation.state' has 1 dimensions"):
+        policy.predict((narrow, "the car reaches the top"))
+    with pytest.raises(ConfigError, match="routing must be 3x3"):
+        small_policy(routing=[[0, 1], [1, 0]])
+    with pytest.raises(ConfigError, match=r"\['action'\] attend to nothing"):
+        small_policy(routing=[[0, 1, 1], [1, 0, 0], [0, 0, 0]])
+    with pytest.raises(ConfigError, match="must not name a channel 'language'"):
+        small_policy(channels=["language=action"])
+
+
+def test_tile_coder_activates_one_tile_per_tiling():
+    coder = TileCoder(tilings=8, tiles=8)
+    active = coder(np.array([-0.5, 0.0]))
+    assert len(set(active)) == 8 and active.max() < coder.size
+    assert not np.array_equal(active, coder(np.array([0.4, 0.05])))
+
+
+class Corridor:
+    """A tiny problem: walk right from -0.5 to 0.5 in steps of 0.1 (reward -1 per step)."""
+
+    def reset(self, seed):
+        self.x, self.steps = -0.5, 0
+        return np.array([self.x, 0.0]), {}
+
+    def step(self, action):
+        self.x, self.steps = float(np.clip(self.x + 0.1 * (action - 1), -1.2, 0.6)), self.steps + 1
+        done = self.x >= 0.5 - 1e-9
+        return np.array([self.x, 0.0]), -1.0, done, self.steps >= 200, {}
+
+
+def test_sarsa_lambda_learns_a_tiny_problem():
+    agent, env = SarsaLambda(seed=0), Corridor()
+    first = agent.episode(env, None, seed=0)["length"]
+    for i in range(30):
+        agent.episode(env, None, seed=i)
+    greedy = agent.episode(env, None, seed=99, learn=False)
+    assert greedy["reached"] and greedy["length"] == 10 < first
