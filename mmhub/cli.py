@@ -104,6 +104,7 @@ def cmd_eval(args) -> str:
         overrides=_pairs(args.set, "--set"),
         seed=args.seed,
         workers=args.workers,
+        reward=args.reward,
     )
     return f"report written to {report}"
 
@@ -289,6 +290,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=int, default=EVAL_SEED, help=f"first rollout seed (default {EVAL_SEED})")
     p.add_argument("--workers", type=_at_least_one, default=1, help="rollout processes")
+    p.add_argument(
+        "--reward",
+        default=None,
+        metavar="RUN",
+        help="a reward model's run: score each rollout against its task",
+    )
     p.add_argument("--out", required=True)
     p.add_argument("--endpoint", default=None)
     p.set_defaults(handler=cmd_eval)

@@ -36,6 +36,8 @@ class RolloutResult:
     options: dict[str, Any] = field(default_factory=dict)  # the env options it ran with
     info: dict[str, Any] = field(default_factory=dict)  # the env's info after the last step
     task: str = ""  # the instruction the policy was given
+    # per step, the observation features asked for by `record` and the action taken: (steps, dim)
+    trajectory: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
 
 def rollout(
@@ -47,16 +49,19 @@ def rollout(
     progress: bool = True,
     workers: int = 1,
     overrides: dict[str, str] | None = None,
+    record: tuple[str, ...] = (),
     **env_options: Any,
 ) -> list[RolloutResult]:
     """Run `policy` (or the policy saved in a run folder) closed-loop for `episodes` seeded episodes
     of `suite_name`. With `workers` > 1 the episodes run in that many processes, each on its own
-    copy of the policy, in chunks of consecutive seeds; the results are the same as with one."""
+    copy of the policy, in chunks of consecutive seeds; the results are the same as with one.
+    `record` names observation features kept per step in each result's `trajectory` (with the
+    actions), e.g. for a reward model to score."""
     if workers <= 1 or episodes <= 1:
         if not isinstance(policy, Policy):
             policy = load_policy(policy, overrides)
         return _rollout_seeds(
-            policy, suite_name, range(seed, seed + episodes), max_steps, progress, env_options
+            policy, suite_name, range(seed, seed + episodes), max_steps, progress, env_options, record
         )
     with tempfile.TemporaryDirectory(prefix="mmhub-rollout-") as tmp:
         if isinstance(policy, Policy):
@@ -71,6 +76,7 @@ def rollout(
                 min(chunk, seed + episodes - first),
                 max_steps,
                 env_options,
+                record,
             )
             for first in range(seed, seed + episodes, chunk)
         ]
@@ -86,14 +92,21 @@ def rollout(
 
 
 def _rollout_chunk(job) -> list[RolloutResult]:
-    run, overrides, suite_name, first, count, max_steps, env_options = job
+    run, overrides, suite_name, first, count, max_steps, env_options, record = job
     with torch.no_grad():
         policy = load_policy(run, overrides)
-        return _rollout_seeds(policy, suite_name, range(first, first + count), max_steps, False, env_options)
+        seeds = range(first, first + count)
+        return _rollout_seeds(policy, suite_name, seeds, max_steps, False, env_options, record)
 
 
 def _rollout_seeds(
-    policy: Policy, suite_name: str, seeds: range, max_steps: int | None, progress: bool, env_options: dict
+    policy: Policy,
+    suite_name: str,
+    seeds: range,
+    max_steps: int | None,
+    progress: bool,
+    env_options: dict,
+    record: tuple[str, ...] = (),
 ) -> list[RolloutResult]:
     suite = SUITES.get(suite_name)()
     max_steps = max_steps or suite.step_limit(env_options)
@@ -106,15 +119,24 @@ def _rollout_seeds(
         policy.reset()
         task = observation.get("task", "")
         states, total, steps, info = [observation["observation.state"]], 0.0, 0, {}
+        kept: dict[str, list] = {key: [] for key in (*record, "action")} if record else {}
         for steps in range(1, max_steps + 1):  # noqa: B007 - the count is the episode length
-            result = env.step(policy.select_action(observation))
+            action = policy.select_action(observation)
+            for key in record:
+                kept[key].append(np.asarray(observation[key]))
+            if record:
+                kept["action"].append(np.asarray(action))
+            result = env.step(action)
             observation, info = result.observation, result.info
             states.append(observation["observation.state"])
             total += result.reward
             if result.done:
                 break
+        trajectory = {key: np.stack(values) for key, values in kept.items()}
         results.append(
-            RolloutResult(seed, env.success(), total, steps, np.stack(states), dict(env_options), info, task)
+            RolloutResult(
+                seed, env.success(), total, steps, np.stack(states), dict(env_options), info, task, trajectory
+            )
         )
     env.close()
     return results
@@ -173,6 +195,57 @@ def _rollout_plot(report: Report, results: list[RolloutResult], out: Path, names
     report.add_figure(out, "rollouts.png", "Closed-loop rollouts", figure)
 
 
+def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
+    """Area under the ROC curve of `scores` as a detector of `positive` (nan with one class only)."""
+    from sklearn.metrics import roc_auc_score
+
+    positive = np.asarray(positive, dtype=bool)
+    if positive.all() or not positive.any():
+        return float("nan")
+    return float(roc_auc_score(positive, scores))
+
+
+def _score_rollouts(report: Report, scorer, results: list[RolloutResult], out: Path) -> None:
+    """The reward model's score of each rollout against its instruction, beside the suite's success,
+    and the AUROC of that score as a success detector."""
+    import matplotlib.pyplot as plt
+
+    rewards = scorer.score([r.trajectory for r in results], [r.task for r in results])
+    success = np.array([r.success for r in results])
+    for record, value in zip(report.metrics["rollouts"], rewards, strict=True):
+        record["reward"] = float(value)
+    detector_auroc = auroc(rewards, success)
+    report.metrics["reward_auroc"] = detector_auroc
+    mean = lambda values: float(values.mean()) if len(values) else float("nan")  # noqa: E731
+    report.tables.append(
+        Table(
+            "Reward model's score of each rollout against its instruction",
+            [
+                "rollouts",
+                "successes",
+                "mean reward (success)",
+                "mean reward (failure)",
+                "AUROC as a success detector",
+            ],
+            [
+                [
+                    len(results),
+                    int(success.sum()),
+                    mean(rewards[success]),
+                    mean(rewards[~success]),
+                    detector_auroc,
+                ]
+            ],
+        )
+    )
+    figure, axis = plt.subplots(figsize=(5, 3))
+    jitter = np.random.default_rng(0).uniform(-0.15, 0.15, len(rewards))
+    axis.scatter(success.astype(float) + jitter, rewards, c=np.where(success, "tab:green", "tab:red"), s=14)
+    axis.set_xticks([0, 1], ["failure", "success"])
+    axis.set_ylabel("reward")
+    report.add_figure(out, "rollout_rewards.png", "Reward of each rollout by the suite's success", figure)
+
+
 def evaluate(
     run: str | Path,
     out: str | Path,
@@ -185,15 +258,22 @@ def evaluate(
     env_options: dict[str, Any] | None = None,
     overrides: dict[str, str] | None = None,
     workers: int = 1,
+    reward: str | Path | None = None,
 ) -> Path:
     """Evaluate the policy in `run`; write metrics.json, report.md and report.html to `out`.
 
     `overrides` change config fields for this evaluation only (the run folder is not touched);
-    `workers` > 1 runs the rollouts in that many processes."""
+    `workers` > 1 runs the rollouts in that many processes; `reward`, a trained reward model's run,
+    scores every rollout against its instruction, next to the suite's success."""
     run, out = Path(run), Path(out)
     if dataset is None and env is None:
         raise ValueError("nothing to evaluate on: give --dataset and/or --env")
     policy = load_policy(run, overrides)
+    scorer = load_policy(reward) if reward is not None else None
+    if scorer is not None and not hasattr(scorer, "score"):
+        raise ValueError(f"--reward {reward} holds a {scorer.name} policy, not a reward model")
+    if scorer is not None and env is None:
+        raise ValueError("--reward scores rollouts: give --env too")
     info = read_run_info(run)
     report = Report(title=f"{policy.name} evaluation of {run.name}")
     report.metrics["family"] = policy.name
@@ -229,6 +309,7 @@ def evaluate(
                     progress=progress,
                     workers=workers,
                     overrides=overrides,
+                    record=tuple(k for k in scorer.config.input_features if k != "action") if scorer else (),
                     **options,
                 )
         success_rate = float(np.mean([r.success for r in results]))
@@ -272,6 +353,8 @@ def evaluate(
                 ],
             )
         )
+        if scorer is not None:
+            _score_rollouts(report, scorer, results, out)
         names = suite.schema["observation.state"].names or []
         _rollout_plot(report, results, out, list(names))
         suite.report_rollouts(report, results, out)

@@ -327,3 +327,25 @@ def _resumed_config(run: Path, config: PolicyConfig, overrides: dict[str, str], 
             f"--set steps={config.steps}: {run} is already at step {step}; give more steps to go on"
         )
     return config
+
+
+def run_finished(run: str | Path) -> bool:
+    """Whether `run` holds a policy and has trained all the steps its config asks for."""
+    run = Path(run)
+    checkpoint = latest_checkpoint(run)
+    if checkpoint is None or not (run / WEIGHTS_NAME).exists():
+        return load_config(run).closed_form if (run / CONFIG_NAME).exists() else False
+    records = read_metrics(run)
+    return bool(records) and records[-1]["step"] >= load_config(checkpoint).steps
+
+
+def train_until_finished(
+    family: str, dataset: str | Path, run: str | Path, overrides: dict[str, str] | None = None, **options: Any
+) -> Path:
+    """`run`, trained unless it is finished: a fresh run with `overrides`, or an interrupted one
+    resumed from its last checkpoint with its own config (what evaluation scripts rerun to continue)."""
+    run = Path(run)
+    if run_finished(run):
+        return run
+    resume = latest_checkpoint(run) is not None
+    return train(family, dataset, run, overrides={} if resume else overrides, resume=resume, **options)

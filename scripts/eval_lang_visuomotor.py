@@ -33,10 +33,10 @@ from mmhub.policies.lang_visuomotor.processor_lang_visuomotor import first_image
 
 from mmhub.datasets.loading import FrameTable
 from mmhub.evaluation import EVAL_SEED, rollout
-from mmhub.policy import load_config, load_policy
+from mmhub.policy import load_policy
 from mmhub.reports import Report, Table, plt, write_report
-from mmhub.runs import latest_checkpoint, read_metrics, read_run_info
-from mmhub.training import train
+from mmhub.runs import read_metrics, read_run_info
+from mmhub.training import train, train_until_finished
 
 SUBTASKS = ("pick", "pour", "sequence")
 PRIMITIVE_OFF = {"phase_weight": "0", "smoothness_weight": "0", "progression_weight": "0"}
@@ -173,23 +173,12 @@ def train_model(model: str, args, out: Path, steps: str | None) -> Path:
     run = out / "runs" / model
     if model == ACT:
         return train_act(Path(args.dataset), run, args.act_steps)
-    if finished(run):
-        return run
     overrides = dict(MODELS[model])
     if overrides.get("detections") == "detector":
         overrides["detector_run"] = str(args.detector)
     if steps:
         overrides.update(steps=steps, eval_every=steps)
-    resume = latest_checkpoint(run) is not None
-    train("lang_visuomotor", args.dataset, run, overrides={} if resume else overrides, resume=resume)
-    return run
-
-
-def finished(run: Path) -> bool:
-    checkpoint = latest_checkpoint(run)
-    if checkpoint is None or not (run / "model.safetensors").exists():
-        return False
-    return read_metrics(run)[-1]["step"] >= load_config(checkpoint).steps
+    return train_until_finished("lang_visuomotor", args.dataset, run, overrides)
 
 
 def train_seconds(run: Path) -> float:

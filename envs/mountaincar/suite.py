@@ -75,8 +75,8 @@ SCHEMA = SuiteSchema(
             "int64",
             (1,),
             ("behaviour",),
-            "the class of the trajectory up to the state this frame's action led to (rises bottom -> middle -> top; the "
-            "reward model trains on prefixes with it)",
+            "the class of the trajectory up to the state this frame's action led to (rises bottom "
+            "-> middle -> top; the reward model trains on prefixes with it)",
         ),
         Feature("annotation.progress", "float32", (1,), ("progress",), "frame index / (episode length - 1)"),
     ),

@@ -8,17 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from mmhub.evaluation import auroc
 from mmhub.reports import Report, Table
-
-
-def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
-    """Area under the ROC curve of `scores` as a detector of `positive` (nan with one class only)."""
-    from sklearn.metrics import roc_auc_score
-
-    positive = np.asarray(positive, dtype=bool)
-    if positive.all() or not positive.any():
-        return float("nan")
-    return float(roc_auc_score(positive, scores))
 
 
 def _stats(values: np.ndarray) -> tuple[float, float]:

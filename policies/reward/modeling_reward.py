@@ -227,31 +227,37 @@ class RewardPolicy(Policy):
         return PairSamples(episodes, self.config, random=split == "train")
 
     # --- offline evaluation ------------------------------------------------------------------------
-    def behaviour_scores(self, samples: PairSamples) -> dict[str, Any]:
-        """Every held-out whole episode scored against one description of each behaviour (its own,
-        and one drawn per other class from the split, seeded): rewards (episodes, classes)."""
+    def behaviour_scores(
+        self, samples: PairSamples, descriptions: dict[int, list[str]] | None = None, own: bool = True
+    ) -> dict[str, Any]:
+        """Every whole episode of `samples` scored against one description of each behaviour: its
+        own description for its own behaviour (unless `own` is False), and otherwise one drawn
+        (seeded) from `descriptions` (default: the descriptions of the split's episodes of that
+        behaviour). Returns rewards (episodes, classes), the classes and each episode's behaviour."""
+        if descriptions is None:
+            descriptions = {
+                c: [samples.episodes[i].sentence for i in idx] for c, idx in samples.by_class.items()
+            }
         generator = torch.Generator().manual_seed(self.config.seed)
-        classes = sorted(samples.by_class)
-        texts = {}
-        for c in classes:
-            pool = samples.by_class[c]
-            texts[c] = [
-                samples.episodes[pool[int(torch.randint(len(pool), (), generator=generator))]].sentence
-                for _ in samples.episodes
-            ]
+        classes = sorted(descriptions)
         channels, sentences = [], []
-        for i, episode in enumerate(samples.episodes):
+        for episode in samples.episodes:
             for c in classes:
+                pool = descriptions[c]
+                drawn = pool[int(torch.randint(len(pool), (), generator=generator))]
                 channels.append(episode.channels)
-                sentences.append(episode.sentence if c == episode.behaviour else texts[c][i])
+                sentences.append(episode.sentence if own and c == episode.behaviour else drawn)
         self.eval()
         with torch.no_grad():
-            rewards = torch.cat(
-                [
-                    self.score_channels(channels[i : i + 256], sentences[i : i + 256])
-                    for i in range(0, len(channels), 256)
-                ]
-            ).reshape(len(samples.episodes), len(classes))
+            rewards = [
+                self.score_channels(channels[i : i + 256], sentences[i : i + 256])
+                for i in range(0, len(channels), 256)
+            ]
+        rewards = (
+            torch.cat(rewards).reshape(len(samples.episodes), len(classes))
+            if rewards
+            else torch.zeros(0, len(classes))
+        )
         behaviour = np.array([e.behaviour for e in samples.episodes])
         return {"classes": classes, "rewards": rewards.numpy(), "behaviour": behaviour}
 

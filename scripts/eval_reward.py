@@ -1,0 +1,410 @@
+"""The reward model's Mountain Car results (the research's Table 6.1, Figs. 6.3 and 6.4).
+
+Trains the models it needs on `--dataset` (`mmhub train reward`: the full model, the MSE and
+no-routing ablations, and the research's language input, trainable token embeddings), collects new
+trajectories for the motion-generalization row (seeds from 5,000,000, which no collection uses),
+then writes metrics.json, report.md and report.html with:
+- Table 6.1: the reward of a "top" description against top / middle / bottom trajectories of the
+  run's held-out test split (mean ± std), per model, plus verbal generalization (the held-out
+  descriptions of dataset_cards/mountaincar_novel_descriptions.txt, in words the templates never
+  use) and motion generalization (new trajectories, the training split's descriptions);
+- the violins of matching vs non-matching descriptions per behaviour (Fig. 6.3);
+- Sarsa(lambda) with tile coding trained on the learned reward for "reach the top" and on the
+  environment's own reward, same seeds and budget: learning curves (Fig. 6.4) and success over 100
+  greedy test episodes (reset seeds from 9,000,000).
+The learned reward is calibrated on the validation split only (see `LearnedReward`). Resumable:
+trained runs under --out/runs are reused (an interrupted one resumes), so rerun to continue.
+
+    .venv/bin/mmhub collect mountaincar --episodes 200 --root outputs/reward/mc200
+    .venv/bin/python scripts/eval_reward.py --dataset outputs/reward/mc200 --out outputs/reward --workers 2
+    .venv/bin/python scripts/eval_reward.py --smoke      # the same path on a tiny collection, minutes
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from mmhub.envs.mountaincar.suite import BEHAVIOURS
+from mmhub.policies.reward.analysis import separation_metrics, violin_figure
+from mmhub.policies.reward.sarsa import StepReward, success_rate, train_agent
+
+from mmhub.collect import collect
+from mmhub.datasets.loading import FrameTable, WindowedDataset
+from mmhub.parallel import progress_map, single_thread_torch
+from mmhub.policy import load_policy
+from mmhub.reports import Report, Table, plt, write_report
+from mmhub.runs import read_metrics, read_run_info
+from mmhub.training import train_until_finished
+
+NO_ROUTING = "[[0, 1, 1], [1, 0, 1], [1, 1, 0]]"  # every channel attends to every other
+MODELS = {
+    "full": {},
+    "mse": {"loss": "mse"},
+    "no_routing": {"routing": NO_ROUTING},
+    "learned_language": {"language_encoder": "learned"},
+}
+TOP = BEHAVIOURS.index("top")
+nan = float("nan")
+# (row, model, trajectories, descriptions, research's top / middle / bottom)
+ROWS = [
+    ("1 Full model", "full", "test", "dataset", (9.40, -5.92, -10.91)),
+    ("2 MSE instead of the contrastive loss", "mse", "test", "dataset", (-13.12, -12.68, -12.34)),
+    ("3 No routing", "no_routing", "test", "dataset", (9.12, 3.41, 9.61)),
+    ("4 Verbal generalization", "full", "test", "novel", (8.16, 7.88, 8.26)),
+    ("4b Verbal generalization, trainable token embeddings", "learned_language", "test", "novel", None),
+    ("5 Motion generalization", "full", "new", "training", (8.36, -5.09, -10.32)),
+]
+INSTRUCTION = "the car drives up to the top of the mountain"  # what the RL agent is asked for
+MOTION_SEED = 5_000_000
+TEST_SEED = 9_000_000
+NOVEL = Path(__file__).resolve().parents[1] / "dataset_cards" / "mountaincar_novel_descriptions.txt"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--dataset", type=Path, help="a mountaincar collection (200 episodes)")
+    parser.add_argument("--out", type=Path, default=Path("outputs/reward"))
+    parser.add_argument("--new-trajectories", type=int, default=60, help="for the motion row")
+    parser.add_argument("--rl-seeds", type=int, default=5, help="Sarsa(lambda) runs per reward")
+    parser.add_argument("--rl-episodes", type=int, default=200, help="training episodes per run")
+    parser.add_argument("--test-episodes", type=int, default=100)
+    parser.add_argument("--workers", type=int, default=1, help="processes for the Sarsa(lambda) runs")
+    parser.add_argument("--smoke", action="store_true", help="tiny collection and budgets (minutes)")
+    args = parser.parse_args()
+    steps = None
+    if args.smoke:
+        args.out = args.out if args.out != Path("outputs/reward") else Path(tempfile.mkdtemp()) / "reward"
+        args.dataset = args.out / "mc"
+        if not args.dataset.exists():
+            collect("mountaincar", 12, args.dataset, workers=1, progress=False)
+        args.new_trajectories, args.rl_seeds, args.rl_episodes, args.test_episodes = 6, 1, 2, 2
+        steps = "4"
+    if args.dataset is None:
+        parser.error("--dataset is required (or --smoke)")
+    args.out.mkdir(parents=True, exist_ok=True)
+
+    runs = {}
+    for name, overrides in MODELS.items():
+        if steps:
+            overrides = {**overrides, "steps": steps, "eval_every": steps}
+        runs[name] = train_until_finished("reward", args.dataset, args.out / "runs" / name, overrides)
+    new = args.out / "new_trajectories"
+    if not new.exists():
+        collect("mountaincar", args.new_trajectories, new, seed=MOTION_SEED, workers=1, progress=False)
+
+    report = Report(
+        title="Language-conditioned reward model on Mountain Car (research Table 6.1, Figs. 6.3-6.4)"
+    )
+    report.notes.append(
+        f"Dataset {args.dataset} ({FrameTable(args.dataset, keys=[]).num_episodes} episodes); every model "
+        "is selected on its validation split and reported on its held-out test split (the run's "
+        f"run.json), or on {args.new_trajectories} new trajectories (reset seeds from {MOTION_SEED}). "
+        "Rewards are on the scale each model learned (a contrastive loss fixes differences, not levels), "
+        "so compare rows by separation, not by value."
+    )
+    rows, metrics = [], {}
+    for row, model, trajectories, descriptions, research in ROWS:
+        policy = load_policy(runs[model])
+        samples = split_samples(policy, runs[model], trajectories, new)
+        scores = policy.behaviour_scores(
+            samples,
+            descriptions=row_descriptions(policy, runs[model], descriptions),
+            own=descriptions == "dataset",
+        )
+        result = separation_metrics(scores, list(BEHAVIOURS))
+        metrics[row] = result
+        cells = [
+            f"{result.get(f'described_top_vs_{b}_mean', nan):.2f} ± "
+            f"{result.get(f'described_top_vs_{b}_std', nan):.2f}"
+            for b in ("top", "middle", "bottom")
+        ]
+        rows.append(
+            [
+                row,
+                *cells,
+                f"{result.get('top_separation_std', nan):.1f}",
+                f"{result['auroc']:.3f}",
+                " / ".join(f"{v:.2f}" for v in research) if research else "-",
+            ]
+        )
+        if row.startswith("1 "):
+            violin_figure(
+                report,
+                args.out,
+                scores,
+                list(BEHAVIOURS),
+                "separation_full.png",
+                "Fig. 6.3: full model, held-out episodes: matching (green) vs other descriptions (orange)",
+            )
+        if row.startswith("4 "):
+            violin_figure(
+                report,
+                args.out,
+                scores,
+                list(BEHAVIOURS),
+                "separation_verbal.png",
+                "Verbal generalization: held-out novel descriptions, matching (green) vs other (orange)",
+            )
+    report.tables.append(
+        Table(
+            "Table 6.1: reward of a 'top' description against each behaviour",
+            [
+                "experiment",
+                "top",
+                "middle",
+                "bottom",
+                "separation (std)",
+                "AUROC (all descriptions)",
+                "research top / middle / bottom",
+            ],
+            rows,
+        )
+    )
+    report.tables.append(training_table(runs))
+
+    rl = reinforcement(runs["full"], args)
+    metrics["sarsa"] = rl["summary"]
+    report.tables.append(rl["table"])
+    curves_figure(report, args.out, rl["curves"], args)
+    report.metrics = {
+        "table_6_1": metrics,
+        "training": {n: training_summary(r) for n, r in runs.items()},
+        "sarsa": rl["summary"],
+    }
+    report.metrics["args"] = {k: str(v) for k, v in vars(args).items()}
+    print(write_report(report, args.out))
+    print(
+        json.dumps(
+            {
+                row: {k: round(metrics[row][k], 3) for k in ("top_separation_std", "auroc")}
+                for row, *_ in ROWS
+            },
+            indent=1,
+        )
+    )
+    print(json.dumps(rl["summary"], indent=1))
+
+
+# --- Table 6.1 -------------------------------------------------------------------------------------
+def split_samples(policy, run: Path, which: str, new: Path):
+    """A run's held-out test split, or every episode of the new collection, as PairSamples."""
+    if which == "new":
+        root, episodes = new, None
+    else:
+        info = read_run_info(run)
+        root, episodes = Path(info["dataset"]), info["splits"][which]
+    table = FrameTable(root, keys=list(policy.config.windows()))
+    return policy.select_samples(WindowedDataset(table, policy.config.windows(), episodes), "test")
+
+
+def row_descriptions(policy, run: Path, which: str) -> dict[int, list[str]] | None:
+    """The descriptions a row scores with: the scored split's own (None), the novel held-out
+    sentences, or those of the run's training split."""
+    if which == "dataset":
+        return None
+    if which == "novel":
+        return novel_descriptions("test")
+    training = split_samples(policy, run, "train", None)
+    return {c: [training.episodes[i].sentence for i in idx] for c, idx in training.by_class.items()}
+
+
+def novel_descriptions(split: str) -> dict[int, list[str]]:
+    """The novel sentences of one split (`tune` or `test`) by behaviour index."""
+    out: dict[int, list[str]] = {}
+    for line in NOVEL.read_text().splitlines():
+        if not line.strip() or line.startswith("#"):
+            continue
+        head, sentence = (part.strip() for part in line.split("|", 1))
+        which, behaviour = head.split()
+        if which == split:
+            out.setdefault(BEHAVIOURS.index(behaviour), []).append(sentence)
+    return out
+
+
+def training_summary(run: Path) -> dict:
+    records = read_metrics(run)
+    val = [r for r in records if r.get("split") == "val"]
+    best = min(val, key=lambda r: r["loss"]) if val else {}
+    started = time.mktime(time.strptime(read_run_info(run)["started"], "%Y-%m-%dT%H:%M:%S"))
+    return {
+        "steps": records[-1]["step"] if records else 0,
+        "best_val_step": best.get("step"),
+        "best_val_loss": best.get("loss"),
+        "best_val_pair_accuracy": best.get("pair_accuracy"),
+        "minutes": ((run / "metrics.jsonl").stat().st_mtime - started) / 60,
+    }
+
+
+def training_table(runs: dict[str, Path]) -> Table:
+    rows = []
+    for name, run in runs.items():
+        s = training_summary(run)
+        rows.append(
+            [
+                name,
+                s["steps"],
+                s["best_val_step"],
+                s["best_val_loss"],
+                s["best_val_pair_accuracy"],
+                f"{s['minutes']:.1f}",
+            ]
+        )
+    return Table(
+        "Training (validation split)",
+        ["model", "steps", "best step", "best val loss", "val pair accuracy", "minutes"],
+        rows,
+    )
+
+
+# --- Sarsa(lambda) on the learned reward -----------------------------------------------------------
+class LearnedReward(StepReward):
+    """The reward model's score of the trajectory so far against `INSTRUCTION`, every step, as
+    (R - threshold) / scale: threshold halfway between the mean reward of matching and of
+    non-matching validation episodes for the top description, scale half their distance, so a
+    trajectory like the validation's top ones earns about +1 a step and the others about -1 (the
+    environment's own reward is -1 a step). Validation episodes (the training split's where the
+    validation split lacks a behaviour): nothing reported is used."""
+
+    def __init__(self, run: Path) -> None:
+        self.policy = load_policy(run)
+        samples = split_samples(self.policy, run, "val", None)
+        if TOP not in samples.by_class or len(samples.by_class) < 2:  # tiny collections: the training split
+            samples = split_samples(self.policy, run, "train", None)
+        scores = self.policy.behaviour_scores(
+            samples, descriptions={c: [INSTRUCTION] for c in samples.by_class}, own=False
+        )
+        top = scores["rewards"][:, scores["classes"].index(TOP)]
+        matching, other = top[scores["behaviour"] == TOP].mean(), top[scores["behaviour"] != TOP].mean()
+        self.threshold, self.scale = float(matching + other) / 2, float(matching - other) / 2
+
+    def reset(self, state: np.ndarray) -> None:
+        self.states, self.actions, self.reward = [], [], 0.0
+
+    def step(self, state: np.ndarray, action: int, next_state: np.ndarray) -> float:
+        """Rescored once per trajectory token (`stride` steps, the model's resolution), and on the
+        first step; in between the last score holds."""
+        self.states.append(np.asarray(state, dtype=np.float32))
+        self.actions.append(np.eye(3, dtype=np.float32)[action])
+        if len(self.states) % self.policy.config.stride == 1 or self.policy.config.stride == 1:
+            trajectory = {"observation.state": np.stack(self.states), "action": np.stack(self.actions)}
+            score = float(self.policy.score([trajectory], [INSTRUCTION])[0])
+            self.reward = (score - self.threshold) / self.scale
+        return self.reward
+
+
+def _sarsa_job(job) -> dict:
+    kind, run, seed, episodes, test_episodes = job
+    torch.set_num_threads(1)
+    reward = LearnedReward(Path(run)) if kind == "learned" else None
+    make_env = lambda: gym.make("MountainCar-v0")  # noqa: E731
+    started = time.time()
+    agent, curve = train_agent(make_env, reward, episodes, seed=seed)
+    return {
+        "kind": kind,
+        "seed": seed,
+        "curve": curve,
+        "seconds": time.time() - started,
+        "test_success": success_rate(agent, make_env, test_episodes, TEST_SEED + seed),
+    }
+
+
+def episodes_to_solve(curve: list[dict], streak: int = 10) -> int | None:
+    """The training episode that ends the first run of `streak` episodes all reaching the goal."""
+    run = 0
+    for i, record in enumerate(curve):
+        run = run + 1 if record["reached"] else 0
+        if run == streak:
+            return i + 1
+    return None
+
+
+def reinforcement(run: Path, args) -> dict:
+    jobs = [
+        (kind, str(run), 1000 * s, args.rl_episodes, args.test_episodes)
+        for kind in ("learned", "sparse")
+        for s in range(args.rl_seeds)
+    ]
+    results = progress_map(
+        _sarsa_job, jobs, args.workers, "Sarsa(lambda) runs", True, initializer=single_thread_torch
+    )
+    curves, summary, rows = {}, {}, []
+    for kind in ("learned", "sparse"):
+        mine = [r for r in results if r["kind"] == kind]
+        curves[kind] = np.array([[c["env_return"] for c in r["curve"]] for r in mine])
+        solved = [episodes_to_solve(r["curve"]) for r in mine]
+        first = [next((i + 1 for i, c in enumerate(r["curve"]) if c["reached"]), None) for r in mine]
+        summary[kind] = {
+            "test_success": [r["test_success"] for r in mine],
+            "episodes_to_first_goal": first,
+            "episodes_to_10_in_a_row": solved,
+            "final_env_return_last_20": float(curves[kind][:, -20:].mean()),
+            "seconds_per_run": float(np.mean([r["seconds"] for r in mine])),
+        }
+        rows.append(
+            [
+                'learned reward ("' + INSTRUCTION + '")'
+                if kind == "learned"
+                else "environment's reward (-1 a step)",
+                f"{100 * np.mean(summary[kind]['test_success']):.0f}%",
+                _median(first),
+                _median(solved),
+                f"{summary[kind]['final_env_return_last_20']:.1f}",
+                f"{summary[kind]['seconds_per_run']:.0f}",
+            ]
+        )
+    table = Table(
+        f"Sarsa(lambda) on MountainCar-v0: {args.rl_seeds} seeds x {args.rl_episodes} training episodes; "
+        f"success over {args.test_episodes} greedy test episodes (reset seeds from {TEST_SEED})",
+        [
+            "trained on",
+            "test success",
+            "episodes to first goal (median)",
+            "episodes to 10 goals in a row (median)",
+            "env return, last 20 episodes",
+            "seconds per run",
+        ],
+        rows,
+    )
+    return {"curves": curves, "summary": summary, "table": table}
+
+
+def _median(values: list[int | None]) -> str:
+    done = [v for v in values if v is not None]
+    text = f"{np.median(done):.0f}" if done else "never"
+    return text + (
+        f" ({len(values) - len(done)} of {len(values)} never)" if len(done) < len(values) and done else ""
+    )
+
+
+def curves_figure(report: Report, out: Path, curves: dict[str, np.ndarray], args) -> None:
+    figure, axis = plt.subplots(figsize=(6.5, 3.5))
+    for kind, colour in (("learned", "tab:green"), ("sparse", "tab:red")):
+        values = curves[kind]
+        mean = values.mean(0)
+        axis.plot(
+            np.arange(1, len(mean) + 1),
+            mean,
+            color=colour,
+            label="learned reward" if kind == "learned" else "environment's reward",
+        )
+        axis.fill_between(np.arange(1, len(mean) + 1), values.min(0), values.max(0), color=colour, alpha=0.15)
+    axis.set_xlabel("training episode")
+    axis.set_ylabel("environment return (-steps to the goal)")
+    axis.legend()
+    report.add_figure(
+        out,
+        "sarsa_curves.png",
+        f"Fig. 6.4: Sarsa(lambda) learning curves, mean and range over {args.rl_seeds} seeds",
+        figure,
+    )
+
+
+if __name__ == "__main__":
+    main()
