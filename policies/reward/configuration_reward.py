@@ -94,7 +94,7 @@ class RewardConfig(PolicyConfig):
     # R against +1 for matching and -1 for non-matching pairs
     loss: str = config_field("contrastive", check=one_of(LOSSES))
     # --- optimisation (the research: Adam 1e-5 "until convergence"; chosen here on validation)
-    steps: int = 1500
+    steps: int = 800  # validation loss flat from step 400 on (a 200-episode collection); best kept
     batch_size: int = 32
     lr: float = 3e-4
     eval_every: int = 100

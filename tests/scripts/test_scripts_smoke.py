@@ -26,10 +26,12 @@ SCRIPTS = {
     "bench_insertion": [],
     "bench_tabletop": [],
     "eval_tabletop_expert": ["--out", "{out}"],
+    "eval_reward": ["--out", "{out}"],
     "eval_slip": ["--out", "{out}"],
     "eval_tabletop_detector": ["--out", "{out}"],
     "bench_dpm": [],
     "bench_lang_visuomotor": ["--out", "{out}"],
+    "bench_reward": [],
     "bench_compaction": [],
     "bench_collect": [],
     "bench_dataset": [],
@@ -126,6 +128,27 @@ def test_bench_lang_visuomotor(smoke_runs):
     assert "model: untrained" in output
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["goal_samples"] == 250 and {"1", "250"} <= set(map(str, metrics["samples"]))
+
+
+def test_eval_reward(smoke_runs):
+    out, output = smoke(smoke_runs, "eval_reward")
+    report = (out / "report.md").read_text()
+    assert "Table 6.1: reward of a 'top' description against each behaviour" in report
+    for row in ("1 Full model", "2 MSE", "3 No routing", "4 Verbal generalization", "5 Motion generalization"):
+        assert row in report
+    assert "Sarsa(lambda) on MountainCar-v0" in report
+    for figure in ("separation_full.png", "separation_verbal.png", "sarsa_curves.png"):
+        assert (out / figure).stat().st_size > 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["sarsa"]) == {"learned", "sparse"}
+    assert set(metrics["training"]) == {"full", "mse", "no_routing", "learned_language"}
+
+
+def test_bench_reward(smoke_runs):
+    _, output = smoke(smoke_runs, "bench_reward")
+    assert "model: untrained" in output
+    assert numbers(output, r"one at a time \(baseline\): ([\d.]+) rewards/s")[0] > 0
+    assert numbers(output, r"rewards/s \(([\d.]+)x\)")[0] > 0
 
 
 def test_bench_insertion(smoke_runs):

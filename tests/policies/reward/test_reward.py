@@ -1,3 +1,4 @@
+import json
 import math
 
 import numpy as np
@@ -203,3 +204,30 @@ def test_sarsa_lambda_learns_a_tiny_problem():
         agent.episode(env, None, seed=i)
     greedy = agent.episode(env, None, seed=99, learn=False)
     assert greedy["reached"] and greedy["length"] == 10 < first
+
+
+def test_train_eval_and_rollout_scoring_on_a_mountaincar_collection(mountaincar_dataset, tmp_path):
+    from mmhub.evaluation import evaluate
+    from mmhub.training import train
+
+    small = {"language_encoder": "learned", "steps": "6", "eval_every": "3", "batch_size": "4"}
+    small.update(model_size="16", mlp_hidden="16", split="[0.5, 0.25, 0.25]")
+    reward = train("reward", mountaincar_dataset, tmp_path / "reward", overrides=small, progress=False)
+    report = evaluate(reward, tmp_path / "offline", dataset=mountaincar_dataset, progress=False)
+    metrics = json.loads((report.parent / "metrics.json").read_text())
+    assert "auroc" in metrics["offline"] and metrics["family"] == "reward"
+
+    bc = train(
+        "bc",
+        mountaincar_dataset,
+        tmp_path / "bc",
+        overrides={"steps": "2", "eval_every": "2"},
+        progress=False,
+    )
+    scored = evaluate(bc, tmp_path / "rollouts", env="mountaincar", episodes=2, progress=False, reward=reward)
+    metrics = json.loads((scored.parent / "metrics.json").read_text())
+    assert all(isinstance(r["reward"], float) for r in metrics["rollouts"]) and "reward_auroc" in metrics
+    assert (scored.parent / "rollout_rewards.png").stat().st_size > 0
+    with pytest.raises(ValueError, match="not a reward model"):
+        evaluate(bc, tmp_path / "bad", env="mountaincar", episodes=1, progress=False, reward=bc)
+    assert not (tmp_path / "bad").exists()
