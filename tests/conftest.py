@@ -79,3 +79,14 @@ def recorded(tmp_path_factory):
 def mountaincar_dataset(recorded):
     """Four recorded mountaincar episodes (seed 0: intended middle, middle, top, bottom)."""
     return recorded("mountaincar", 4)
+
+
+@pytest.fixture
+def one_torch_thread():
+    """Small tensors: one thread is several times faster than two contending for a busy machine."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

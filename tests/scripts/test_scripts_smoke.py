@@ -134,7 +134,13 @@ def test_eval_reward(smoke_runs):
     out, output = smoke(smoke_runs, "eval_reward")
     report = (out / "report.md").read_text()
     assert "Table 6.1: reward of a 'top' description against each behaviour" in report
-    for row in ("1 Full model", "2 MSE", "3 No routing", "4 Verbal generalization", "5 Motion generalization"):
+    for row in (
+        "1 Full model",
+        "2 MSE",
+        "3 No routing",
+        "4 Verbal generalization",
+        "5 Motion generalization",
+    ):
         assert row in report
     assert "Sarsa(lambda) on MountainCar-v0" in report
     for figure in ("separation_full.png", "separation_verbal.png", "sarsa_curves.png"):

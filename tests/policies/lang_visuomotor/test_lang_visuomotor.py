@@ -33,12 +33,8 @@ H, W = 32, 48  # image size of the small detector
 
 
 @pytest.fixture(autouse=True)
-def one_thread():
-    """Small tensors: one thread is several times faster than two contending for a busy machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+def one_thread(one_torch_thread):
+    """Every test here on one torch thread (`one_torch_thread`)."""
 
 
 def small_policy(**overrides) -> LangVisuomotorPolicy:

@@ -20,11 +20,8 @@ STATS = {
 
 
 @pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+def one_thread(one_torch_thread):
+    """Every test here on one torch thread (`one_torch_thread`)."""
 
 
 def small_policy(**overrides) -> RewardPolicy:
