@@ -168,6 +168,7 @@ def main() -> None:
         )
     )
     report.tables.append(training_table(runs))
+    report.tables.append(tuning_table(runs, metrics))
 
     rl = reinforcement(runs["full"], args)
     metrics["sarsa"] = rl["summary"]
@@ -226,6 +227,27 @@ def novel_descriptions(split: str) -> dict[int, list[str]]:
         if which == split:
             out.setdefault(BEHAVIOURS.index(behaviour), []).append(sentence)
     return out
+
+
+def tuning_table(runs: dict[str, Path], metrics: dict) -> Table:
+    """What chose the language encoder: separation of the top description on the validation split
+    with the novel `tune` sentences (the reported rows use the test split and the `test` sentences)."""
+    rows = []
+    for model in ("full", "learned_language"):
+        policy = load_policy(runs[model])
+        samples = split_samples(policy, runs[model], "val", None)
+        scores = policy.behaviour_scores(samples, descriptions=novel_descriptions("tune"), own=False)
+        result = separation_metrics(scores, list(BEHAVIOURS))
+        metrics[f"tuning: {model}"] = result
+        encoder = policy.config.language_encoder
+        rows.append(
+            [model, encoder, f"{result.get('top_separation_std', nan):.1f}", f"{result['auroc']:.3f}"]
+        )
+    return Table(
+        "Tuning: the language encoder, on validation episodes with the novel `tune` sentences",
+        ["model", "language_encoder", "top separation (std)", "AUROC"],
+        rows,
+    )
 
 
 def training_summary(run: Path) -> dict:
@@ -331,9 +353,19 @@ def reinforcement(run: Path, args) -> dict:
         for kind in ("learned", "sparse")
         for s in range(args.rl_seeds)
     ]
-    results = progress_map(
-        _sarsa_job, jobs, args.workers, "Sarsa(lambda) runs", True, initializer=single_thread_torch
-    )
+    cache = args.out / "sarsa_runs.json"  # finished runs, by job: a rerun only adds what is missing
+    done = {tuple(r["job"]): r for r in json.loads(cache.read_text())} if cache.exists() else {}
+    todo = [job for job in jobs if tuple(job) not in done]
+    for job, result in zip(
+        todo,
+        progress_map(
+            _sarsa_job, todo, args.workers, "Sarsa(lambda) runs", True, initializer=single_thread_torch
+        ),
+        strict=True,
+    ):
+        done[tuple(job)] = {**result, "job": list(job)}
+        cache.write_text(json.dumps(list(done.values())))
+    results = [done[tuple(job)] for job in jobs]
     curves, summary, rows = {}, {}, []
     for kind in ("learned", "sparse"):
         mine = [r for r in results if r["kind"] == kind]
