@@ -108,16 +108,21 @@ class RewardConfig(PolicyConfig):
         self.output_features = [self.behaviour_key]
         if self.model_size % self.heads:
             raise ConfigError(f"model_size {self.model_size} must be a multiple of heads {self.heads}")
-        if not self.routing:
-            n = len(self.channels) + 1
-            self.routing = [[0] + [1] * (n - 1)] + [[1] + [0] * (n - 1) for _ in range(n - 1)]
-        check_routing(self.routing, self.channel_names())
+        check_routing(self.channel_routing(), self.channel_names())
 
     def channel_items(self) -> dict[str, list[str]]:
         return parse_channels(self.channels)
 
     def channel_names(self) -> list[str]:
         return [LANGUAGE, *self.channel_items()]
+
+    def channel_routing(self) -> list[list[int]]:
+        """`routing`, or the default when it is empty (computed, not stored: a run's config.json keeps
+        `[]`, so `--set channels=...` gets the default routing of its own channels)."""
+        if self.routing:
+            return self.routing
+        n = len(self.channels) + 1
+        return [[0] + [1] * (n - 1)] + [[1] + [0] * (n - 1) for _ in range(n - 1)]
 
     def windows(self) -> dict[str, list[int]]:
         """Current frames only: `select_samples` reads whole episodes from the table itself."""

@@ -87,7 +87,7 @@ class RoutedTransformer(nn.Module):
     def __init__(self, widths: dict[str, int], config: RewardConfig) -> None:
         super().__init__()
         self.names = list(widths)
-        self.routing = [[j for j, on in enumerate(row) if on] for row in config.routing]
+        self.routing = [[j for j, on in enumerate(row) if on] for row in config.channel_routing()]
         d = config.model_size
         lengths = {name: config.max_length for name in self.names}
         lengths[LANGUAGE] = config.max_tokens

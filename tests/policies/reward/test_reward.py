@@ -170,6 +170,8 @@ def test_bad_inputs_are_refused_with_what_is_wrong():
         small_policy(routing=[[0, 1], [1, 0]])
     with pytest.raises(ConfigError, match=r"\['action'\] attend to nothing"):
         small_policy(routing=[[0, 1, 1], [1, 0, 0], [0, 0, 0]])
+    one = small_policy().config.with_overrides({"channels": '["motion=observation.state"]'})
+    assert one.channel_routing() == [[0, 1], [1, 0]]  # the default routing of its own channels
     with pytest.raises(ConfigError, match="must not name a channel 'language'"):
         small_policy(channels=["language=action"])
 
