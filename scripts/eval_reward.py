@@ -12,6 +12,8 @@ then writes metrics.json, report.md and report.html with:
 - Sarsa(lambda) with tile coding trained on the learned reward for "reach the top" and on the
   environment's own reward, same seeds and budget: learning curves (Fig. 6.4) and success over 100
   greedy test episodes (reset seeds from 9,000,000).
+- success detection: behaviour cloning asked for each behaviour, each rollout scored against its
+  instruction; the AUROC of that reward as a detector of the suite's success predicate.
 The learned reward is calibrated on the validation split only (see `LearnedReward`). Resumable:
 trained runs under --out/runs are reused (an interrupted one resumes), so rerun to continue.
 
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -37,11 +40,12 @@ from mmhub.policies.reward.sarsa import StepReward, success_rate, train_agent
 
 from mmhub.collect import collect
 from mmhub.datasets.loading import FrameTable, WindowedDataset
+from mmhub.evaluation import EVAL_SEED, auroc, rollout
 from mmhub.parallel import progress_map, single_thread_torch
 from mmhub.policy import load_policy
 from mmhub.reports import Report, Table, plt, write_report
 from mmhub.runs import read_metrics, read_run_info
-from mmhub.training import train_until_finished
+from mmhub.training import run_finished, train, train_until_finished
 
 NO_ROUTING = "[[0, 1, 1], [1, 0, 1], [1, 1, 0]]"  # every channel attends to every other
 MODELS = {
@@ -75,6 +79,7 @@ def main() -> None:
     parser.add_argument("--rl-seeds", type=int, default=5, help="Sarsa(lambda) runs per reward")
     parser.add_argument("--rl-episodes", type=int, default=200, help="training episodes per run")
     parser.add_argument("--test-episodes", type=int, default=100)
+    parser.add_argument("--detection-episodes", type=int, default=30, help="BC rollouts per behaviour")
     parser.add_argument("--workers", type=int, default=1, help="processes for the Sarsa(lambda) runs")
     parser.add_argument("--smoke", action="store_true", help="tiny collection and budgets (minutes)")
     args = parser.parse_args()
@@ -85,6 +90,7 @@ def main() -> None:
         if not args.dataset.exists():
             collect("mountaincar", 12, args.dataset, workers=1, progress=False)
         args.new_trajectories, args.rl_seeds, args.rl_episodes, args.test_episodes = 6, 1, 2, 2
+        args.detection_episodes = 1
         steps = "4"
     if args.dataset is None:
         parser.error("--dataset is required (or --smoke)")
@@ -170,6 +176,10 @@ def main() -> None:
     report.tables.append(training_table(runs))
     report.tables.append(tuning_table(runs, metrics))
 
+    detection = success_detection(runs["full"], args, steps)
+    metrics["success_detection"] = detection["summary"]
+    report.tables.append(detection["table"])
+
     rl = reinforcement(runs["full"], args)
     metrics["sarsa"] = rl["summary"]
     report.tables.append(rl["table"])
@@ -178,6 +188,7 @@ def main() -> None:
         "table_6_1": metrics,
         "training": {n: training_summary(r) for n, r in runs.items()},
         "sarsa": rl["summary"],
+        "success_detection": detection["summary"],
     }
     report.metrics["args"] = {k: str(v) for k, v in vars(args).items()}
     print(write_report(report, args.out))
@@ -283,6 +294,54 @@ def training_table(runs: dict[str, Path]) -> Table:
         ["model", "steps", "best step", "best val loss", "val pair accuracy", "minutes"],
         rows,
     )
+
+
+# --- the reward model as a success detector ------------------------------------------------------
+def success_detection(reward_run: Path, args, steps: str | None) -> dict:
+    """Behaviour cloning trained on the dataset's top episodes, rolled out asked for each behaviour
+    (`--option behaviour=...`; it mostly drives to the top whatever it is asked), each rollout scored
+    by the reward model against its instruction: the AUROC of that reward as a detector of the
+    suite's success predicate (landing in the asked behaviour's class)."""
+    overrides = {"steps": steps or "1500", "eval_every": steps or "250"}
+    bc = args.out / "runs" / "bc_top"
+    if not run_finished(bc):
+        shutil.rmtree(bc, ignore_errors=True)
+        train("bc", args.dataset, bc, overrides=overrides, where={"behaviour": "top"}, progress=False)
+    results = []
+    for behaviour in BEHAVIOURS:
+        results += rollout(
+            bc,
+            "mountaincar",
+            args.detection_episodes,
+            seed=EVAL_SEED,
+            progress=False,
+            record=("observation.state",),
+            behaviour=behaviour,
+        )
+    scorer = load_policy(reward_run)
+    rewards = scorer.score([r.trajectory for r in results], [r.task for r in results])
+    success = np.array([r.success for r in results])
+    asked = np.array([r.options["behaviour"] for r in results])
+    summary = {
+        "rollouts": len(results),
+        "successes": int(success.sum()),
+        "auroc": auroc(rewards, success),
+        "per_behaviour_success": {b: float(success[asked == b].mean()) for b in BEHAVIOURS},
+    }
+    mean = lambda values: f"{values.mean():.2f}" if len(values) else "-"  # noqa: E731
+    rows = []
+    for b in (*BEHAVIOURS, "all"):
+        mine = asked == b if b != "all" else np.ones(len(results), bool)
+        won = success & mine
+        rows.append([b, int(mine.sum()), int(won.sum()), mean(rewards[won]), mean(rewards[mine & ~success])])
+    table = Table(
+        f"Success detection: BC (trained on top episodes) asked for each behaviour, "
+        f"{args.detection_episodes} rollouts each (seeds from {EVAL_SEED}); AUROC of the full "
+        f"model's reward as a detector of success: {summary['auroc']:.3f}",
+        ["asked for", "rollouts", "successes", "mean reward (success)", "mean reward (failure)"],
+        rows,
+    )
+    return {"summary": summary, "table": table}
 
 
 # --- Sarsa(lambda) on the learned reward -----------------------------------------------------------

@@ -147,6 +147,8 @@ def test_eval_reward(smoke_runs):
         assert (out / figure).stat().st_size > 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["sarsa"]) == {"learned", "sparse"}
+    assert metrics["success_detection"]["rollouts"] == 3  # one per behaviour
+    assert "Success detection" in report
     assert set(metrics["training"]) == {"full", "mse", "no_routing", "learned_language"}
 
 
