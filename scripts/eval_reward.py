@@ -67,7 +67,10 @@ ROWS = [
 ]
 INSTRUCTION = "the car drives up to the top of the mountain"  # what the RL agent is asked for
 MOTION_SEED = 5_000_000
-TEST_SEED = 9_000_000
+# the first reward design (see LearnedReward) was run on training seeds 0.. and test seeds
+# 9,000,000..; the reported runs use seeds it never saw
+RL_SEED = 100_000
+TEST_SEED = 9_500_000
 NOVEL = Path(__file__).resolve().parents[1] / "dataset_cards" / "mountaincar_novel_descriptions.txt"
 
 
@@ -346,14 +349,17 @@ def success_detection(reward_run: Path, args, steps: str | None) -> dict:
 
 # --- Sarsa(lambda) on the learned reward -----------------------------------------------------------
 class LearnedReward(StepReward):
-    """The reward model's score of the trajectory so far against `INSTRUCTION`, every step, as
-    (R - threshold) / scale: threshold halfway between the mean reward of matching and of
-    non-matching validation episodes for the top description, scale half their distance, so a
-    trajectory like the validation's top ones earns about +1 a step and the others about -1 (the
-    environment's own reward is -1 a step). Validation episodes (the training split's where the
-    validation split lacks a behaviour): nothing reported is used."""
+    """Every step, log p: p the probability that the trajectory so far matches `INSTRUCTION`, from
+    the reward model's score through a logistic fit (Platt scaling) on whole validation episodes,
+    matching (top) against the others. Never positive, so reaching the goal, which ends the episode,
+    is never worth avoiding: with a positive reward for top-like trajectories (the first design,
+    the score rescaled to about +1 / -1) the agents learned to swing near the goal and collect it
+    instead of ending the episode. Validation episodes (the training split's where the validation
+    split lacks a behaviour): nothing reported is used."""
 
     def __init__(self, run: Path) -> None:
+        from sklearn.linear_model import LogisticRegression
+
         self.policy = load_policy(run)
         samples = split_samples(self.policy, run, "val", None)
         if TOP not in samples.by_class or len(samples.by_class) < 2:  # tiny collections: the training split
@@ -362,8 +368,8 @@ class LearnedReward(StepReward):
             samples, descriptions={c: [INSTRUCTION] for c in samples.by_class}, own=False
         )
         top = scores["rewards"][:, scores["classes"].index(TOP)]
-        matching, other = top[scores["behaviour"] == TOP].mean(), top[scores["behaviour"] != TOP].mean()
-        self.threshold, self.scale = float(matching + other) / 2, float(matching - other) / 2
+        fit = LogisticRegression().fit(top[:, None], scores["behaviour"] == TOP)
+        self.slope, self.intercept = float(fit.coef_[0, 0]), float(fit.intercept_[0])
 
     def reset(self, state: np.ndarray) -> None:
         self.states, self.actions, self.reward = [], [], 0.0
@@ -376,7 +382,7 @@ class LearnedReward(StepReward):
         if len(self.states) % self.policy.config.stride == 1 or self.policy.config.stride == 1:
             trajectory = {"observation.state": np.stack(self.states), "action": np.stack(self.actions)}
             score = float(self.policy.score([trajectory], [INSTRUCTION])[0])
-            self.reward = (score - self.threshold) / self.scale
+            self.reward = -float(np.logaddexp(0.0, -(self.slope * score + self.intercept)))  # log sigmoid
         return self.reward
 
 
@@ -408,7 +414,7 @@ def episodes_to_solve(curve: list[dict], streak: int = 10) -> int | None:
 
 def reinforcement(run: Path, args) -> dict:
     jobs = [
-        (kind, str(run), 1000 * s, args.rl_episodes, args.test_episodes)
+        (kind, str(run), RL_SEED + 1000 * s, args.rl_episodes, args.test_episodes)
         for kind in ("learned", "sparse")
         for s in range(args.rl_seeds)
     ]
