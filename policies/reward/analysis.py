@@ -79,10 +79,12 @@ def violin_figure(
             for body in parts["bodies"]:
                 body.set_facecolor(colour)
                 body.set_alpha(0.6)
+            for lines in ("cmeans", "cmins", "cmaxes", "cbars"):
+                parts[lines].set_color(colour)
     axis.set_xticks(range(len(classes)), [names[c] if c < len(names) else str(c) for c in classes])
     axis.set_xlabel("executed behaviour")
     axis.set_ylabel("reward")
-    axis.set_title(title or "green: matching description, orange: the others")
+    axis.set_title("green: matching description, orange: the others", fontsize=10)
     report.add_figure(
         out, file, title or "Reward of matching (green) vs non-matching (orange) descriptions", figure
     )
