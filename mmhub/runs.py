@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,7 @@ METRICS = "metrics.jsonl"
 RUN_INFO = "run.json"
 CHECKPOINTS = "checkpoints"
 LATEST = "latest"
+STARTED_FORMAT = "%Y-%m-%dT%H:%M:%S"  # run.json's "started", local time
 
 
 def log_metrics(run: Path, record: dict[str, Any]) -> None:
@@ -32,6 +34,12 @@ def read_run_info(run: str | Path) -> dict[str, Any]:
     """What `run.json` says (empty for a policy folder that is not a training run)."""
     path = Path(run) / RUN_INFO
     return json.loads(path.read_text()) if path.exists() else {}
+
+
+def run_seconds(run: str | Path) -> float:
+    """Wall time of a run: from run.json's start to its last metrics record (resumes included)."""
+    started = time.mktime(time.strptime(read_run_info(run)["started"], STARTED_FORMAT))
+    return (Path(run) / METRICS).stat().st_mtime - started
 
 
 def write_run_info(run: Path, info: dict[str, Any]) -> None:

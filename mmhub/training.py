@@ -39,6 +39,7 @@ from mmhub.registry import POLICIES
 from mmhub.runs import (
     CHECKPOINTS,
     LATEST,
+    STARTED_FORMAT,
     latest_checkpoint,
     log_metrics,
     read_metrics,
@@ -220,7 +221,7 @@ def train(
                 "suite": table.suite,
                 "where": where,
                 "splits": splits,
-                "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+                "started": time.strftime(STARTED_FORMAT),
             },
         )
     policy = policy_cls(config, stats=_stats(table))

@@ -20,7 +20,7 @@ from mmhub.policies.reward.modeling_reward import RewardPolicy
 
 from mmhub.language import describe
 from mmhub.policy import load_policy
-from mmhub.runs import read_metrics, read_run_info
+from mmhub.runs import read_metrics, run_seconds
 
 
 def main() -> None:
@@ -86,8 +86,7 @@ def convergence(run: Path) -> None:
     records = read_metrics(run)
     val = [r for r in records if r.get("split") == "val"]
     best = min(val, key=lambda r: r["loss"])
-    started = time.mktime(time.strptime(read_run_info(run)["started"], "%Y-%m-%dT%H:%M:%S"))
-    total = (run / "metrics.jsonl").stat().st_mtime - started
+    total = run_seconds(run)
     per_step = total / records[-1]["step"]
     print(
         f"training: best validation loss {best['loss']:.4f} at step {best['step']} of {records[-1]['step']}, "

@@ -21,7 +21,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +34,7 @@ from mmhub.datasets.loading import FrameTable
 from mmhub.evaluation import EVAL_SEED, rollout
 from mmhub.policy import load_policy
 from mmhub.reports import Report, Table, plt, write_report
-from mmhub.runs import read_metrics, read_run_info
+from mmhub.runs import read_metrics, read_run_info, run_seconds
 from mmhub.training import train, train_until_finished
 
 SUBTASKS = ("pick", "pour", "sequence")
@@ -181,12 +180,6 @@ def train_model(model: str, args, out: Path, steps: str | None) -> Path:
     return train_until_finished("lang_visuomotor", args.dataset, run, overrides)
 
 
-def train_seconds(run: Path) -> float:
-    """Wall time of a run: from run.json's start to its last metrics record (resumes included)."""
-    started = time.mktime(time.strptime(read_run_info(run)["started"], "%Y-%m-%dT%H:%M:%S"))
-    return (run / "metrics.jsonl").stat().st_mtime - started
-
-
 def train_act(dataset: Path, run: Path, steps: int) -> Path:
     """LeRobot's ACT through its own training script on the same dataset (its defaults but for a
     CPU-sized model; it reads the overview images and the joints, and has no language input)."""
@@ -222,7 +215,7 @@ def training_summary(run: Path) -> dict:
     info = read_run_info(run)
     val = [r for r in read_metrics(run) if r.get("split") == "val"]
     return {
-        "train_seconds": train_seconds(run),
+        "train_seconds": run_seconds(run),
         "train_episodes": len(info.get("splits", {}).get("train", [])),
         "best_val_loss": min((r["loss"] for r in val), default=None),
         "steps": val[-1]["step"] if val else 0,
@@ -437,7 +430,7 @@ def curve_figure(report: Report, run: Path, out: Path, model: str) -> None:
     axis.set_ylabel("loss")
     axis.set_yscale("log")
     axis.legend()
-    seconds = train_seconds(run)
+    seconds = run_seconds(run)
     report.add_figure(
         out,
         "training.png",

@@ -44,7 +44,7 @@ from mmhub.evaluation import EVAL_SEED, auroc, rollout
 from mmhub.parallel import progress_map, single_thread_torch
 from mmhub.policy import load_policy
 from mmhub.reports import Report, Table, plt, write_report
-from mmhub.runs import read_metrics, read_run_info
+from mmhub.runs import read_metrics, read_run_info, run_seconds
 from mmhub.training import run_finished, train, train_until_finished
 
 NO_ROUTING = "[[0, 1, 1], [1, 0, 1], [1, 1, 0]]"  # every channel attends to every other
@@ -268,13 +268,12 @@ def training_summary(run: Path) -> dict:
     records = read_metrics(run)
     val = [r for r in records if r.get("split") == "val"]
     best = min(val, key=lambda r: r["loss"]) if val else {}
-    started = time.mktime(time.strptime(read_run_info(run)["started"], "%Y-%m-%dT%H:%M:%S"))
     return {
         "steps": records[-1]["step"] if records else 0,
         "best_val_step": best.get("step"),
         "best_val_loss": best.get("loss"),
         "best_val_pair_accuracy": best.get("pair_accuracy"),
-        "minutes": ((run / "metrics.jsonl").stat().st_mtime - started) / 60,
+        "minutes": run_seconds(run) / 60,
     }
 
 

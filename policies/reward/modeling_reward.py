@@ -175,14 +175,19 @@ class RewardPolicy(Policy):
         self, trajectories: list[dict[str, Any]], texts: list[str], batch_size: int = 256
     ) -> np.ndarray:
         """Rewards of raw trajectories ({feature: (T, dim)}) against sentences, in batches, eval mode."""
-        channels = [self.processor(t) for t in trajectories]
+        return self._score_batched([self.processor(t) for t in trajectories], texts, batch_size).numpy()
+
+    def _score_batched(
+        self, channels: list[dict[str, torch.Tensor]], texts: list[str], batch_size: int = 256
+    ) -> torch.Tensor:
+        """`score_channels` in eval mode, without gradients, `batch_size` pairs at a time."""
         self.eval()
         with torch.no_grad():
             out = [
                 self.score_channels(channels[i : i + batch_size], texts[i : i + batch_size])
                 for i in range(0, len(channels), batch_size)
             ]
-        return torch.cat(out).numpy() if out else np.zeros(0, dtype=np.float32)
+        return torch.cat(out) if out else torch.zeros(0)
 
     def predict(self, observation: Any, samples: int = 1) -> Prediction:
         """The reward of one (trajectory, sentence): `observation` is (trajectory, sentence) or a dict
@@ -247,17 +252,7 @@ class RewardPolicy(Policy):
                 drawn = pool[int(torch.randint(len(pool), (), generator=generator))]
                 channels.append(episode.channels)
                 sentences.append(episode.sentence if own and c == episode.behaviour else drawn)
-        self.eval()
-        with torch.no_grad():
-            rewards = [
-                self.score_channels(channels[i : i + 256], sentences[i : i + 256])
-                for i in range(0, len(channels), 256)
-            ]
-        rewards = (
-            torch.cat(rewards).reshape(len(samples.episodes), len(classes))
-            if rewards
-            else torch.zeros(0, len(classes))
-        )
+        rewards = self._score_batched(channels, sentences).reshape(len(samples.episodes), len(classes))
         behaviour = np.array([e.behaviour for e in samples.episodes])
         return {"classes": classes, "rewards": rewards.numpy(), "behaviour": behaviour}
 
