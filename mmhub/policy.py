@@ -76,6 +76,9 @@ class PolicyConfig:
     subclass that defines `__post_init__` calls this one's, which checks every field)."""
 
     type: ClassVar[str] = ""
+    # per suite, the `--set` values a new run on that suite's datasets starts from (a family whose
+    # inputs differ by suite, e.g. the reward model's channels); the command line's --set wins
+    suite_defaults: ClassVar[dict[str, dict[str, str]]] = {}
     input_features: list[str] = config_field(factory=lambda: ["observation.state"], check=_not_empty)
     output_features: list[str] = config_field(factory=lambda: ["action"], check=_not_empty)
     # filled from the dataset's features at training time, so the model is rebuilt from config alone

@@ -192,5 +192,10 @@ class Suite(ABC):
         every object of its set); by default just the ones given."""
         return [dict(options)]
 
+    def counterfactual_descriptions(self, record: dict[str, Any]) -> dict[str, tuple[str, str]]:
+        """{aspect: (matching, non-matching)}: descriptions of a recorded episode (its metadata) that
+        differ in one aspect, to test a reward model on what it must tell apart; none by default."""
+        return {}
+
     def report_rollouts(self, report, results: list, out) -> None:  # noqa: B027 - most add nothing
         """Add suite-specific tables and figures about closed-loop rollouts to an evaluation report."""

@@ -24,6 +24,7 @@ from accelerate.utils import send_to_device
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
+from mmhub.datasets.format import read_suite_info
 from mmhub.datasets.hub import resolve_dataset
 from mmhub.datasets.loading import (
     FrameTable,
@@ -193,14 +194,16 @@ def train(
                 f"(--where {info.get('where') or 'none'}); got --where {where}"
             )
         config = _resumed_config(run, config, overrides or {}, state["step"])
-    else:
-        if (run / CONFIG_NAME).exists() or latest_checkpoint(run) is not None:
-            raise FileExistsError(f"{run} already holds a run; pass --resume or choose another --out")
-        config: PolicyConfig = policy_cls.config_class().with_overrides(overrides or {})
+    elif (run / CONFIG_NAME).exists() or latest_checkpoint(run) is not None:
+        raise FileExistsError(f"{run} already holds a run; pass --resume or choose another --out")
+    root = resolve_dataset(dataset, endpoint=endpoint)
+    if not resume:
+        config_class = policy_cls.config_class
+        suite_defaults = config_class.suite_defaults.get(read_suite_info(root)["suite"], {})
+        config: PolicyConfig = config_class().with_overrides({**suite_defaults, **(overrides or {})})
     accelerator = _accelerator()  # data parallel when launched by `accelerate launch`, else 1 process
     main = accelerator.is_main_process
     accelerator.wait_for_everyone()  # every rank has checked the run folder before rank 0 writes to it
-    root = resolve_dataset(dataset, endpoint=endpoint)
     seed_everything(config.seed)
     keys = list(config.windows())
     table = FrameTable(root, keys=keys)

@@ -35,7 +35,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from mmhub.envs.mountaincar.suite import BEHAVIOURS
-from mmhub.policies.reward.analysis import separation_metrics, violin_figure
+from mmhub.policies.reward.analysis import behaviour_groups, separation_metrics, violin_figure
 from mmhub.policies.reward.sarsa import StepReward, success_rate, train_agent
 
 from mmhub.collect import collect
@@ -147,8 +147,7 @@ def main() -> None:
             violin_figure(
                 report,
                 args.out,
-                scores,
-                list(BEHAVIOURS),
+                behaviour_groups(scores, list(BEHAVIOURS)),
                 "separation_full.png",
                 "Fig. 6.3: full model, held-out episodes: matching (green) vs other descriptions (orange)",
             )
@@ -156,8 +155,7 @@ def main() -> None:
             violin_figure(
                 report,
                 args.out,
-                scores,
-                list(BEHAVIOURS),
+                behaviour_groups(scores, list(BEHAVIOURS)),
                 "separation_verbal.png",
                 "Verbal generalization: held-out novel descriptions, matching (green) vs other (orange)",
             )

@@ -162,10 +162,17 @@ def describe_cup(cup: ObjectKind, cups: Sequence[ObjectKind], rng: np.random.Gen
     return " ".join([*parts, _choice(synonyms("cup", words), rng)]), features
 
 
-def describe_bowl(bowl: ObjectKind, bowls: Sequence[ObjectKind], rng: np.random.Generator, words: str):
-    """("[size] [shape] [colour] bowl-noun", features): the minimal unique features."""
-    others = [b for b in bowls if b != bowl]
-    features = unique_features(bowl, others, rng)
+def describe_bowl(
+    bowl: ObjectKind,
+    bowls: Sequence[ObjectKind],
+    rng: np.random.Generator,
+    words: str,
+    features: Sequence[str] | None = None,
+):
+    """("[size] [shape] [colour] bowl-noun", features): the minimal unique features, or the
+    `features` given (a counterfactual description names what it is told to)."""
+    if features is None:
+        features = unique_features(bowl, [b for b in bowls if b != bowl], rng)
     parts = [_choice(synonyms(getattr(bowl, f), words), rng) for f in SPOKEN_ORDER if f in features]
     return " ".join([*parts, _choice(synonyms("bowl", words), rng)]), tuple(
         f for f in FEATURES if f in features
@@ -195,7 +202,12 @@ def pick_instruction(
 
 
 def pour_instruction(
-    bowl: ObjectKind, amount: str, scene: Sequence[ObjectKind], rng: np.random.Generator, words: str = "train"
+    bowl: ObjectKind,
+    amount: str,
+    scene: Sequence[ObjectKind],
+    rng: np.random.Generator,
+    words: str = "train",
+    features: Sequence[str] | None = None,
 ) -> Instruction:
     bowls = [o for o in scene if o.kind == "bowl"]
     if bowl not in bowls:
@@ -203,11 +215,11 @@ def pour_instruction(
     if amount not in AMOUNTS:
         raise InstructionError(f"unknown amount {amount!r}; choose from {tuple(AMOUNTS)}")
     if words == "free_form":
-        noun, features = describe_bowl(bowl, bowls, rng, words)
+        noun, features = describe_bowl(bowl, bowls, rng, words, features)
         text, index = _free_form(f"pour {amount}", "bowl", noun, rng)
         return Instruction(_clean(text), "pour", features, index)
     template = int(rng.integers(len(POUR_TEMPLATES)))
-    noun, features = describe_bowl(bowl, bowls, rng, words)
+    noun, features = describe_bowl(bowl, bowls, rng, words, features)
     text = (
         POUR_TEMPLATES[template]
         .replace("<bowl>", noun)

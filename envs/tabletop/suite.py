@@ -166,6 +166,14 @@ class TabletopSuite(Suite):
             )
         )
 
+    def counterfactual_descriptions(self, record: dict) -> dict[str, tuple[str, str]]:
+        """Quantity, shape, picking and action (the research's Fig. 6.5), for a pick or a pour."""
+        if record.get("subtask") not in ("pick", "pour"):
+            return {}
+        from .counterfactuals import counterfactual_descriptions
+
+        return counterfactual_descriptions(record)
+
     def episode_job(self, base_seed: int, index: int, options: dict) -> tuple[int, dict]:
         """Episodes 2k and 2k+1 are the pick and the pour of scene k (they share its seed); with
         subtask=views every episode is a scene of its own."""

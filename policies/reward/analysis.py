@@ -1,5 +1,6 @@
 """How well rewards separate matching from non-matching (trajectory, sentence) pairs: per-behaviour
-statistics, the AUROC, the research's Table 6.1 row shape, and the violins of its Fig. 6.3."""
+statistics, the AUROC, the research's Table 6.1 row shape, and the violins of its Fig. 6.3; per
+aspect of a counterfactual description (tabletop: quantity, shape, picking, action), Fig. 6.5."""
 
 from __future__ import annotations
 
@@ -59,21 +60,72 @@ def separation_table(scores: dict[str, Any], names: list[str], where: str) -> Ta
     )
 
 
-def violin_figure(
-    report: Report, out: Path, scores: dict[str, Any], names: list[str], file: str, title: str = ""
-) -> None:
-    """Fig. 6.3: per executed behaviour, the reward of its own description (green) and of the other
-    behaviours' descriptions (orange)."""
-    import matplotlib.pyplot as plt
+def aspect_metrics(scores: dict[str, np.ndarray]) -> dict[str, float]:
+    """From `aspect_scores` ({aspect: (episodes, 2) rewards of the matching and the non-matching
+    description}): per aspect the means and stds, the separation in non-matching stds, the AUROC,
+    and the pair accuracy (the matching description scores higher on the same episode); `auroc`
+    over every pair of every aspect."""
+    out: dict[str, float] = {}
+    for aspect, rewards in scores.items():
+        match, other = _stats(rewards[:, 0]), _stats(rewards[:, 1])
+        out[f"{aspect}_episodes"] = float(len(rewards))
+        out[f"{aspect}_matching_mean"], out[f"{aspect}_matching_std"] = match
+        out[f"{aspect}_nonmatching_mean"], out[f"{aspect}_nonmatching_std"] = other
+        out[f"{aspect}_separation_std"] = (match[0] - other[0]) / max(other[1], 1e-9)
+        out[f"{aspect}_auroc"] = auroc(rewards.ravel(), np.tile([True, False], len(rewards)))
+        out[f"{aspect}_pair_accuracy"] = float((rewards[:, 0] > rewards[:, 1]).mean())
+    every = np.concatenate(list(scores.values()))
+    out["auroc"] = auroc(every.ravel(), np.tile([True, False], len(every)))
+    return out
 
+
+def aspect_table(scores: dict[str, np.ndarray], where: str) -> Table:
+    metrics = aspect_metrics(scores)
+    rows = [
+        [
+            aspect,
+            f"{int(metrics[f'{aspect}_episodes'])}",
+            f"{metrics[f'{aspect}_matching_mean']:.2f} ± {metrics[f'{aspect}_matching_std']:.2f}",
+            f"{metrics[f'{aspect}_nonmatching_mean']:.2f} ± {metrics[f'{aspect}_nonmatching_std']:.2f}",
+            f"{metrics[f'{aspect}_separation_std']:.1f}",
+            f"{metrics[f'{aspect}_auroc']:.3f}",
+            f"{metrics[f'{aspect}_pair_accuracy']:.0%}",
+        ]
+        for aspect in scores
+    ]
+    return Table(
+        f"Reward for matching vs counterfactual descriptions that differ in one aspect ({where})",
+        ["aspect", "episodes", "matching", "non-matching", "separation (std)", "AUROC", "matching higher"],
+        rows,
+    )
+
+
+def behaviour_groups(scores: dict[str, Any], names: list[str]) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Per executed behaviour: the rewards of its own description and of the others' (Fig. 6.3)."""
     rewards, behaviour, classes = scores["rewards"], scores["behaviour"], scores["classes"]
-    figure, axis = plt.subplots(figsize=(6, 3.5))
+    groups = []
     for k, c in enumerate(classes):
         rows = behaviour == c
-        if not rows.any():
-            continue
-        own = rewards[rows][:, k]
-        others = np.delete(rewards[rows], k, axis=1).ravel()
+        if rows.any():
+            label = names[c] if c < len(names) else str(c)
+            groups.append((label, rewards[rows][:, k], np.delete(rewards[rows], k, axis=1).ravel()))
+    return groups
+
+
+def violin_figure(
+    report: Report,
+    out: Path,
+    groups: list[tuple[str, np.ndarray, np.ndarray]],
+    file: str,
+    title: str = "",
+    xlabel: str = "executed behaviour",
+) -> None:
+    """Per group (label, matching rewards, non-matching rewards) a green and an orange violin: Fig. 6.3
+    per executed behaviour, Fig. 6.5 per aspect."""
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(6, 3.5))
+    for k, (_, own, others) in enumerate(groups):
         for values, offset, colour in ((own, -0.2, "tab:green"), (others, 0.2, "tab:orange")):
             parts = axis.violinplot([values], positions=[k + offset], widths=0.35, showmeans=True)
             for body in parts["bodies"]:
@@ -81,10 +133,10 @@ def violin_figure(
                 body.set_alpha(0.6)
             for lines in ("cmeans", "cmins", "cmaxes", "cbars"):
                 parts[lines].set_color(colour)
-    axis.set_xticks(range(len(classes)), [names[c] if c < len(names) else str(c) for c in classes])
-    axis.set_xlabel("executed behaviour")
+    axis.set_xticks(range(len(groups)), [label for label, _, _ in groups])
+    axis.set_xlabel(xlabel)
     axis.set_ylabel("reward")
-    axis.set_title("green: matching description, orange: the others", fontsize=10)
+    axis.set_title("green: matching description, orange: non-matching", fontsize=10)
     report.add_figure(
         out, file, title or "Reward of matching (green) vs non-matching (orange) descriptions", figure
     )

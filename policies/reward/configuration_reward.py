@@ -3,6 +3,7 @@ every hyper-parameter with its default and a one-line reason."""
 
 from __future__ import annotations
 
+import json
 import re
 from dataclasses import dataclass, field
 from typing import ClassVar
@@ -14,8 +15,10 @@ LANGUAGE = "language"  # channel 0 is always the sentence
 TASK = "task"
 LANGUAGE_ENCODERS = ("minilm", "learned")
 LOSSES = ("contrastive", "mse")
-# "feature" or "feature[a:b]" (a slice of its dimensions)
-CHANNEL_ITEM = re.compile(r"^(?P<key>[A-Za-z0-9_.]+)(\[(?P<start>\d+):(?P<stop>\d+)\])?$")
+# "feature" or "feature[a:b]" (a slice of its dimensions); "d:" before it: its frame-to-frame
+# difference (joint velocities from joint positions); an image or video feature is a channel alone
+CHANNEL_ITEM = re.compile(r"^(?P<delta>d:)?(?P<key>[A-Za-z0-9_.]+)(\[(?P<start>\d+):(?P<stop>\d+)\])?$")
+EPISODE = "episode:"  # behaviour_key "episode:a,b": the episode records' fields a and b together
 
 
 def parse_channels(value: list[str]) -> dict[str, list[str]]:
@@ -45,17 +48,43 @@ def _channels(value: list[str]) -> str | None:
             return f"channel {name!r} has no feature"
         bad = [item for item in items if not CHANNEL_ITEM.match(item)]
         if bad:
-            return f"channel {name!r}: {bad} are not 'feature' or 'feature[a:b]'"
+            return f"channel {name!r}: {bad} are not 'feature', 'feature[a:b]' or 'd:feature[a:b]'"
     return None
+
+
+def _behaviour_key(value: str) -> str | None:
+    if value.startswith(EPISODE) and not [f for f in value[len(EPISODE) :].split(",") if f.strip()]:
+        return f"'{EPISODE}' must name the episode fields the behaviour is made of, got {value!r}"
+    return None if value else "must name a per-frame feature or 'episode:field,field'"
 
 
 def _fraction(value: float) -> str | None:
     return None if 0 <= value <= 1 else f"must be within [0, 1], got {value}"
 
 
+# the research's tabletop state (section 6.4.3): joints, joint velocities, gripper, overview image;
+# a behaviour is what the instruction asks (sub-task, target object, amount); no per-frame labels
+TABLETOP = {
+    "channels": json.dumps(
+        [
+            "joints=observation.state[0:6]",
+            "velocities=d:observation.state[0:6]",
+            "gripper=observation.state[6:7]",
+            "image=observation.images.overview",
+        ]
+    ),
+    "behaviour_key": EPISODE + "subtask,target,amount",
+    "prefix_key": "",
+    "behaviour_names": "[]",
+}
+
+
 @dataclass
 class RewardConfig(PolicyConfig):
     type: ClassVar[str] = "reward"
+    suite_defaults: ClassVar[dict[str, dict[str, str]]] = {"tabletop": TABLETOP}
+    # the per-frame behaviour feature, or none when the behaviour comes from the episode records
+    output_features: list[str] = config_field(factory=list, check=lambda value: None)
     # --- inputs: the sentence (channel 0) and the trajectory split into semantic channels, each
     # dimension normalized to [0, 1] with the dataset's min and max
     channels: list[str] = config_field(
@@ -65,7 +94,10 @@ class RewardConfig(PolicyConfig):
     # empty = the default: the sentence attends to every trajectory channel and each of them to the
     # sentence (the research: "language should attend to the robot's motion")
     routing: list[list[int]] = field(default_factory=list)
-    behaviour_key: str = "annotation.behaviour"  # per-episode class: pairs are of different classes
+    # the class of an episode (pairs are of different classes): a per-frame feature's last value, or
+    # "episode:field,field" - the combination of the episode records' fields (tabletop:
+    # "episode:subtask,target,amount")
+    behaviour_key: str = config_field("annotation.behaviour", check=_behaviour_key)
     # per-frame class of the trajectory so far; "" trains on whole episodes only
     prefix_key: str = "annotation.behaviour_so_far"
     # share of training trajectories cut to a random prefix (labelled with its class so far), so that
@@ -73,6 +105,13 @@ class RewardConfig(PolicyConfig):
     prefix_fraction: float = config_field(0.5, check=_fraction)
     min_prefix: int = config_field(10, minimum=1)  # shortest prefix trained on (frames)
     behaviour_names: list[str] = field(default_factory=lambda: ["bottom", "middle", "top"])
+    # --- image channels (a video feature): every `image_every`-th frame, downscaled to
+    # `image_size` (h, w), through a small CNN to `image_features` values per frame
+    # tabletop: 0.4 s between images at 20 Hz; 4 (one per motion token) doubled the CNN's share of
+    # a training step
+    image_every: int = config_field(8, minimum=1)
+    image_size: list[int] = field(default_factory=lambda: [72, 128])  # half the overview's 144x256
+    image_features: int = config_field(32, minimum=1)
     max_length: int = config_field(200, minimum=2)  # frames per trajectory (mountaincar's step limit)
     # --- language: WordPiece tokens of the MiniLM wheel's tokenizer.json (no padding), then either
     # the frozen MiniLM encoder's token states ("minilm": meaning shared across synonyms) or a
@@ -105,10 +144,18 @@ class RewardConfig(PolicyConfig):
         self.input_features = sorted(
             {CHANNEL_ITEM.match(i)["key"] for items in self.channel_items().values() for i in items}
         )
-        self.output_features = [self.behaviour_key]
+        self.output_features = [] if self.episode_fields() else [self.behaviour_key]
+        if len(self.image_size) != 2 or min(self.image_size) < 8:
+            raise ConfigError(f"image_size is [height, width] of at least 8 pixels, got {self.image_size}")
         if self.model_size % self.heads:
             raise ConfigError(f"model_size {self.model_size} must be a multiple of heads {self.heads}")
         check_routing(self.channel_routing(), self.channel_names())
+
+    def episode_fields(self) -> list[str]:
+        """The episode-record fields the behaviour is made of, or [] for a per-frame feature."""
+        if not self.behaviour_key.startswith(EPISODE):
+            return []
+        return [f.strip() for f in self.behaviour_key[len(EPISODE) :].split(",") if f.strip()]
 
     def channel_items(self) -> dict[str, list[str]]:
         return parse_channels(self.channels)
@@ -126,7 +173,7 @@ class RewardConfig(PolicyConfig):
 
     def windows(self) -> dict[str, list[int]]:
         """Current frames only: `select_samples` reads whole episodes from the table itself."""
-        keys = [*self.input_features, self.behaviour_key] + ([self.prefix_key] if self.prefix_key else [])
+        keys = [*self.input_features, *self.output_features] + ([self.prefix_key] if self.prefix_key else [])
         return {key: [0] for key in dict.fromkeys(keys)}
 
 

@@ -52,6 +52,31 @@ class ChannelEmbedding(nn.Module):
         return tokens, torch.cat([valid.new_ones(len(valid), 1), valid], 1)
 
 
+class FrameEncoder(nn.Module):
+    """An image channel's small CNN: uint8 frames (N, 3, h, w) -> (N, image_features). A 4x4 patch
+    convolution, two stride-2 convolutions, then a linear map of the flattened grid (not a global
+    average: where the arm is relative to the bowls is the point). Sized by measurement: 1,600
+    72x128 frames forward and backward take 0.4 s on this CPU, 4.7 s with a 5x5 stride-2 first layer
+    of 16 channels."""
+
+    def __init__(self, config: RewardConfig) -> None:
+        super().__init__()
+        self.convolutions = nn.Sequential(
+            nn.Conv2d(3, 8, 4, stride=4),
+            nn.ReLU(),
+            nn.Conv2d(8, 16, 3, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(16, 32, 3, stride=2, padding=1),
+            nn.ReLU(),
+        )
+        with torch.no_grad():
+            cells = self.convolutions(torch.zeros(1, 3, *config.image_size)).numel()
+        self.project = nn.Linear(cells, config.image_features)
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        return self.project(self.convolutions(frames.float() / 255).flatten(1))
+
+
 class AttentionBlock(nn.Module):
     """Multi-head attention from `query` to `source` (cross-modal, or self when they are the same),
     residual and LayerNorm, then a two-layer GELU feed-forward with its own residual and norm."""
@@ -84,15 +109,16 @@ class RoutedTransformer(nn.Module):
     concatenated cross outputs go through self-attention; the class tokens are pooled and
     concatenated (d_m * sum(R) values) and a two-layer MLP gives the reward."""
 
-    def __init__(self, widths: dict[str, int], config: RewardConfig) -> None:
+    def __init__(self, widths: dict[str, int], config: RewardConfig, images: list[str]) -> None:
         super().__init__()
         self.names = list(widths)
         self.routing = [[j for j, on in enumerate(row) if on] for row in config.channel_routing()]
         d = config.model_size
         lengths = {name: config.max_length for name in self.names}
-        lengths[LANGUAGE] = config.max_tokens
         strides = {name: config.stride for name in self.names}
-        strides[LANGUAGE] = 1
+        lengths[LANGUAGE], strides[LANGUAGE] = config.max_tokens, 1
+        for name in images:  # already one frame in `image_every`
+            lengths[name], strides[name] = -(-config.max_length // config.image_every), 1
         self.embed = nn.ModuleDict(
             {n: ChannelEmbedding(widths[n], config, lengths[n], strides[n]) for n in self.names}
         )
@@ -146,14 +172,16 @@ class RewardPolicy(Policy):
         missing = [k for k in config.input_features if k not in config.feature_shapes]
         if missing:
             raise ValueError(f"reward config lacks feature_shapes for {missing}; train it on a dataset")
-        self.processor = ChannelNormalizer(channel_parts(config, config.feature_shapes), stats)
+        self.processor = ChannelNormalizer(channel_parts(config, config.feature_shapes), stats, config)
         self.sentences = SentenceFeatures(config)
         widths = {LANGUAGE: self.sentences.width, **self.processor.widths()}
+        self.frame_encoders = nn.ModuleDict({name: FrameEncoder(config) for name in self.processor.images})
+        widths.update({name: config.image_features for name in self.processor.images})
         if config.language_encoder == "learned":
             vocabulary = wordpiece_tokenizer().get_vocab_size()
             self.token_embedding = nn.Embedding(vocabulary, config.learned_embedding_size)
             widths[LANGUAGE] = config.learned_embedding_size
-        self.model = RoutedTransformer(widths, config)
+        self.model = RoutedTransformer(widths, config, self.processor.images)
 
     # --- scoring -----------------------------------------------------------------------------------
     def _language(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -168,8 +196,20 @@ class RewardPolicy(Policy):
             raise ValueError(f"{len(channels)} trajectories but {len(texts)} sentences")
         inputs = {LANGUAGE: self._language(texts)}
         for name in self.processor.parts:
-            inputs[name] = pad_sequences([c[name][-self.config.max_length :] for c in channels])
+            if name in self.processor.images:
+                inputs[name] = self._image_features(name, [c[name] for c in channels])
+            else:
+                inputs[name] = pad_sequences([c[name][-self.config.max_length :] for c in channels])
         return self.model(inputs)
+
+    def _image_features(self, name: str, sequences: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per trajectory its frames through the CNN, padded: each distinct sequence once (a training
+        batch scores every trajectory against two sentences)."""
+        keep = -(-self.config.max_length // self.config.image_every)
+        unique = list({id(s): s for s in sequences}.values())
+        encoded = self.frame_encoders[name](torch.cat([s[-keep:] for s in unique]))
+        by_id = dict(zip([id(s) for s in unique], encoded.split([len(s[-keep:]) for s in unique]), strict=True))
+        return pad_sequences([by_id[id(s)] for s in sequences])
 
     def score(
         self, trajectories: list[dict[str, Any]], texts: list[str], batch_size: int = 256
@@ -225,10 +265,13 @@ class RewardPolicy(Policy):
 
     def select_samples(self, dataset, split: str) -> PairSamples:
         """One pair per episode of the split (see PairSamples)."""
-        for key in [self.config.behaviour_key] + ([self.config.prefix_key] if self.config.prefix_key else []):
+        for key in [*self.config.output_features] + ([self.config.prefix_key] if self.config.prefix_key else []):
             if key not in dataset.table.columns:
                 raise DatasetError(f"{dataset.table.root} has no {key!r} to pair behaviours by")
-        episodes = read_episodes(dataset, self.config, self.processor)
+        fit = not self.processor.fitted  # a new model's difference ranges come from its training split
+        if fit and split != "train":
+            raise DatasetError("the training split is read first: it fits the difference channels' ranges")
+        episodes = read_episodes(dataset, self.config, self.processor, fit=fit)
         return PairSamples(episodes, self.config, random=split == "train")
 
     # --- offline evaluation ------------------------------------------------------------------------
@@ -256,15 +299,43 @@ class RewardPolicy(Policy):
         behaviour = np.array([e.behaviour for e in samples.episodes])
         return {"classes": classes, "rewards": rewards.numpy(), "behaviour": behaviour}
 
-    def evaluate_offline(self, samples: PairSamples) -> dict[str, float]:
-        from .analysis import separation_metrics
+    def aspect_scores(self, samples: PairSamples) -> dict[str, np.ndarray] | None:
+        """Every whole episode of `samples` scored against the matching and the non-matching
+        description of each aspect its suite's counterfactuals offer ({aspect: (episodes, 2)}); None
+        when the suite offers none (mountaincar)."""
+        from mmhub.envs import get_suite
 
-        scores = self.behaviour_scores(samples)
-        return separation_metrics(scores, self.config.behaviour_names)
+        channels, texts, aspects = [], [], []
+        for episode in samples.episodes:
+            suite = episode.record.get("suite")
+            pairs = get_suite(suite).counterfactual_descriptions(episode.record) if suite else {}
+            for aspect, sentences in pairs.items():
+                channels += [episode.channels] * 2
+                texts += list(sentences)
+                aspects.append(aspect)
+        if not aspects:
+            return None
+        rewards = self._score_batched(channels, texts).numpy().reshape(-1, 2)
+        names = np.array(aspects)
+        return {aspect: rewards[names == aspect] for aspect in dict.fromkeys(aspects)}
+
+    def evaluate_offline(self, samples: PairSamples) -> dict[str, float]:
+        from .analysis import aspect_metrics, separation_metrics
+
+        aspects = self.aspect_scores(samples)
+        if aspects is not None:
+            return aspect_metrics(aspects)
+        return separation_metrics(self.behaviour_scores(samples), self.config.behaviour_names)
 
     def report_offline(self, samples: PairSamples, report, out: Path) -> None:
-        from .analysis import separation_table, violin_figure
+        from .analysis import aspect_table, behaviour_groups, separation_table, violin_figure
 
+        aspects = self.aspect_scores(samples)
+        if aspects is not None:
+            report.tables.append(aspect_table(aspects, "held-out episodes"))
+            groups = [(aspect, rewards[:, 0], rewards[:, 1]) for aspect, rewards in aspects.items()]
+            violin_figure(report, out, groups, "reward_separation.png", xlabel="the descriptions differ in")
+            return
         scores = self.behaviour_scores(samples)
         report.tables.append(separation_table(scores, self.config.behaviour_names, "held-out episodes"))
-        violin_figure(report, out, scores, self.config.behaviour_names, "reward_separation.png")
+        violin_figure(report, out, behaviour_groups(scores, self.config.behaviour_names), "reward_separation.png")

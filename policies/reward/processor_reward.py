@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from mmhub.errors import DatasetError
@@ -84,9 +85,9 @@ class SentenceFeatures:
 
 
 def pad_sequences(items: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-    """Sequences (T_i, width) -> (B, max T_i, width) zero-padded, and the (B, max T_i) valid mask."""
+    """Sequences (T_i, ...) -> (B, max T_i, ...) zero-padded, and the (B, max T_i) valid mask."""
     longest = max(len(x) for x in items)
-    out = items[0].new_zeros(len(items), longest, items[0].shape[-1])
+    out = items[0].new_zeros(len(items), longest, *items[0].shape[1:])
     mask = torch.zeros(len(items), longest, dtype=torch.bool)
     for i, x in enumerate(items):
         out[i, : len(x)], mask[i, : len(x)] = x, True
@@ -99,6 +100,8 @@ class ChannelPart:
     key: str
     start: int
     stop: int
+    delta: bool = False  # the frame-to-frame difference of the feature, not its value
+    image: bool = False  # frames of a video feature (a channel of its own)
 
 
 def channel_parts(config: RewardConfig, shapes: dict[str, list[int]]) -> dict[str, list[ChannelPart]]:
@@ -111,38 +114,56 @@ def channel_parts(config: RewardConfig, shapes: dict[str, list[int]]) -> dict[st
             key = match["key"]
             if key not in shapes:
                 raise ValueError(f"channel {name!r}: the dataset has no feature {key!r}")
+            if len(shapes[key]) == 3:  # (3, H, W): a camera
+                if len(items) > 1 or match["delta"] or match["start"]:
+                    raise ValueError(f"channel {name!r}: the image {key} is a channel alone, whole, as is")
+                parts[name].append(ChannelPart(key, 0, 0, image=True))
+                continue
             if len(shapes[key]) != 1:
-                raise ValueError(f"channel {name!r}: {key} has shape {shapes[key]}; only vectors are read")
+                raise ValueError(f"channel {name!r}: {key} has shape {shapes[key]}; vectors and images are read")
             width = shapes[key][0]
             start, stop = (int(match["start"]), int(match["stop"])) if match["start"] else (0, width)
             if not 0 <= start < stop <= width:
                 raise ValueError(f"channel {name!r}: {item} is outside {key}'s {width} dimensions")
-            parts[name].append(ChannelPart(key, start, stop))
+            parts[name].append(ChannelPart(key, start, stop, delta=bool(match["delta"])))
     return parts
 
 
-class ChannelNormalizer(nn.Module):
-    """Each channel's dimensions mapped to [0, 1] with the dataset's min and max (buffers, so they
-    travel in model.safetensors)."""
+def image_frames(frames: Any, every: int, size: list[int]) -> torch.Tensor:
+    """Every `every`-th frame (from the first) of a (T, 3, H, W) or (T, H, W, 3) uint8 sequence,
+    downscaled (antialiased) to `size` (h, w): uint8 (ceil(T / every), 3, h, w)."""
+    frames = torch.as_tensor(np.asarray(frames))
+    if frames.ndim != 4 or 3 not in (frames.shape[1], frames.shape[-1]):
+        raise ValueError(f"images must be (steps, 3, H, W) or (steps, H, W, 3), got {tuple(frames.shape)}")
+    if frames.shape[1] != 3:
+        frames = frames.permute(0, 3, 1, 2)
+    frames = frames[::every].float()
+    small = F.interpolate(frames, size=tuple(size), mode="bilinear", antialias=True, align_corners=False)
+    return small.round().clamp(0, 255).to(torch.uint8)
 
-    def __init__(self, parts: dict[str, list[ChannelPart]], stats: dict | None) -> None:
+
+class ChannelNormalizer(nn.Module):
+    """Each vector channel's dimensions mapped to [0, 1] with the dataset's min and max (buffers, so
+    they travel in model.safetensors); differences ("d:") get their range from the training split
+    (`fit`: stats.json has none); image channels are subsampled and downscaled frames."""
+
+    def __init__(self, parts: dict[str, list[ChannelPart]], stats: dict | None, config: RewardConfig) -> None:
         super().__init__()
-        self.parts = parts
+        self.parts, self.every, self.size = parts, config.image_every, config.image_size
+        self.images = [name for name, channel in parts.items() if channel[0].image]
         for name, channel in parts.items():
+            if name in self.images:
+                continue
             lo, hi = [], []
             for part in channel:
                 width = part.stop - part.start
-                if stats and part.key in stats:
-                    lo.append(
-                        torch.as_tensor(
-                            np.asarray(stats[part.key]["min"]).reshape(-1)[part.start : part.stop]
-                        )
-                    )
-                    hi.append(
-                        torch.as_tensor(
-                            np.asarray(stats[part.key]["max"]).reshape(-1)[part.start : part.stop]
-                        )
-                    )
+                if part.delta:  # NaN until fitted (or overwritten by a saved run's buffers)
+                    lo.append(torch.full((width,), float("nan")))
+                    hi.append(torch.full((width,), float("nan")))
+                elif stats and part.key in stats:
+                    for bound, out in (("min", lo), ("max", hi)):
+                        value = np.asarray(stats[part.key][bound]).reshape(-1)[part.start : part.stop]
+                        out.append(torch.as_tensor(value))
                 else:  # rebuilt from config.json: the saved buffers overwrite these
                     lo.append(torch.zeros(width))
                     hi.append(torch.ones(width))
@@ -150,34 +171,67 @@ class ChannelNormalizer(nn.Module):
             self.register_buffer(f"{name}_max", torch.cat(hi).float())
 
     def widths(self) -> dict[str, int]:
-        return {name: sum(p.stop - p.start for p in channel) for name, channel in self.parts.items()}
+        """Values per step of each vector channel; 3 (colours) for an image channel."""
+        return {
+            name: 3 if name in self.images else sum(p.stop - p.start for p in channel)
+            for name, channel in self.parts.items()
+        }
 
-    def forward(self, trajectory: dict[str, Any]) -> dict[str, torch.Tensor]:
-        """Raw features {key: (T, dim)} -> normalized channels {name: (T, width)}; a ValueError naming
-        the feature whose width or length is wrong."""
+    @property
+    def fitted(self) -> bool:
+        return not any(getattr(self, f"{n}_min").isnan().any() for n in self.parts if n not in self.images)
+
+    def fit(self, trajectories: list[dict[str, Any]]) -> None:
+        """The range of every difference part over raw `trajectories` (the training split's; vector
+        features are enough)."""
+        for name, channel in self.parts.items():
+            offset = 0
+            for part in channel:
+                width = part.stop - part.start
+                if part.delta:
+                    values = [torch.as_tensor(np.asarray(t[part.key])).float() for t in trajectories]
+                    steps = torch.cat([self._piece(v.reshape(len(v), -1), part, name) for v in values])
+                    getattr(self, f"{name}_min")[offset : offset + width] = steps.min(0).values
+                    getattr(self, f"{name}_max")[offset : offset + width] = steps.max(0).values
+                offset += width
+
+    def _values(self, trajectory: dict[str, Any]) -> dict[str, torch.Tensor]:
+        """The raw features of a trajectory, checked: vectors (T, dims) and images (T, ...) of one T."""
         values, length = {}, None
-        for key in {p.key for channel in self.parts.values() for p in channel}:
+        for key, image in {(p.key, p.image) for channel in self.parts.values() for p in channel}:
             if key not in trajectory:
                 raise ValueError(f"trajectory lacks {key!r}; it has {sorted(trajectory)}")
-            value = torch.as_tensor(np.asarray(trajectory[key]), dtype=torch.float32)
-            if value.ndim == 1:
-                value = value[:, None]
-            if value.ndim != 2 or not len(value):
-                raise ValueError(f"trajectory {key!r} must be (steps, dims), got shape {tuple(value.shape)}")
+            value = torch.as_tensor(np.asarray(trajectory[key]))
+            if not image:
+                value = value.float()[:, None] if value.ndim == 1 else value.float()
+                if value.ndim != 2 or not len(value):
+                    raise ValueError(f"trajectory {key!r} must be (steps, dims), got shape {tuple(value.shape)}")
             if length is not None and len(value) != length:
                 raise ValueError(f"trajectory {key!r} has {len(value)} steps; the others have {length}")
             length, values[key] = len(value), value
-        out = {}
+        return values
+
+    @staticmethod
+    def _piece(value: torch.Tensor, part: ChannelPart, name: str = "") -> torch.Tensor:
+        if value.shape[1] < part.stop:
+            raise ValueError(
+                f"trajectory {part.key!r} has {value.shape[1]} dimensions; channel {name!r} reads "
+                f"{part.start}:{part.stop}"
+            )
+        piece = value[:, part.start : part.stop]
+        return torch.diff(piece, dim=0, prepend=piece[:1]) if part.delta else piece
+
+    def forward(self, trajectory: dict[str, Any]) -> dict[str, torch.Tensor]:
+        """Raw features {key: (T, dim) or (T, 3, H, W)} -> channels {name: (T, width) in [0, 1], or
+        uint8 (ceil(T / image_every), 3, h, w)}; a ValueError naming the feature that is wrong."""
+        if not self.fitted:
+            raise ValueError("the difference channels have no range yet: fit() them on training data")
+        values, out = self._values(trajectory), {}
         for name, channel in self.parts.items():
-            pieces = []
-            for part in channel:
-                value = values[part.key]
-                if value.shape[1] < part.stop:
-                    raise ValueError(
-                        f"trajectory {part.key!r} has {value.shape[1]} dimensions; channel {name!r} reads "
-                        f"{part.start}:{part.stop}"
-                    )
-                pieces.append(value[:, part.start : part.stop])
+            if name in self.images:
+                out[name] = image_frames(values[channel[0].key], self.every, self.size)
+                continue
+            pieces = [self._piece(values[part.key], part, name) for part in channel]
             lo, hi = getattr(self, f"{name}_min"), getattr(self, f"{name}_max")
             out[name] = ((torch.cat(pieces, 1) - lo) / (hi - lo).clamp_min(1e-6)).clamp(0, 1)
         return out
@@ -186,14 +240,19 @@ class ChannelNormalizer(nn.Module):
 # --- training pairs --------------------------------------------------------------------------------
 @dataclass
 class Episode:
-    channels: dict[str, torch.Tensor]  # normalized, (T, width) each
+    channels: dict[str, torch.Tensor]  # normalized (T, width), or images (ceil(T / every), 3, h, w)
     behaviour: int  # the class of the whole episode
     so_far: torch.Tensor | None  # (T,) class of each prefix, or None
     sentence: str
+    length: int  # frames
+    record: dict[str, Any]  # the episode's metadata (meta/mmhub_episodes.jsonl)
 
-    @property
-    def length(self) -> int:
-        return len(next(iter(self.channels.values())))
+    def cut(self, length: int, every: int) -> dict[str, torch.Tensor]:
+        """The channels of the first `length` frames (an image channel keeps the images among them)."""
+        return {
+            name: value[: -(-length // every)] if len(value) != self.length else value[:length]
+            for name, value in self.channels.items()
+        }
 
 
 class PairSamples:
@@ -250,8 +309,8 @@ class PairSamples:
         b = self.episodes[others[int(torch.randint(len(others), (), generator=generator))]]
         length_b, class_b = self._cut(b, generator, class_a)
         return {
-            "a": {k: v[:length_a] for k, v in a.channels.items()},
-            "b": {k: v[:length_b] for k, v in b.channels.items()},
+            "a": a.cut(length_a, self.config.image_every),
+            "b": b.cut(length_b, self.config.image_every),
             "text_a": self._sentence(a, length_a, class_a, generator),
             "text_b": self._sentence(b, length_b, class_b, generator),
             "class_a": class_a,
@@ -276,12 +335,14 @@ class PairSamples:
         }
 
 
-def read_episodes(dataset, config: RewardConfig, normalizer: ChannelNormalizer) -> list[Episode]:
-    """The split's episodes as normalized channels with their class and description; a
-    DatasetError naming the episode that is too long or has no usable description."""
+def read_episodes(dataset, config: RewardConfig, normalizer: ChannelNormalizer, fit: bool) -> list[Episode]:
+    """The split's episodes as channels with their class and description (with `fit`, the
+    difference channels' ranges are fitted on them first); a DatasetError naming the episode that is
+    too long, has no usable description, or lacks a behaviour field."""
     table = dataset.table
     keys = {p.key for channel in normalizer.parts.values() for p in channel}
-    episodes = []
+    classes = behaviour_classes(table, config)
+    raw, metadata = [], []
     for episode in dataset.episodes:
         frames = table.episode_frames(episode)
         if len(frames) > config.max_length:
@@ -294,10 +355,34 @@ def read_episodes(dataset, config: RewardConfig, normalizer: ChannelNormalizer) 
             token_ids(sentence, config.max_tokens)
         except ValueError as error:
             raise DatasetError(f"{table.root}, episode {episode}: {error}") from error
-        values = {key: table.episode_values(key, episode) for key in keys}
-        behaviour = int(table.episode_values(config.behaviour_key, episode)[-1].reshape(-1)[0])
+        raw.append({key: table.episode_values(key, episode) for key in keys if key not in table.video_keys})
         so_far = None
         if config.prefix_key:
             so_far = table.episode_values(config.prefix_key, episode).reshape(-1).long()
-        episodes.append(Episode(normalizer(values), behaviour, so_far, sentence))
+        metadata.append((classes[episode], so_far, sentence, len(frames), table.episode_info[episode]))
+    if fit:
+        normalizer.fit(raw)
+    episodes = []
+    for episode, values, rest in zip(dataset.episodes, raw, metadata, strict=True):
+        # videos one episode at a time: a split's full-size frames would not fit in memory
+        videos = {key: table.video(key, episode) for key in keys if key in table.video_keys}
+        episodes.append(Episode(normalizer({**values, **videos}), *rest))
     return episodes
+
+
+def behaviour_classes(table, config: RewardConfig) -> list[int]:
+    """Each episode's class: the last value of the behaviour feature, or the index (in sorted order,
+    over the whole dataset, so every split agrees) of its combination of episode-record fields."""
+    fields = config.episode_fields()
+    if not fields:
+        return [
+            int(table.episode_values(config.behaviour_key, e)[-1].reshape(-1)[0]) for e in range(table.num_episodes)
+        ]
+    combos = []
+    for episode, record in enumerate(table.episode_info):
+        missing = [f for f in fields if f not in record]
+        if missing:
+            raise DatasetError(f"{table.root}, episode {episode}: its record has no {missing} (behaviour_key)")
+        combos.append(tuple(str(record[f]) for f in fields))
+    index = {combo: i for i, combo in enumerate(sorted(set(combos)))}
+    return [index[c] for c in combos]

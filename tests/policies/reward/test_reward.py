@@ -107,7 +107,7 @@ def _episodes(rng, per_class: int = 3) -> list[Episode]:
             so_far = torch.tensor(sorted(rng.integers(0, behaviour + 1, 30)))
             so_far[-1] = behaviour
             episodes.append(
-                Episode(policy.processor(trajectory(rng, 30)), behaviour, so_far, f"the car {text}")
+                Episode(policy.processor(trajectory(rng, 30)), behaviour, so_far, f"the car {text}", 30, {})
             )
     return episodes
 
