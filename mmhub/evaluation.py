@@ -110,9 +110,9 @@ def _rollout_seeds(
 ) -> list[RolloutResult]:
     suite = SUITES.get(suite_name)()
     max_steps = max_steps or suite.step_limit(env_options)
-    env = suite.make_env(
-        render=any(k.startswith("observation.images") for k in policy.config.input_features), **env_options
-    )
+    # images when the policy or the reward model scoring the rollout reads them
+    wanted = (*policy.config.input_features, *record)
+    env = suite.make_env(render=any(k.startswith("observation.images") for k in wanted), **env_options)
     results = []
     for seed in tqdm(seeds, desc=f"rollout {suite_name}", unit="ep", disable=not progress):
         observation = env.reset(seed=seed)

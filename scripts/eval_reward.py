@@ -35,7 +35,15 @@ import gymnasium as gym
 import numpy as np
 import torch
 from mmhub.envs.mountaincar.suite import BEHAVIOURS
-from mmhub.policies.reward.analysis import behaviour_groups, separation_metrics, violin_figure
+from mmhub.envs.tabletop.counterfactuals import ASPECTS
+from mmhub.policies.reward.analysis import (
+    aspect_metrics,
+    aspect_table,
+    behaviour_groups,
+    separation_metrics,
+    violin_figure,
+)
+from mmhub.policies.reward.configuration_reward import TABLETOP as REWARD_TABLETOP
 from mmhub.policies.reward.sarsa import StepReward, success_rate, train_agent
 
 from mmhub.collect import collect
@@ -55,6 +63,15 @@ MODELS = {
     "learned_language": {"language_encoder": "learned"},
 }
 TOP = BEHAVIOURS.index("top")
+# tabletop: the suite's defaults (joints, velocities, gripper, image; eq. 6.3 pairs of any two
+# behaviours), pairs that mostly differ in one behaviour field, and the same without the image
+NO_IMAGE = json.dumps(json.loads(REWARD_TABLETOP["channels"])[:-1])
+TABLETOP_MODELS = {
+    "any_pairs": {"near_fraction": "0"},
+    "near_pairs": {"near_fraction": "0.5"},
+    "no_image": {"near_fraction": "0.5", "channels": NO_IMAGE},
+}
+CANDIDATES = ("any_pairs", "near_pairs")
 nan = float("nan")
 # (row, model, trajectories, descriptions, research's top / middle / bottom)
 ROWS = [
@@ -77,6 +94,7 @@ NOVEL = Path(__file__).resolve().parents[1] / "dataset_cards" / "mountaincar_nov
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--dataset", type=Path, help="a mountaincar collection (200 episodes)")
+    parser.add_argument("--tabletop", type=Path, help="a tabletop collection (pick and pour episodes)")
     parser.add_argument("--out", type=Path, default=Path("outputs/reward"))
     parser.add_argument("--new-trajectories", type=int, default=60, help="for the motion row")
     parser.add_argument("--rl-seeds", type=int, default=5, help="Sarsa(lambda) runs per reward")
@@ -95,10 +113,20 @@ def main() -> None:
         args.new_trajectories, args.rl_seeds, args.rl_episodes, args.test_episodes = 6, 1, 2, 2
         args.detection_episodes = 1
         steps = "4"
-    if args.dataset is None:
-        parser.error("--dataset is required (or --smoke)")
+    if args.dataset is None and args.tabletop is None:
+        parser.error("--dataset or --tabletop is required (or --smoke)")
     args.out.mkdir(parents=True, exist_ok=True)
+    report = Report(title="Language-conditioned reward model (research chapter 6: Table 6.1, Figs. 6.3-6.5)")
+    if args.dataset is not None:
+        mountaincar(report, args, steps)
+    if args.tabletop is not None:
+        report.metrics["tabletop"] = tabletop(report, args, steps)
+    report.metrics["args"] = {k: str(v) for k, v in vars(args).items()}
+    print(write_report(report, args.out))
 
+
+def mountaincar(report: Report, args, steps: str | None) -> None:
+    """Table 6.1, Fig. 6.3, Fig. 6.4 and success detection on the mountaincar collection."""
     runs = {}
     for name, overrides in MODELS.items():
         if steps:
@@ -108,13 +136,11 @@ def main() -> None:
     if not new.exists():
         collect("mountaincar", args.new_trajectories, new, seed=MOTION_SEED, workers=1, progress=False)
 
-    report = Report(
-        title="Language-conditioned reward model on Mountain Car (research Table 6.1, Figs. 6.3-6.4)"
-    )
     report.notes.append(
-        f"Dataset {args.dataset} ({FrameTable(args.dataset, keys=[]).num_episodes} episodes); every model "
-        "is selected on its validation split and reported on its held-out test split (the run's "
-        f"run.json), or on {args.new_trajectories} new trajectories (reset seeds from {MOTION_SEED}). "
+        f"Mountain Car: dataset {args.dataset} ({FrameTable(args.dataset, keys=[]).num_episodes} "
+        "episodes); every model is selected on its validation split and reported on its held-out "
+        f"test split (the run's run.json), or on {args.new_trajectories} new trajectories (reset seeds "
+        f"from {MOTION_SEED}). "
         "Rewards are on the scale each model learned (a contrastive loss fixes differences, not levels), "
         "so compare rows by separation, not by value."
     )
@@ -185,14 +211,14 @@ def main() -> None:
     metrics["sarsa"] = rl["summary"]
     report.tables.append(rl["table"])
     curves_figure(report, args.out, rl["curves"], args)
-    report.metrics = {
-        "table_6_1": metrics,
-        "training": {n: training_summary(r) for n, r in runs.items()},
-        "sarsa": rl["summary"],
-        "success_detection": detection["summary"],
-    }
-    report.metrics["args"] = {k: str(v) for k, v in vars(args).items()}
-    print(write_report(report, args.out))
+    report.metrics.update(
+        {
+            "table_6_1": metrics,
+            "training": {n: training_summary(r) for n, r in runs.items()},
+            "sarsa": rl["summary"],
+            "success_detection": detection["summary"],
+        }
+    )
     print(
         json.dumps(
             {
@@ -203,6 +229,83 @@ def main() -> None:
         )
     )
     print(json.dumps(rl["summary"], indent=1))
+
+
+# --- tabletop task separation (Fig. 6.5) -----------------------------------------------------------
+def tabletop(report: Report, args, steps: str | None) -> dict:
+    """Per model, how well the reward tells an episode's own description from one that differs in
+    quantity, bowl shape, picked cup or action: the pair-sampling variant chosen on the validation
+    split, every model reported on the held-out test split; Fig. 6.5 for the chosen one."""
+    runs = {}
+    for name, overrides in TABLETOP_MODELS.items():
+        if steps:
+            overrides = {**overrides, "steps": steps, "eval_every": steps}
+        runs[name] = train_until_finished(
+            "reward", args.tabletop, args.out / "tabletop" / "runs" / name, overrides
+        )
+    scores = {}
+    for name, run in runs.items():
+        policy = load_policy(run)
+        for split in ("val", "test"):
+            scores[name, split] = policy.aspect_scores(split_samples(policy, run, split, None))
+    metrics = {f"{name} {split}": aspect_metrics(s) for (name, split), s in scores.items()}
+    # the sampling choice, on validation episodes: the mean of the four aspects' AUROCs
+    chosen = max(CANDIDATES, key=lambda name: mean_aspect_auroc(metrics[f"{name} val"]))
+    rows = []
+    for (name, split), result in metrics.items():
+        if split == "test" or name in CANDIDATES:
+            cells = [
+                f"{result[f'{a}_auroc']:.3f} / {result[f'{a}_pair_accuracy']:.0%}"
+                if f"{a}_auroc" in result
+                else "-"
+                for a in ASPECTS
+            ]
+            rows.append(
+                [
+                    name + (" (chosen)" if name == chosen else ""),
+                    split,
+                    *cells,
+                    f"{mean_aspect_auroc(result):.3f}",
+                ]
+            )
+    table = FrameTable(args.tabletop, keys=[])
+    report.notes.append(
+        f"Tabletop: dataset {args.tabletop} ({table.num_episodes} episodes); per held-out episode its "
+        "description and a counterfactual one that differs in one aspect, drawn from the same template "
+        "with one word swapped (quantity, bowl shape, which cup) or a pick against a pour of the same "
+        "scene (action); envs/tabletop/counterfactuals.py. The pair sampling (`near_fraction`) is chosen "
+        f"on the validation split ({chosen}); every reported number is on the test split."
+    )
+    report.tables.append(
+        Table(
+            "Fig. 6.5 as a table: AUROC of matching vs counterfactual descriptions / share of episodes whose "
+            "own description scores higher",
+            ["model", "episodes", *ASPECTS, "mean AUROC"],
+            rows,
+        )
+    )
+    report.tables.append(aspect_table(scores[chosen, "test"], f"{chosen}, held-out test episodes"))
+    groups = [(aspect, r[:, 0], r[:, 1]) for aspect, r in scores[chosen, "test"].items()]
+    violin_figure(
+        report,
+        args.out,
+        groups,
+        "tabletop_separation.png",
+        f"Fig. 6.5: {chosen}, held-out episodes: own description (green) vs one that differs in one "
+        "aspect (orange)",
+        xlabel="the descriptions differ in",
+    )
+    report.tables.append(training_table(runs, "Tabletop training (validation split)"))
+    print(json.dumps({k: round(mean_aspect_auroc(v), 3) for k, v in metrics.items()}, indent=1))
+    return {
+        "chosen": chosen,
+        "separation": metrics,
+        "training": {n: training_summary(r) for n, r in runs.items()},
+    }
+
+
+def mean_aspect_auroc(result: dict[str, float]) -> float:
+    return float(np.mean([result[f"{a}_auroc"] for a in ASPECTS if f"{a}_auroc" in result]))
 
 
 # --- Table 6.1 -------------------------------------------------------------------------------------
@@ -275,7 +378,7 @@ def training_summary(run: Path) -> dict:
     }
 
 
-def training_table(runs: dict[str, Path]) -> Table:
+def training_table(runs: dict[str, Path], title: str = "Training (validation split)") -> Table:
     rows = []
     for name, run in runs.items():
         s = training_summary(run)
@@ -290,7 +393,7 @@ def training_table(runs: dict[str, Path]) -> Table:
             ]
         )
     return Table(
-        "Training (validation split)",
+        title,
         ["model", "steps", "best step", "best val loss", "val pair accuracy", "minutes"],
         rows,
     )

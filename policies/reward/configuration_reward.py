@@ -104,6 +104,9 @@ class RewardConfig(PolicyConfig):
     # the reward of an unfinished episode means something (the Sarsa(lambda) agent scores every step)
     prefix_fraction: float = config_field(0.5, check=_fraction)
     min_prefix: int = config_field(10, minimum=1)  # shortest prefix trained on (frames)
+    # with a behaviour of episode fields: share of pairs whose partner differs in exactly one field
+    # (same bowl, other amount; another cup), the rest drawn from every other behaviour
+    near_fraction: float = config_field(0.0, check=_fraction)
     behaviour_names: list[str] = field(default_factory=lambda: ["bottom", "middle", "top"])
     # --- image channels (a video feature): every `image_every`-th frame, downscaled to
     # `image_size` (h, w), through a small CNN to `image_features` values per frame

@@ -208,7 +208,9 @@ class RewardPolicy(Policy):
         keep = -(-self.config.max_length // self.config.image_every)
         unique = list({id(s): s for s in sequences}.values())
         encoded = self.frame_encoders[name](torch.cat([s[-keep:] for s in unique]))
-        by_id = dict(zip([id(s) for s in unique], encoded.split([len(s[-keep:]) for s in unique]), strict=True))
+        by_id = dict(
+            zip([id(s) for s in unique], encoded.split([len(s[-keep:]) for s in unique]), strict=True)
+        )
         return pad_sequences([by_id[id(s)] for s in sequences])
 
     def score(
@@ -265,7 +267,9 @@ class RewardPolicy(Policy):
 
     def select_samples(self, dataset, split: str) -> PairSamples:
         """One pair per episode of the split (see PairSamples)."""
-        for key in [*self.config.output_features] + ([self.config.prefix_key] if self.config.prefix_key else []):
+        for key in [*self.config.output_features] + (
+            [self.config.prefix_key] if self.config.prefix_key else []
+        ):
             if key not in dataset.table.columns:
                 raise DatasetError(f"{dataset.table.root} has no {key!r} to pair behaviours by")
         fit = not self.processor.fitted  # a new model's difference ranges come from its training split
@@ -338,4 +342,6 @@ class RewardPolicy(Policy):
             return
         scores = self.behaviour_scores(samples)
         report.tables.append(separation_table(scores, self.config.behaviour_names, "held-out episodes"))
-        violin_figure(report, out, behaviour_groups(scores, self.config.behaviour_names), "reward_separation.png")
+        violin_figure(
+            report, out, behaviour_groups(scores, self.config.behaviour_names), "reward_separation.png"
+        )

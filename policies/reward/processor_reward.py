@@ -120,7 +120,9 @@ def channel_parts(config: RewardConfig, shapes: dict[str, list[int]]) -> dict[st
                 parts[name].append(ChannelPart(key, 0, 0, image=True))
                 continue
             if len(shapes[key]) != 1:
-                raise ValueError(f"channel {name!r}: {key} has shape {shapes[key]}; vectors and images are read")
+                raise ValueError(
+                    f"channel {name!r}: {key} has shape {shapes[key]}; vectors and images are read"
+                )
             width = shapes[key][0]
             start, stop = (int(match["start"]), int(match["stop"])) if match["start"] else (0, width)
             if not 0 <= start < stop <= width:
@@ -205,7 +207,9 @@ class ChannelNormalizer(nn.Module):
             if not image:
                 value = value.float()[:, None] if value.ndim == 1 else value.float()
                 if value.ndim != 2 or not len(value):
-                    raise ValueError(f"trajectory {key!r} must be (steps, dims), got shape {tuple(value.shape)}")
+                    raise ValueError(
+                        f"trajectory {key!r} must be (steps, dims), got shape {tuple(value.shape)}"
+                    )
             if length is not None and len(value) != length:
                 raise ValueError(f"trajectory {key!r} has {len(value)} steps; the others have {length}")
             length, values[key] = len(value), value
@@ -272,6 +276,7 @@ class PairSamples:
             episodes = []  # a held-out split with one behaviour has no pair: it is empty
         self.episodes, self.config, self.random = episodes, config, random
         self.by_class = {c: [i for i, e in enumerate(episodes) if e.behaviour == c] for c in classes}
+        self.near = near_classes(self.episodes, config.episode_fields())
 
     def __len__(self) -> int:
         return len(self.episodes)
@@ -306,6 +311,9 @@ class PairSamples:
         a = self.episodes[row]
         length_a, class_a = self._cut(a, generator, None)
         others = [i for c, idx in self.by_class.items() if c != class_a for i in idx]
+        near = self.near.get(class_a)
+        if near and float(torch.rand((), generator=generator)) < self.config.near_fraction:
+            others = [i for c in near for i in self.by_class[c]]
         b = self.episodes[others[int(torch.randint(len(others), (), generator=generator))]]
         length_b, class_b = self._cut(b, generator, class_a)
         return {
@@ -333,6 +341,17 @@ class PairSamples:
             "class_a": torch.tensor([p["class_a"] for p in pairs]),
             "class_b": torch.tensor([p["class_b"] for p in pairs]),
         }
+
+
+def near_classes(episodes: list[Episode], fields: list[str]) -> dict[int, list[int]]:
+    """Per class, the classes among `episodes` whose episode-record fields differ from its own in
+    exactly one (the same cup or bowl with the other amount, another cup): the pairs that teach
+    what a single word changes. Empty for a per-frame behaviour."""
+    combos = {e.behaviour: tuple(str(e.record.get(f)) for f in fields) for e in episodes} if fields else {}
+    return {
+        c: [o for o, other in combos.items() if sum(x != y for x, y in zip(combo, other, strict=True)) == 1]
+        for c, combo in combos.items()
+    }
 
 
 def read_episodes(dataset, config: RewardConfig, normalizer: ChannelNormalizer, fit: bool) -> list[Episode]:
@@ -376,13 +395,16 @@ def behaviour_classes(table, config: RewardConfig) -> list[int]:
     fields = config.episode_fields()
     if not fields:
         return [
-            int(table.episode_values(config.behaviour_key, e)[-1].reshape(-1)[0]) for e in range(table.num_episodes)
+            int(table.episode_values(config.behaviour_key, e)[-1].reshape(-1)[0])
+            for e in range(table.num_episodes)
         ]
     combos = []
     for episode, record in enumerate(table.episode_info):
         missing = [f for f in fields if f not in record]
         if missing:
-            raise DatasetError(f"{table.root}, episode {episode}: its record has no {missing} (behaviour_key)")
+            raise DatasetError(
+                f"{table.root}, episode {episode}: its record has no {missing} (behaviour_key)"
+            )
         combos.append(tuple(str(record[f]) for f in fields))
     index = {combo: i for i, combo in enumerate(sorted(set(combos)))}
     return [index[c] for c in combos]

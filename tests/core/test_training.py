@@ -61,6 +61,19 @@ def test_train_on_a_metadata_subset(mountaincar_dataset, tmp_path):
         train("bc", mountaincar_dataset, tmp_path / "none", where={"behaviour": "flying"}, progress=False)
 
 
+def test_a_suites_defaults_start_a_new_run_and_the_command_line_wins(
+    mountaincar_dataset, tmp_path, monkeypatch
+):
+    from mmhub.policies.bc.configuration_bc import BCConfig
+
+    monkeypatch.setattr(BCConfig, "suite_defaults", {"mountaincar": {"steps": "2", "eval_every": "1"}})
+    train("bc", mountaincar_dataset, tmp_path / "suite", progress=False)
+    assert load_policy(tmp_path / "suite").config.steps == 2
+    train("bc", mountaincar_dataset, tmp_path / "mine", overrides={"steps": "3"}, progress=False)
+    config = load_policy(tmp_path / "mine").config
+    assert (config.steps, config.eval_every) == (3, 1)
+
+
 def test_a_cosine_schedule_falls_from_lr_to_zero_and_constant_stays():
     from mmhub.policies.bc.configuration_bc import BCConfig
 

@@ -5,6 +5,7 @@ from mmhub.envs.tabletop.language import (
     TEST,
     TRAIN,
     InstructionError,
+    amount_in,
     feature_label,
     pick_instruction,
     pour_instruction,
@@ -163,3 +164,32 @@ def test_free_form_sentences_name_the_scene_target_in_plain_words():
         RED_CUP, [RED_CUP, bowl("small", "round", "red")], np.random.default_rng(0), "free_form"
     )
     assert alone.features == () and "red" not in alone.text.split()
+
+
+def test_counterfactual_descriptions_differ_from_the_matching_one_in_their_aspect_only():
+    from mmhub.envs.tabletop.counterfactuals import counterfactual_descriptions
+
+    scene = ["red_cup", "small_round_yellow_bowl", "large_square_blue_bowl"]
+    pick = {
+        "subtask": "pick",
+        "objects": scene,
+        "target": "red_cup",
+        "cup": "red_cup",
+        "amount": None,
+        "seed": 7,
+    }
+    pour = {**pick, "subtask": "pour", "target": "small_round_yellow_bowl", "amount": "little"}
+    picks, pours = counterfactual_descriptions(pick), counterfactual_descriptions(pour)
+    assert set(picks) == {"picking", "action"} and set(pours) == {"quantity", "shape", "action"}
+
+    def changed(pair):
+        return {w for w in pair[0].split() if w not in pair[1].split()}
+
+    red, shapes = set(TRAIN["red"]), set(TRAIN["round"])
+    assert len(changed(picks["picking"])) == 1 and changed(picks["picking"]) <= red  # the one cup's colour
+    assert len(changed(pours["shape"])) == 1 and changed(pours["shape"]) <= shapes
+    little = " ".join(TRAIN["little"]).split()
+    assert changed(pours["quantity"]) and changed(pours["quantity"]) <= set(little)
+    assert amount_in(pours["quantity"][0]) == "little" and amount_in(pours["quantity"][1]) == "everything"
+    assert amount_in(picks["action"][1]) in AMOUNTS and amount_in(pours["action"][1]) is None
+    assert counterfactual_descriptions(pour) == pours  # seeded by the episode

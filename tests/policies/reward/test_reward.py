@@ -158,6 +158,53 @@ def test_training_separates_behaviours_and_round_trips(tmp_path):
     assert float(loaded.predict((t, "the car reaches the top")).std) == 0
 
 
+def test_image_and_difference_channels_score_and_round_trip(tmp_path):
+    torch.manual_seed(0)
+    shapes = {"observation.state": [2], "observation.images.overview": [3, 16, 24]}
+    config = RewardConfig(
+        feature_shapes=shapes,
+        channels=[
+            "motion=observation.state",
+            "speed=d:observation.state",
+            "image=observation.images.overview",
+        ],
+        **{"language_encoder": "learned", "max_length": 40, "model_size": 16, "mlp_hidden": 16},
+        image_every=4,
+        image_size=[8, 12],
+    )
+    policy = RewardPolicy(config, stats=STATS).eval()
+    rng = np.random.default_rng(5)
+
+    def raw(steps):
+        images = rng.integers(0, 256, (steps, 16, 24, 3), dtype=np.uint8)  # channel-last, as cameras give
+        return {
+            "observation.state": trajectory(rng, steps)["observation.state"],
+            "observation.images.overview": images,
+        }
+
+    with pytest.raises(ValueError, match="fit"):
+        policy.processor(raw(10))  # difference ranges come from training data first
+    policy.processor.fit([raw(30) for _ in range(3)])
+    channels = policy.processor(raw(10))
+    assert channels["image"].shape == (3, 3, 8, 12) and channels["image"].dtype == torch.uint8
+    assert channels["speed"].shape == (10, 2) and 0 <= float(channels["speed"].min()) <= 1
+    trajectories = [raw(n) for n in (10, 21)]
+    text = "the car reaches the top"
+    together = policy.score([trajectories[0], trajectories[1], trajectories[0]], [text, text, "stays"])
+    alone = [policy.score([t], [text])[0] for t in trajectories]
+    assert together[:2] == pytest.approx(alone, abs=1e-5)  # each distinct image sequence encoded once
+    policy.save_pretrained(tmp_path / "run")
+    assert load_policy(tmp_path / "run").score(trajectories, [text] * 2) == pytest.approx(
+        together[:2], abs=1e-5
+    )
+    with pytest.raises(ValueError, match="image .* a channel alone"):
+        RewardPolicy(
+            RewardConfig(
+                feature_shapes=shapes, channels=["both=observation.state,observation.images.overview"]
+            )
+        )
+
+
 def test_bad_inputs_are_refused_with_what_is_wrong():
     policy = small_policy()
     rng = np.random.default_rng(4)
