@@ -32,7 +32,10 @@ class DPMConfig(PolicyConfig):
     eval_every: int = 250
     mc_samples: int = 500  # stochastic forward passes for the uncertainty analysis
     target_angle: float = 90.0  # the controller's default target (the env's goal overrides it)
-    lookahead: int = 19  # which predicted step the controller compares with the target
+    # which predicted step the controller compares with the target: the research used 19 for its
+    # robot's latency; here the gripper acts within a 10 ms step, and scripts/eval_slip.py's search
+    # (training objects, seeds from 2,000,000) found 0 best: mean |offset| 13.3 deg against 23.2
+    lookahead: int = 0
     confirm_steps: int = 5  # grasp validated: predictions below the target for this many steps
     eval_targets: list[float] = field(default_factory=lambda: [20.0 * i for i in range(1, 9)])  # 20..160
 
