@@ -64,14 +64,16 @@ MODELS = {
 }
 TOP = BEHAVIOURS.index("top")
 # tabletop: the suite's defaults (joints, velocities, gripper, image; eq. 6.3 pairs of any two
-# behaviours), pairs that mostly differ in one behaviour field, and the same without the image
+# behaviours), half the pairs one behaviour field apart, the image max-pooled instead of kept as a
+# grid (the candidates, chosen on validation), and the defaults without the image
 NO_IMAGE = json.dumps(json.loads(REWARD_TABLETOP["channels"])[:-1])
 TABLETOP_MODELS = {
     "any_pairs": {"near_fraction": "0"},
     "near_pairs": {"near_fraction": "0.5"},
-    "no_image": {"near_fraction": "0.5", "channels": NO_IMAGE},
+    "max_pooled_image": {"image_pooling": "max"},
+    "no_image": {"channels": NO_IMAGE},
 }
-CANDIDATES = ("any_pairs", "near_pairs")
+CANDIDATES = ("any_pairs", "near_pairs", "max_pooled_image")
 nan = float("nan")
 # (row, model, trajectories, descriptions, research's top / middle / bottom)
 ROWS = [

@@ -15,6 +15,7 @@ LANGUAGE = "language"  # channel 0 is always the sentence
 TASK = "task"
 LANGUAGE_ENCODERS = ("minilm", "learned")
 LOSSES = ("contrastive", "mse")
+IMAGE_POOLING = ("grid", "max")
 # "feature" or "feature[a:b]" (a slice of its dimensions); "d:" before it: its frame-to-frame
 # difference (joint velocities from joint positions); an image or video feature is a channel alone
 CHANNEL_ITEM = re.compile(r"^(?P<delta>d:)?(?P<key>[A-Za-z0-9_.]+)(\[(?P<start>\d+):(?P<stop>\d+)\])?$")
@@ -115,6 +116,10 @@ class RewardConfig(PolicyConfig):
     image_every: int = config_field(8, minimum=1)
     image_size: list[int] = field(default_factory=lambda: [72, 128])  # half the overview's 144x256
     image_features: int = config_field(32, minimum=1)
+    # how the CNN's last feature map becomes a frame's features: "grid" (flattened, then linear:
+    # keeps where things are) or "max" (the strongest response of each channel anywhere: what is
+    # in the image wherever it is)
+    image_pooling: str = config_field("grid", check=one_of(IMAGE_POOLING))
     max_length: int = config_field(200, minimum=2)  # frames per trajectory (mountaincar's step limit)
     # --- language: WordPiece tokens of the MiniLM wheel's tokenizer.json (no padding), then either
     # the frozen MiniLM encoder's token states ("minilm": meaning shared across synonyms) or a

@@ -54,10 +54,10 @@ class ChannelEmbedding(nn.Module):
 
 class FrameEncoder(nn.Module):
     """An image channel's small CNN: uint8 frames (N, 3, h, w) -> (N, image_features). A 4x4 patch
-    convolution, two stride-2 convolutions, then a linear map of the flattened grid (not a global
-    average: where the arm is relative to the bowls is the point). Sized by measurement: 1,600
-    72x128 frames forward and backward take 0.4 s on this CPU, 4.7 s with a 5x5 stride-2 first layer
-    of 16 channels."""
+    convolution, two stride-2 convolutions, then the last feature map flattened (`grid`: where things
+    are) or max-pooled per channel (`max`: what is there), and a linear map. Sized by measurement:
+    1,600 72x128 frames forward and backward take 0.4 s on this CPU, 4.7 s with a 5x5 stride-2 first
+    layer of 16 channels."""
 
     def __init__(self, config: RewardConfig) -> None:
         super().__init__()
@@ -69,12 +69,17 @@ class FrameEncoder(nn.Module):
             nn.Conv2d(16, 32, 3, stride=2, padding=1),
             nn.ReLU(),
         )
+        self.pool = (
+            nn.Flatten(1)
+            if config.image_pooling == "grid"
+            else nn.Sequential(nn.AdaptiveMaxPool2d(1), nn.Flatten(1))
+        )
         with torch.no_grad():
-            cells = self.convolutions(torch.zeros(1, 3, *config.image_size)).numel()
+            cells = self.pool(self.convolutions(torch.zeros(1, 3, *config.image_size))).shape[1]
         self.project = nn.Linear(cells, config.image_features)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        return self.project(self.convolutions(frames.float() / 255).flatten(1))
+        return self.project(self.pool(self.convolutions(frames.float() / 255)))
 
 
 class AttentionBlock(nn.Module):

@@ -130,6 +130,26 @@ def test_pairs_are_of_different_behaviours_and_prefixes_carry_their_class():
         PairSamples([e for e in episodes if e.behaviour == 0], samples.config, random=True)
 
 
+def test_near_pairs_differ_in_one_behaviour_field():
+    records = [
+        {"subtask": "pick", "target": "red_cup", "amount": None},
+        {"subtask": "pick", "target": "blue_cup", "amount": None},
+        {"subtask": "pour", "target": "small_round_red_bowl", "amount": "little"},
+        {"subtask": "pour", "target": "small_round_red_bowl", "amount": "everything"},
+    ]
+    rng = np.random.default_rng(6)
+    policy = small_policy(behaviour_key="episode:subtask,target,amount", prefix_key="", near_fraction=1.0)
+    episodes = [
+        Episode(policy.processor(trajectory(rng)), c, None, "x", 24, r) for c, r in enumerate(records)
+    ]
+    samples = PairSamples(episodes, policy.config, random=False)
+    assert samples.near == {0: [1], 1: [0], 2: [3], 3: [2]}
+    partners = {
+        samples.pair(row, torch.Generator().manual_seed(s))["class_b"] for row in (0,) for s in range(8)
+    }
+    assert partners == {1}  # near_fraction=1: always the other cup
+
+
 def test_training_separates_behaviours_and_round_trips(tmp_path):
     rng = np.random.default_rng(3)
     policy = small_policy(prefix_fraction=0.0)
