@@ -68,9 +68,9 @@ TOP = BEHAVIOURS.index("top")
 # grid (the candidates, chosen on validation), and the defaults without the image
 NO_IMAGE = json.dumps(json.loads(REWARD_TABLETOP["channels"])[:-1])
 TABLETOP_MODELS = {
-    "any_pairs": {"near_fraction": "0"},
-    "near_pairs": {"near_fraction": "0.5"},
-    "max_pooled_image": {"image_pooling": "max"},
+    "any_pairs": {"image_pooling": "grid"},
+    "near_pairs": {"image_pooling": "grid", "near_fraction": "0.5"},
+    "max_pooled_image": {},  # the suite's defaults: chosen this way on validation
     "no_image": {"channels": NO_IMAGE},
 }
 CANDIDATES = ("any_pairs", "near_pairs", "max_pooled_image")
@@ -254,7 +254,8 @@ def tabletop(report: Report, args, steps: str | None) -> dict:
     # the sampling choice, on validation episodes: the mean of the four aspects' AUROCs
     chosen = max(CANDIDATES, key=lambda name: mean_aspect_auroc(metrics[f"{name} val"]))
     rows = []
-    for (name, split), result in metrics.items():
+    for name, split in scores:
+        result = metrics[f"{name} {split}"]
         if split == "test" or name in CANDIDATES:
             cells = [
                 f"{result[f'{a}_auroc']:.3f} / {result[f'{a}_pair_accuracy']:.0%}"
@@ -282,7 +283,7 @@ def tabletop(report: Report, args, steps: str | None) -> dict:
         Table(
             "Fig. 6.5 as a table: AUROC of matching vs counterfactual descriptions / share of episodes whose "
             "own description scores higher",
-            ["model", "episodes", *ASPECTS, "mean AUROC"],
+            ["model", "split", *ASPECTS, "mean AUROC"],
             rows,
         )
     )

@@ -77,6 +77,9 @@ TABLETOP = {
     "behaviour_key": EPISODE + "subtask,target,amount",
     "prefix_key": "",
     "behaviour_names": "[]",
+    # chosen on validation episodes (scripts/eval_reward.py --tabletop): mean aspect AUROC 0.764
+    # against 0.733 with the grid, 0.683 with half the pairs one field apart
+    "image_pooling": "max",
 }
 
 

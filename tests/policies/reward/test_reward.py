@@ -225,6 +225,15 @@ def test_image_and_difference_channels_score_and_round_trip(tmp_path):
         )
 
 
+def test_the_tabletop_layout_parses_into_the_researchs_four_channels():
+    from mmhub.policies.reward.configuration_reward import RewardConfig as Config
+
+    config = Config().with_overrides(Config.suite_defaults["tabletop"])
+    assert list(config.channel_items()) == ["joints", "velocities", "gripper", "image"]
+    assert config.episode_fields() == ["subtask", "target", "amount"] and config.output_features == []
+    assert "observation.images.overview" in config.windows() and config.prefix_key == ""
+
+
 def test_bad_inputs_are_refused_with_what_is_wrong():
     policy = small_policy()
     rng = np.random.default_rng(4)
