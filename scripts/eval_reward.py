@@ -1,4 +1,5 @@
-"""The reward model's Mountain Car results (the research's Table 6.1, Figs. 6.3 and 6.4).
+"""The reward model's results: Mountain Car (the research's Table 6.1, Figs. 6.3 and 6.4) and
+tabletop task separation (Fig. 6.5).
 
 Trains the models it needs on `--dataset` (`mmhub train reward`: the full model, the MSE and
 no-routing ablations, and the research's language input, trainable token embeddings), collects new
@@ -11,14 +12,19 @@ then writes metrics.json, report.md and report.html with:
 - the violins of matching vs non-matching descriptions per behaviour (Fig. 6.3);
 - Sarsa(lambda) with tile coding trained on the learned reward for "reach the top" and on the
   environment's own reward, same seeds and budget: learning curves (Fig. 6.4) and success over 100
-  greedy test episodes (reset seeds from 9,000,000).
+  greedy test episodes (reset seeds from 9,500,000).
 - success detection: behaviour cloning asked for each behaviour, each rollout scored against its
   instruction; the AUROC of that reward as a detector of the suite's success predicate.
+With `--tabletop`, it trains the tabletop candidates and the no-image ablation under
+--out/tabletop/runs and writes Fig. 6.5: per aspect (quantity, shape, picking, action) the reward
+of each held-out episode's own description against a counterfactual one, the AUROC and the share
+of episodes whose own description wins; the candidate is chosen on the validation split.
 The learned reward is calibrated on the validation split only (see `LearnedReward`). Resumable:
 trained runs under --out/runs are reused (an interrupted one resumes), so rerun to continue.
 
     .venv/bin/mmhub collect mountaincar --episodes 200 --root outputs/reward/mc200
-    .venv/bin/python scripts/eval_reward.py --dataset outputs/reward/mc200 --out outputs/reward --workers 2
+    .venv/bin/python scripts/eval_reward.py --dataset outputs/reward/mc200 --out outputs/reward --workers 2 \
+        --tabletop outputs/tabletop/demos
     .venv/bin/python scripts/eval_reward.py --smoke      # the same path on a tiny collection, minutes
 """
 
@@ -276,8 +282,9 @@ def tabletop(report: Report, args, steps: str | None) -> dict:
         f"Tabletop: dataset {args.tabletop} ({table.num_episodes} episodes); per held-out episode its "
         "description and a counterfactual one that differs in one aspect, drawn from the same template "
         "with one word swapped (quantity, bowl shape, which cup) or a pick against a pour of the same "
-        "scene (action); envs/tabletop/counterfactuals.py. The pair sampling (`near_fraction`) is chosen "
-        f"on the validation split ({chosen}); every reported number is on the test split."
+        "scene (action); envs/tabletop/counterfactuals.py. The pair sampling (`near_fraction`) and the "
+        f"image pooling are chosen on the validation split ({chosen}); every reported number is on the "
+        "test split."
     )
     report.tables.append(
         Table(
