@@ -43,6 +43,7 @@ import torch
 from mmhub.envs.mountaincar.suite import BEHAVIOURS
 from mmhub.envs.tabletop.counterfactuals import ASPECTS
 from mmhub.policies.reward.analysis import (
+    aspect_groups,
     aspect_metrics,
     aspect_table,
     behaviour_groups,
@@ -295,11 +296,10 @@ def tabletop(report: Report, args, steps: str | None) -> dict:
         )
     )
     report.tables.append(aspect_table(scores[chosen, "test"], f"{chosen}, held-out test episodes"))
-    groups = [(aspect, r[:, 0], r[:, 1]) for aspect, r in scores[chosen, "test"].items()]
     violin_figure(
         report,
         args.out,
-        groups,
+        aspect_groups(scores[chosen, "test"]),
         "tabletop_separation.png",
         f"Fig. 6.5: {chosen}, held-out episodes: own description (green) vs one that differs in one "
         "aspect (orange)",

@@ -100,6 +100,11 @@ def aspect_table(scores: dict[str, np.ndarray], where: str) -> Table:
     )
 
 
+def aspect_groups(scores: dict[str, np.ndarray]) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Per aspect: the rewards of the matching and of the non-matching description (Fig. 6.5)."""
+    return [(aspect, rewards[:, 0], rewards[:, 1]) for aspect, rewards in scores.items()]
+
+
 def behaviour_groups(scores: dict[str, Any], names: list[str]) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """Per executed behaviour: the rewards of its own description and of the others' (Fig. 6.3)."""
     rewards, behaviour, classes = scores["rewards"], scores["behaviour"], scores["classes"]

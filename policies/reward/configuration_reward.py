@@ -53,8 +53,15 @@ def _channels(value: list[str]) -> str | None:
     return None
 
 
+def episode_fields(behaviour_key: str) -> list[str]:
+    """The episode-record fields an "episode:a,b" behaviour key names, or [] for a per-frame feature."""
+    if not behaviour_key.startswith(EPISODE):
+        return []
+    return [f.strip() for f in behaviour_key[len(EPISODE) :].split(",") if f.strip()]
+
+
 def _behaviour_key(value: str) -> str | None:
-    if value.startswith(EPISODE) and not [f for f in value[len(EPISODE) :].split(",") if f.strip()]:
+    if value.startswith(EPISODE) and not episode_fields(value):
         return f"'{EPISODE}' must name the episode fields the behaviour is made of, got {value!r}"
     return None if value else "must name a per-frame feature or 'episode:field,field'"
 
@@ -164,9 +171,7 @@ class RewardConfig(PolicyConfig):
 
     def episode_fields(self) -> list[str]:
         """The episode-record fields the behaviour is made of, or [] for a per-frame feature."""
-        if not self.behaviour_key.startswith(EPISODE):
-            return []
-        return [f.strip() for f in self.behaviour_key[len(EPISODE) :].split(",") if f.strip()]
+        return episode_fields(self.behaviour_key)
 
     def channel_items(self) -> dict[str, list[str]]:
         return parse_channels(self.channels)

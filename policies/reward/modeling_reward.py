@@ -211,11 +211,9 @@ class RewardPolicy(Policy):
         """Per trajectory its frames through the CNN, padded: each distinct sequence once (a training
         batch scores every trajectory against two sentences)."""
         keep = -(-self.config.max_length // self.config.image_every)
-        unique = list({id(s): s for s in sequences}.values())
-        encoded = self.frame_encoders[name](torch.cat([s[-keep:] for s in unique]))
-        by_id = dict(
-            zip([id(s) for s in unique], encoded.split([len(s[-keep:]) for s in unique]), strict=True)
-        )
+        unique = {id(s): s[-keep:] for s in sequences}
+        encoded = self.frame_encoders[name](torch.cat(list(unique.values())))
+        by_id = dict(zip(unique, encoded.split([len(s) for s in unique.values()]), strict=True))
         return pad_sequences([by_id[id(s)] for s in sequences])
 
     def score(
@@ -337,13 +335,18 @@ class RewardPolicy(Policy):
         return separation_metrics(self.behaviour_scores(samples), self.config.behaviour_names)
 
     def report_offline(self, samples: PairSamples, report, out: Path) -> None:
-        from .analysis import aspect_table, behaviour_groups, separation_table, violin_figure
+        from .analysis import aspect_groups, aspect_table, behaviour_groups, separation_table, violin_figure
 
         aspects = self.aspect_scores(samples)
         if aspects is not None:
             report.tables.append(aspect_table(aspects, "held-out episodes"))
-            groups = [(aspect, rewards[:, 0], rewards[:, 1]) for aspect, rewards in aspects.items()]
-            violin_figure(report, out, groups, "reward_separation.png", xlabel="the descriptions differ in")
+            violin_figure(
+                report,
+                out,
+                aspect_groups(aspects),
+                "reward_separation.png",
+                xlabel="the descriptions differ in",
+            )
             return
         scores = self.behaviour_scores(samples)
         report.tables.append(separation_table(scores, self.config.behaviour_names, "held-out episodes"))
