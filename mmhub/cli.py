@@ -38,7 +38,7 @@ def _at_least_one(text: str) -> int:
 
 
 # flags kept as short forms of `--option KEY=VALUE` (each suite's options dataclass checks them)
-OPTION_ALIASES = ("modality", "variation", "object", "target")
+OPTION_ALIASES = ("modality", "variation", "object", "target", "disturb")
 
 
 def _suite_options(args) -> dict:
@@ -282,6 +282,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--variation", action="store_true", help="vary the start pose, where the suite can")
     p.add_argument("--object", default=None, help="only this object, where the suite has a set")
     p.add_argument("--target", type=float, default=None, help="target the policy must reach (slip: degrees)")
+    p.add_argument(
+        "--disturb",
+        default=None,
+        metavar="KIND@STEP:DURATION[,...]",
+        help="disturbances in every rollout, where a suite has them (insertion: hold, pull_back, slow, fast)",
+    )
     p.add_argument(
         "--option", action="append", metavar="KEY=VALUE", help="suite option (`mmhub suites --options SUITE`)"
     )

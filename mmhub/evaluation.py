@@ -23,7 +23,20 @@ from mmhub.registry import SUITES
 from mmhub.reports import Report, Table, write_report
 from mmhub.runs import read_metrics, read_run_info
 
-EVAL_SEED = 1_000_000  # rollout seeds start far from the collection seeds
+# Rollout seeds come in two ranges that never meet: reported numbers from [EVAL_SEED, +SEED_SPAN)
+# (the default), anything tuned on [TUNING_SEED, +SEED_SPAN). Collected episodes use 32-bit hashes of
+# (base seed, index), so a recorded scene and a rollout practically never share a seed.
+EVAL_SEED = 1_000_000
+TUNING_SEED = 3_000_000
+SEED_SPAN = 1_000_000
+
+
+def seed_range(first: int, count: int = 1) -> str:
+    """Which range rollout seeds first..first+count-1 fall in: "reporting", "tuning" or "other"."""
+    for name, start in (("reporting", EVAL_SEED), ("tuning", TUNING_SEED)):
+        if start <= first and first + count <= start + SEED_SPAN:
+            return name
+    return "other"
 
 
 @dataclass
@@ -268,6 +281,9 @@ def evaluate(
     run, out = Path(run), Path(out)
     if dataset is None and env is None:
         raise ValueError("nothing to evaluate on: give --dataset and/or --env")
+    suite = SUITES.get(env)() if env is not None else None
+    if suite is not None:
+        suite.options(env_options or {}, "env")  # a bad option is refused before anything is loaded
     policy = load_policy(run, overrides)
     scorer = load_policy(reward) if reward is not None else None
     if scorer is not None and not hasattr(scorer, "score"):
@@ -296,8 +312,7 @@ def evaluate(
         )
         policy.report_offline(held, report, out)
         _loss_curve(report, run, out)
-    if env is not None:
-        suite = SUITES.get(env)()
+    if suite is not None:
         results = []
         with torch.no_grad():
             for options in suite.rollout_conditions(env_options or {}):
@@ -319,6 +334,7 @@ def evaluate(
                 "env_options": env_options or {},
                 "config_overrides": overrides or {},
                 "first_seed": seed,
+                "seed_range": seed_range(seed, episodes),
                 "episodes": episodes,
                 "success_rate": success_rate,
                 "mean_return": float(np.mean([r.episode_return for r in results])),
@@ -352,6 +368,10 @@ def evaluate(
                     ]
                 ],
             )
+        )
+        report.notes.append(
+            f"Rollout seeds {seed:,}-{seed + episodes - 1:,} ({seed_range(seed, episodes)} range; reported "
+            f"numbers come from {EVAL_SEED:,}+, tuning uses {TUNING_SEED:,}+, never the same seeds)."
         )
         if scorer is not None:
             _score_rollouts(report, scorer, results, out)

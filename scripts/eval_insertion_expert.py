@@ -2,7 +2,8 @@
 
 Runs each scripted demonstrator on fresh seeds (no cameras: success does not depend on them), in
 parallel worker processes, and writes metrics.json, report.md and report.html with the success
-table and a plot of one teleop and one kinesthetic episode's wrist wrenches:
+table, a plot of one teleop and one kinesthetic episode's wrist wrenches, and the force at which the
+bracket slips in the grasp per direction (what the disturbances' `SAFE_FORCE` is chosen from):
 
     .venv/bin/python scripts/eval_insertion_expert.py --episodes 40 --out outputs/insertion_expert
     .venv/bin/python scripts/eval_insertion_expert.py --smoke --out /tmp/expert   # one episode a cell
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 from mmhub.envs import make_env
+from mmhub.envs.insertion.disturbances import SAFE_FORCE, grasp_slip_force
 from mmhub.envs.insertion.env import run_demonstration
 from mmhub.envs.insertion.suite import MODALITIES
 
@@ -140,7 +142,26 @@ def main() -> None:
         "Wrist forces, teleop vs kinesthetic (one episode each)",
         wrench_figure(pick["teleop"], pick["kinesthetic"]),
     )
+    env = make_env("insertion")
+    try:
+        directions = {
+            f"{sign}{axis}": s * np.eye(3)[i]
+            for i, axis in enumerate("xyz")
+            for sign, s in (("+", 1), ("-", -1))
+        }
+        slips = {name: grasp_slip_force(env, d) for name, d in directions.items()}
+    finally:
+        env.close()
+    report.metrics["grasp_slip_force_n"] = slips
+    report.tables.append(
+        Table(
+            f"Force at which the bracket slips 3 mm in the grasp, arms still (safe force: {SAFE_FORCE:g} N)",
+            ["direction (world)", "slips at (N)"],
+            [[name, force] for name, force in slips.items()],
+        )
+    )
     print(write_report(report, out))
+    print("grasp slips at (N):", slips)
     for row in rows:
         print(f"{row[0]:12s} {row[1]:14s} {row[2]:>6s}  {row[3]:.1f}%  mean steps {row[4]:.0f}")
 

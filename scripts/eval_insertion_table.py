@@ -1,12 +1,16 @@
-"""The research's Table 3.1 on the insertion suite: BIP, ProMP and BC, closed loop, 30 attempts a row.
+"""The research's Table 3.1 on the insertion suite: BIP, ProMP and BC, closed loop, 30 attempts a row,
+extended by one row per disturbance (a partner's hand on the bracket) for the main models.
 
 Collects the demonstrations it needs (10 teleop / kinesthetic demos from the fixed start, then 7,
 or 3, more from varied starts: `collect --append --variation`), fits or trains every model with
-`mmhub train`, rolls each row out in parallel, and writes metrics.json, report.md and report.html
-with the table, the phase tracking error on held-out demos, the temporal and spatial conditioning
-plots and the filter-update timing against a dense-covariance reference:
+`mmhub train`, rolls each row out in parallel on the reporting seeds (EVAL_SEED on; nothing here is
+tuned, and what the defaults were tuned on used TUNING_SEED on), and writes metrics.json, report.md
+and report.html with the table, the partner's grip force through every disturbed rollout, the phase
+tracking error on held-out demos, the temporal and spatial conditioning plots and the filter-update
+timing against a dense-covariance reference:
 
     .venv/bin/python scripts/eval_insertion_table.py --attempts 30 --out outputs/bip
+    .venv/bin/python scripts/eval_insertion_table.py --disturb hold@60:40 --out outputs/held  # all rows held
     .venv/bin/python scripts/eval_insertion_table.py --smoke --out /tmp/table   # same path, minutes
 """
 
@@ -21,7 +25,7 @@ import numpy as np
 from mmhub.policies.bip.analysis import contact_wrench, filter_timing, phase_runs, spatial_samples
 
 from mmhub.collect import collect_batches
-from mmhub.evaluation import EVAL_SEED, RolloutResult, rollout
+from mmhub.evaluation import EVAL_SEED, SEED_SPAN, TUNING_SEED, RolloutResult, rollout
 from mmhub.parallel import progress_map, single_thread_torch
 from mmhub.policy import load_policy
 from mmhub.reports import Report, Table, plt, write_report
@@ -63,6 +67,15 @@ ROWS = [
     ("promp_teleop_ft_17", "teleop", True, "+7", True, 20.0),
     ("bc_teleop_ft_17", "teleop", True, "+7", True, 0.0),
 ]
+# the extended rows: the main models under each kind of disturbance, varied start (KIND@STEP:DURATION
+# in control steps; the demonstrations carry the bracket over the pegs in steps 20-120)
+DISTURBANCES = {
+    "held 2 s": "hold@60:40",
+    "pulled back 1.5 s": "pull_back@60:30",
+    "slowed 3 s": "slow@40:60",
+    "hurried 1.5 s": "fast@40:30",
+}
+DISTURBED_MODELS = ("bip_teleop_ft_17", "promp_teleop_ft_17", "bc_teleop_ft_17")
 TELEOP, KINESTHETIC = {"modality": "teleop"}, {"modality": "kinesthetic"}
 # dataset: (seed, [(episodes once this batch is in, collect options)]), built by `collect_batches`
 DATASETS = {
@@ -80,11 +93,18 @@ SMOKE_TRAIN_STEPS = 20
 CHUNK = 10  # consecutive seeds per worker job: one policy load and one environment each
 
 
-def attempts(job: tuple[str, bool, int, int, int | None]) -> list[RolloutResult]:
+def attempts(job: tuple[str, bool, str, int, int, int | None]) -> list[RolloutResult]:
     """A chunk of consecutive seeds of one row: one policy, one environment."""
-    run, varied, first_seed, count, max_steps = job
+    run, varied, disturb, first_seed, count, max_steps = job
     return rollout(
-        run, "insertion", count, seed=first_seed, max_steps=max_steps, progress=False, variation=varied
+        run,
+        "insertion",
+        count,
+        seed=first_seed,
+        max_steps=max_steps,
+        progress=False,
+        variation=varied,
+        disturb=disturb,
     )
 
 
@@ -96,9 +116,18 @@ def main() -> None:
     )
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument(
+        "--disturb",
+        default="",
+        metavar="KIND@STEP:DURATION[,...]",
+        help="run every row of the table under this disturbance (hold, pull_back, slow, fast)",
+    )
+    parser.add_argument(
         "--smoke", action="store_true", help="the same pipeline on tiny data, 1 attempt a row, in minutes"
     )
     args = parser.parse_args()
+    from mmhub.registry import SUITES
+
+    SUITES.get("insertion")().options({"disturb": args.disturb}, "env")  # a bad spec stops us here
     out = Path(args.out or (tempfile.mkdtemp(prefix="mmhub-table-") if args.smoke else "outputs/bip"))
     if args.smoke:
         args.attempts = 1
@@ -117,24 +146,33 @@ def main() -> None:
         if not (runs[name] / "model.safetensors").exists():
             train(family, data[dataset], runs[name], overrides=overrides, where=where)
 
-    table_rows = [(i, row) for i, row in enumerate(ROWS, start=1) if not args.smoke or i in SMOKE_ROWS]
-    cells = sorted({(str(runs[m]), varied) for _, (m, _, _, _, varied, _) in table_rows})
+    table_rows = [
+        (i, (*row, args.disturb)) for i, row in enumerate(ROWS, start=1) if not args.smoke or i in SMOKE_ROWS
+    ]
+    if not args.disturb:  # the extended rows: the main models under each disturbance, varied start
+        models = DISTURBED_MODELS[:1] if args.smoke else DISTURBED_MODELS
+        specs = list(DISTURBANCES.values())[: 1 if args.smoke else None]
+        disturbed = [(model, spec) for spec in specs for model in models]
+        for i, (model, spec) in enumerate(disturbed, start=len(ROWS) + 1):
+            table_rows.append((i, (model, "teleop", True, "+7", True, None, spec)))
+    cells = sorted({(str(runs[m]), varied, spec) for _, (m, _, _, _, varied, _, spec) in table_rows})
     max_steps = SMOKE_MAX_STEPS if args.smoke else None  # None: the suite's own limit
     jobs = [
-        (run, varied, EVAL_SEED + first, min(CHUNK, args.attempts - first), max_steps)
+        (run, varied, spec, EVAL_SEED + first, min(CHUNK, args.attempts - first), max_steps)
         for first in range(0, args.attempts, CHUNK)
-        for run, varied in cells
+        for run, varied, spec in cells
     ]
     chunks = progress_map(attempts, jobs, args.workers, f"attempts x{CHUNK}", initializer=single_thread_torch)
-    success = {}
-    for (run, varied, *_), results in zip(jobs, chunks, strict=True):
-        success.setdefault((run, varied), []).extend((r.seed, r.success, r.length) for r in results)
+    success: dict[tuple, list] = {}
+    for (run, varied, spec, *_), results in zip(jobs, chunks, strict=True):
+        success.setdefault((run, varied, spec), []).extend(results)
 
-    report = Report("Bimanual insertion: BIP vs ProMP vs BC (closed loop, research Table 3.1)")
-    rows, details = [], []
-    for i, (model, modality, ft, extended, varied, research) in table_rows:
-        results = success[(str(runs[model]), varied)]
-        wins = sum(ok for _, ok, _ in results)
+    report = Report("Bimanual insertion: BIP vs ProMP vs BC (closed loop, research Table 3.1, extended)")
+    rows, details, forces = [], [], {}
+    for i, (model, modality, ft, extended, varied, research, spec) in table_rows:
+        results = sorted(success[(str(runs[model]), varied, spec)], key=lambda r: r.seed)
+        wins = sum(r.success for r in results)
+        stops = sum(bool(r.info.get("force_stop")) for r in results)
         rate = 100.0 * wins / len(results)
         rows.append(
             [
@@ -144,27 +182,64 @@ def main() -> None:
                 "yes" if ft else "no",
                 extended,
                 "varied" if varied else "fixed",
+                spec or "-",
                 f"{wins}/{len(results)}",
                 rate,
-                research,
+                stops,
+                "-" if research is None else research,
             ]
         )
+        if spec:
+            forces[f"{MODELS[model][0].upper()}, {spec}"] = results
         details.append(
             {
                 "row": i,
                 "model": model,
                 "varied": varied,
+                "disturb": spec,
                 "success_rate": rate / 100,
-                "attempts": [{"seed": s, "success": ok, "length": n} for s, ok, n in sorted(results)],
+                "force_stops": stops,
+                "attempts": [
+                    {
+                        "seed": r.seed,
+                        "success": r.success,
+                        "length": r.length,
+                        "peak_force": r.info.get("peak_force", 0.0),
+                    }
+                    for r in results
+                ],
             }
         )
     report.tables.append(
         Table(
-            f"Task success ({args.attempts} attempts per row)",
-            ["#", "model", "teaching", "F/T", "extra demos", "start", "successes", "success %", "research %"],
+            f"Task success ({args.attempts} attempts per row, reporting seeds {EVAL_SEED:,}-"
+            f"{EVAL_SEED + args.attempts - 1:,}; a force stop = the partner's grip passed the safe force)",
+            [
+                "#",
+                "model",
+                "teaching",
+                "F/T",
+                "extra demos",
+                "start",
+                "disturbance",
+                "successes",
+                "success %",
+                "force stops",
+                "research %",
+            ],
             rows,
         )
     )
+    report.notes.append(
+        f"Rollout seeds: reported rows use {EVAL_SEED:,} on; every tuned default (BIP's noise, lookahead "
+        f"and phase dynamics) was chosen on {TUNING_SEED:,}-{TUNING_SEED + SEED_SPAN - 1:,}, which no "
+        "reported row uses."
+    )
+    if forces:
+        from mmhub.envs.insertion.report import force_figure
+
+        caption = "Partner's grip force in every disturbed rollout (green: success; dashed: safe force)"
+        report.add_figure(out, "interaction_force.png", caption, force_figure(forces))
     if args.smoke:
         report.notes.append("--smoke: tiny data and cut-off rollouts; the numbers mean nothing")
     headline = next(d for d in details if d["row"] == 2)

@@ -68,9 +68,9 @@ def look_at(pos, target) -> np.ndarray:
     return quat_wxyz(np.column_stack([right, np.cross(back, right), back]))
 
 
-def joint_controller_config() -> dict:
+def joint_controller_config(kp: float = JOINT_KP) -> dict:
     part = load_part_controller_config(default_controller="JOINT_POSITION")
-    part.update(input_type="absolute", kp=JOINT_KP, gripper={"type": "GRIP"})
+    part.update(input_type="absolute", kp=kp, gripper={"type": "GRIP"})
     return {"type": "BASIC", "body_parts": {"right": part}}
 
 

@@ -10,9 +10,10 @@ from mmhub.envs.common.features import TACTILE
 from mmhub.language import describe, instruction_rng
 from mmhub.suite import Episode, StepResult, SuiteEnv
 
+from .disturbances import KINDS, PARTNER_GOAL, SAFE_FORCE, Disturbance, PartnerHand
 from .expert import EXPERTS
-from .suite import CAMERA_SIZES, TEMPLATES
-from .world import InsertionWorld, spring
+from .suite import CAMERA_SIZES, JOINT_KP, TEMPLATES
+from .world import InsertionWorld
 
 
 def observation(world: InsertionWorld, images: bool) -> dict[str, np.ndarray]:
@@ -33,16 +34,28 @@ def observation(world: InsertionWorld, images: bool) -> dict[str, np.ndarray]:
 
 
 class InsertionEnv(SuiteEnv):
-    """The suite's environment with the disturbance hooks of the evaluation protocol."""
+    """The suite's environment: a partner's hand may take the bracket on a schedule (`disturbances`,
+    or `disturb` now), the force in that grip is recorded at every step, and a step whose force
+    passes `SAFE_FORCE` stops the rollout as a failure (the robots pushed through the partner)."""
 
-    def __init__(self, render: bool = False, variation: bool = False) -> None:
+    def __init__(
+        self,
+        render: bool = False,
+        variation: bool = False,
+        disturbances: tuple[Disturbance, ...] = (),
+        joint_kp: float = JOINT_KP,
+    ) -> None:
         self.render = render
-        self.world = InsertionWorld(variation=variation, cameras=CAMERA_SIZES if render else None)
-        self._timers: dict[str, int] = {}
+        cameras = CAMERA_SIZES if render else None
+        self.world = InsertionWorld(variation=variation, joint_kp=joint_kp, cameras=cameras)
+        self.schedule = tuple(disturbances)
+        self.hand: PartnerHand | None = None
 
     def reset(self, seed: int) -> dict[str, Any]:
         self.rng = self.world.start(seed)
-        self._timers.clear()
+        self.steps, self.hand, self._release_at = 0, None, -1
+        self.forces: list[float] = []  # the grip force after every step (0 while nobody holds it)
+        self.stopped = False
         self.start_pose = self.world.bracket_pose()
         self.task = describe(TEMPLATES, instruction_rng(seed))
         return self.observation()
@@ -54,27 +67,39 @@ class InsertionEnv(SuiteEnv):
         action = np.asarray(action, dtype=np.float64).reshape(-1)
         if action.shape != (14,) or not np.isfinite(action).all():
             raise ValueError(f"insertion action must be 14 finite values, got shape {action.shape}")
+        for planned in self.schedule:
+            if planned.start == self.steps:
+                self.disturb(planned.kind, planned.duration)
         self.world.act(action[:12], action[12:])
-        for name in list(self._timers):
-            self._timers[name] -= 1
-            if self._timers[name] <= 0:
-                del self._timers[name]
-                self.world.push(name, self.world.bracket_body, None)
-        done = self.success()
-        return StepResult(self.observation(), float(done), done, {})
+        self.steps += 1
+        self.forces.append(self.hand.take_peak() if self.hand is not None else 0.0)
+        if self.steps == self._release_at:
+            self.world.push("partner", self.world.bracket_body, None)
+            self.hand = None
+        self.stopped = self.stopped or self.forces[-1] > SAFE_FORCE
+        done = self.stopped or self.success()
+        info = {"peak_force": max(self.forces), "force_stop": self.stopped, "force_trace": self.forces}
+        return StepResult(self.observation(), float(self.success()), done, info)
 
     def success(self) -> bool:
-        return self.world.success()
+        """Inserted and released, without ever pushing through the partner."""
+        return not getattr(self, "stopped", False) and self.world.success()
 
     # --- disturbances ----------------------------------------------------------------------
-    def hold(self, steps: int, stiffness: float = 4000.0) -> None:
-        """Someone holds the bracket still where it is for `steps` control steps (external force)."""
+    def disturb(self, kind: str, steps: int) -> None:
+        """A partner's hand takes the bracket now, for `steps` control steps (see `disturbances`)."""
+        if kind not in KINDS:
+            raise ValueError(f"unknown disturbance {kind!r}; choose from {tuple(KINDS)}")
+        if steps < 1:
+            raise ValueError(f"{kind} needs at least one step, got {steps}")
+        heads_for, speed = KINDS[kind]
+        target = {None: None, "start": self.start_pose[0], "goal": PARTNER_GOAL}[heads_for]
         pos, mat = self.world.bracket_pose()
-        self._disturb("hold", steps, spring(self.world.bracket_body, pos, mat, stiffness, 80.0))
-
-    def pull_back(self, steps: int, stiffness: float = 300.0) -> None:
-        """Someone pulls the bracket back toward its start pose for `steps` control steps."""
-        self._disturb("pull_back", steps, spring(self.world.bracket_body, *self.start_pose, stiffness, 30.0))
+        velocity = self.world.bracket_velocity()
+        dt = self.world.model_timestep
+        self.hand = PartnerHand(self.world.bracket_body, pos, mat, velocity, target, speed, dt)
+        self.world.push("partner", self.world.bracket_body, self.hand)
+        self._release_at = self.steps + steps
 
     def offset_readings(self, wrench: np.ndarray | None = None, joints: np.ndarray | None = None) -> None:
         """Add constant offsets to the wrench (12) or joint (14) readings from now on."""
@@ -82,12 +107,6 @@ class InsertionEnv(SuiteEnv):
             self.world.wrench_offset[:] = np.broadcast_to(wrench, 12)
         if joints is not None:
             self.world.joint_offset[:] = np.broadcast_to(joints, 14)
-
-    def _disturb(self, name: str, steps: int, wrench) -> None:
-        if steps < 1:
-            raise ValueError(f"{name} needs at least one step, got {steps}")
-        self._timers[name] = steps
-        self.world.push(name, self.world.bracket_body, wrench)
 
     def close(self) -> None:
         self.world.close()
@@ -109,9 +128,9 @@ def run_demonstration(env: InsertionEnv, modality: str, seed: int) -> tuple[list
     return observations, actions, expert
 
 
-def record_demonstration(seed: int, modality: str, variation: bool) -> Episode:
+def record_demonstration(seed: int, modality: str, variation: bool, joint_kp: float = JOINT_KP) -> Episode:
     """One expert demonstration of `modality` from `seed`, as a recorded episode."""
-    env = InsertionEnv(render=True, variation=variation)
+    env = InsertionEnv(render=True, variation=variation, joint_kp=joint_kp)
     try:
         observations, actions, expert = run_demonstration(env, modality, seed)
         success = env.success()

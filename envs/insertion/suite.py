@@ -14,9 +14,13 @@ from dataclasses import dataclass
 from mmhub.envs.common.features import ARM_JOINTS, ARMS, POSE, WRENCH, joint_features, tactile_feature
 
 from mmhub.schema import Feature, SuiteSchema
-from mmhub.suite import Episode, Suite, SuiteOptions, option
+from mmhub.suite import Episode, OptionError, Suite, SuiteOptions, option
 
 MODALITIES = ("teleop", "kinesthetic")  # the experts of `expert.EXPERTS`
+# the arms' joint position gain: about 0.6 kN/m at the bracket along x and y (150, the other robot
+# suites' gain, is 1.8 kN/m), softer than a partner's firm grip (1.5 kN/m), as a collaborative arm
+# in contact is; the experts succeed as often as at 150 (`scripts/eval_insertion_expert.py`)
+JOINT_KP = 40.0
 CAMERA_SIZES = {"agentview": (96, 128), "wrist_left": (64, 64), "wrist_right": (64, 64)}
 TEMPLATES = [
     "insert the bracket onto the four pegs",
@@ -86,6 +90,27 @@ class InsertionOptions(SuiteOptions):
         "teleop", "teaching modality of the demonstrations", MODALITIES, "collect", "teaching modality"
     )
     variation: bool = option(False, "vary the start pose within +-3 cm in x and y")
+    joint_kp: float = option(
+        JOINT_KP,
+        "joint position gain of both arms (robosuite JOINT_POSITION kp): how compliant they are in contact; "
+        "40 is about 0.6 kN/m at the bracket along x and y, 150 about 1.8 kN/m",
+    )
+    disturb: str = option(
+        "",
+        "a partner's hand on the bracket, KIND@STEP:DURATION[,...] with KIND hold, pull_back, slow or "
+        "fast (envs/insertion/disturbances.py); a grip force over the safe force fails the rollout",
+        scope="env",
+    )
+
+    def __post_init__(self) -> None:
+        from .disturbances import DisturbanceError, parse_disturbances
+
+        try:
+            parse_disturbances(self.disturb)
+        except DisturbanceError as error:
+            raise OptionError(f"insertion disturb: {error}") from None
+        if not 5.0 <= self.joint_kp <= 1000.0:
+            raise OptionError(f"insertion joint_kp must be within 5-1000, got {self.joint_kp}")
 
 
 class InsertionSuite(Suite):
@@ -95,11 +120,35 @@ class InsertionSuite(Suite):
     max_steps = 600  # teleop demonstrations take about 210 steps, kinesthetic 110
 
     def build_env(self, options: InsertionOptions, render: bool):
+        from .disturbances import parse_disturbances
         from .env import InsertionEnv
 
-        return InsertionEnv(render=render, variation=options.variation)
+        return InsertionEnv(render, options.variation, parse_disturbances(options.disturb), options.joint_kp)
+
+    def report_rollouts(self, report, results: list, out) -> None:
+        """Under a disturbance: the partner's grip force through every rollout and its peaks."""
+        from mmhub.reports import Table
+
+        from .disturbances import SAFE_FORCE
+        from .report import force_figure, peak_force_row
+
+        groups: dict[str, list] = {}
+        for r in results:
+            if r.options.get("disturb"):
+                groups.setdefault(r.options["disturb"], []).append(r)
+        if not groups:
+            return
+        report.tables.append(
+            Table(
+                f"Interaction force at the bracket (the partner's grip; safe force {SAFE_FORCE:g} N)",
+                ["disturbance", "rollouts", "force stops", "mean peak (N)", "largest peak (N)"],
+                [[label, *peak_force_row(group)] for label, group in groups.items()],
+            )
+        )
+        caption = "Partner's grip force per rollout (green: success, red: failure; dashed: safe force)"
+        report.add_figure(out, "interaction_force.png", caption, force_figure(groups))
 
     def run_expert(self, seed: int, options: InsertionOptions) -> Episode:
         from .env import record_demonstration
 
-        return record_demonstration(seed, options.modality, options.variation)
+        return record_demonstration(seed, options.modality, options.variation, options.joint_kp)

@@ -10,7 +10,15 @@ import mujoco
 import numpy as np
 
 from ..common.ik import rotation_error
-from ..common.world import ARMS, GRIPPER_CLOSED, GRIPPER_OPEN, TABLE_TOP, TOOL_DOWN, DualArmWorld
+from ..common.world import (
+    ARMS,
+    GRIPPER_CLOSED,
+    GRIPPER_OPEN,
+    TABLE_TOP,
+    TOOL_DOWN,
+    DualArmWorld,
+    joint_controller_config,
+)
 from .scene import (
     BRACKET_MASS,
     GRASP,
@@ -22,6 +30,7 @@ from .scene import (
     make_pegs,
     peg_positions,
 )
+from .suite import JOINT_KP
 
 VARIATION = 0.03  # start pose varied uniformly within +-3 cm in x and y
 SEATED_HEIGHT = TABLE_TOP[2] + PLATE_THICKNESS / 2  # bracket centre resting on the table
@@ -66,9 +75,9 @@ def spring(
 class InsertionWorld(DualArmWorld):
     """Scene, reset (start pose, grasp, lift, F/T zeroing) and success of the insertion task."""
 
-    def __init__(self, variation: bool = False, **world_options) -> None:
+    def __init__(self, variation: bool = False, joint_kp: float = JOINT_KP, **world_options) -> None:
         self.variation = variation
-        super().__init__(**world_options)
+        super().__init__(controller_config=joint_controller_config(joint_kp), **world_options)
 
     def _scene_objects(self) -> list:
         self.bracket = make_bracket()
@@ -88,6 +97,14 @@ class InsertionWorld(DualArmWorld):
     def bracket_pose(self) -> tuple[np.ndarray, np.ndarray]:
         d = self.mj_data
         return pose_matrix(d.xpos[self.bracket_body], d.xmat[self.bracket_body].reshape(3, 3))
+
+    def bracket_velocity(self) -> np.ndarray:
+        """Linear velocity of the bracket (m/s, world frame)."""
+        velocity = np.empty(6)  # [angular, linear]
+        mujoco.mj_objectVelocity(
+            self.mj_model, self.mj_data, mujoco.mjtObj.mjOBJ_BODY, self.bracket_body, velocity, 0
+        )
+        return velocity[3:].copy()
 
     def bracket_state(self) -> np.ndarray:
         """Position and quaternion (wxyz) of the bracket: observation.environment_state."""

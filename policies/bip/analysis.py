@@ -22,8 +22,7 @@ from mmhub.suite import SuiteEnv
 
 from .modeling_bip import BIPPolicy
 
-SUITE = "insertion"  # the hooks used here (hold, pull_back, offset_readings) are the insertion env's
-PULL_STIFFNESS = 200.0  # N/m toward the start: about 20 N at 10 cm, within what the grasp holds
+SUITE = "insertion"  # the hooks used here (disturb, offset_readings) are the insertion env's
 LEFT_FZ, RIGHT_FZ = 2, 8  # the wrists' normal forces in `observation.wrench` (sensor frames)
 
 
@@ -31,16 +30,15 @@ def _make_env(**options) -> SuiteEnv:
     return SUITES.get(SUITE)().make_env(**options)
 
 
-def phase_runs(
-    policy: BIPPolicy, steps: int = 450, seed: int = EVAL_SEED, pull_stiffness: float = PULL_STIFFNESS
-) -> dict[str, list[float]]:
+def phase_runs(policy: BIPPolicy, steps: int = 450, seed: int = EVAL_SEED) -> dict[str, list[float]]:
     """The estimated phase after every control step of three rollouts from `seed` (fixed start):
-    undisturbed; the bracket held still for 40 steps once the phase reaches 0.6; and pulled back
-    toward its start for 30 steps once it reaches 0.5. A rollout stops at success or after `steps`."""
+    undisturbed; the bracket held still by a partner's hand for 40 steps once the phase reaches 0.6;
+    and carried back toward its start for 30 steps once it reaches 0.5. A rollout stops at success,
+    at a force stop (the robots pushed through the partner) or after `steps`."""
     disturbances: dict[str, tuple[float, Callable[[SuiteEnv], None] | None]] = {
         "undisturbed": (np.inf, None),
-        "held at 60% (40 steps)": (0.6, lambda env: env.hold(steps=40)),
-        "pulled back at 50% (30 steps)": (0.5, lambda env: env.pull_back(steps=30, stiffness=pull_stiffness)),
+        "held at 60% (40 steps)": (0.6, lambda env: env.disturb("hold", 40)),
+        "pulled back at 50% (30 steps)": (0.5, lambda env: env.disturb("pull_back", 30)),
     }
     traces = {}
     for label, (at_phase, disturb) in disturbances.items():
@@ -50,13 +48,14 @@ def phase_runs(
             policy.reset()
             phases, disturbed = [], False
             for _ in range(steps):
-                obs = env.step(policy.select_action(obs)).observation
+                result = env.step(policy.select_action(obs))
+                obs = result.observation
                 phase = float(policy.filter.phase.mean())
                 phases.append(phase)
                 if disturb is not None and not disturbed and phase >= at_phase:
                     disturb(env)
                     disturbed = True
-                if env.success():
+                if result.done:
                     break
         finally:
             env.close()

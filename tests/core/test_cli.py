@@ -21,6 +21,19 @@ def test_bad_inputs_get_clear_errors(tmp_path, capsys):
     assert "not found" in capsys.readouterr().err
     assert main(["eval", str(tmp_path), "--env", "mountaincar", "--out", str(tmp_path / "e")]) == 2
     assert "config.json is missing" in capsys.readouterr().err
+    disturbed = [
+        "eval",
+        str(tmp_path),
+        "--env",
+        "insertion",
+        "--disturb",
+        "hold@60",
+        "--out",
+        str(tmp_path / "d"),
+    ]
+    assert main(disturbed) == 2
+    assert "'hold@60' must read KIND@STEP:DURATION" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists(), "a refused evaluation writes nothing"
 
 
 def test_validate_flags_a_damaged_dataset(mountaincar_dataset, tmp_path, capsys):

@@ -1,15 +1,23 @@
-"""The insertion suite: experts that succeed, disturbance hooks, a dataset stock LeRobot opens."""
+"""The insertion suite: experts that succeed, disturbances that fail a controller ignoring the partner,
+a dataset stock LeRobot opens."""
 
 import json
 
 import numpy as np
 import pytest
 from mmhub.envs import get_suite, make_env
+from mmhub.envs.insertion.disturbances import (
+    KINDS,
+    SAFE_FORCE,
+    Disturbance,
+    grasp_slip_force,
+    parse_disturbances,
+)
 from mmhub.envs.insertion.env import run_demonstration
-from mmhub.envs.insertion.expert import EXPERTS
 from mmhub.envs.insertion.world import SEATED_HEIGHT
 
 from mmhub.collect import collect
+from mmhub.suite import OptionError
 
 
 @pytest.mark.parametrize("modality", ["teleop", "kinesthetic"])
@@ -31,29 +39,37 @@ def test_expert_inserts_the_bracket(modality):
         assert forces.max() > 5.0, "landing on a peg top shows in the wrenches"
 
 
-def test_hold_stops_the_bracket_and_pull_back_moves_it_home():
+def replay(env, actions, disturb: str = "", extra_steps: int = 40):
+    """Run `actions` open loop (a time-indexed controller), then hold the last one for a while."""
+    env.schedule = parse_disturbances(disturb)
+    env.reset(0)
+    for action in [*actions, *[actions[-1]] * extra_steps]:
+        result = env.step(action)
+        if result.done:
+            break
+    return env.success(), result.info, env.steps
+
+
+def test_every_disturbance_stops_a_time_indexed_replay_by_force():
     env = make_env("insertion")
     try:
-        env.reset(1)
-        expert = EXPERTS["teleop"](env.world, env.rng)
-        for _ in range(30):
-            env.step(np.concatenate(expert.step()))
-        before = env.world.bracket_pose()[0]
-        env.hold(steps=10)
-        for _ in range(10):
-            env.step(np.concatenate(expert.step()))
-        held = env.world.bracket_pose()[0]
-        assert np.linalg.norm(held - before) < 0.01, "held still while the arms keep going"
-        env.step(np.concatenate(expert.step()))
-        free = env.world.bracket_pose()[0]
-        start = env.start_pose[0]
-        stay = np.concatenate([expert.relay.joints, [1.0, 1.0]])  # arms keep their place
-        env.pull_back(steps=20, stiffness=600.0)
-        for _ in range(20):
-            last = env.step(stay)
-        assert np.linalg.norm(env.world.bracket_pose()[0] - start) < np.linalg.norm(free - start)
-        assert not env._timers, "disturbances end after their steps"
-        assert np.isfinite(last.observation["observation.wrench"]).all()
+        _, actions, _ = run_demonstration(env, "kinesthetic", seed=0)  # the shortest modality
+        success, info, _ = replay(env, actions)
+        assert success and info["peak_force"] == 0.0 and not info["force_stop"], "undisturbed, it inserts"
+        for kind in KINDS:
+            success, info, steps = replay(env, actions, f"{kind}@20:40")
+            assert not success, f"{kind}: a replay that ignores the partner must not count as a success"
+            assert info["force_stop"] and info["peak_force"] > SAFE_FORCE, kind
+            assert 20 < steps <= 60, f"{kind}: stopped while the partner held the bracket, at step {steps}"
+            assert len(info["force_trace"]) == steps and max(info["force_trace"][:20]) == 0.0
+    finally:
+        env.close()
+
+
+def test_the_safe_force_is_below_what_the_grasp_holds():
+    env = make_env("insertion")
+    try:
+        assert grasp_slip_force(env, np.array([0.0, -1.0, 0.0])) > SAFE_FORCE, "the weakest direction (-y)"
         clean = env.world.observe()
         env.offset_readings(wrench=np.full(12, 5.0), joints=np.full(14, 0.1))
         shifted = env.world.observe()
@@ -61,6 +77,21 @@ def test_hold_stops_the_bracket_and_pull_back_moves_it_home():
         np.testing.assert_allclose(shifted["joints"], clean["joints"] + 0.1, atol=1e-9)
     finally:
         env.close()
+
+
+def test_disturbance_specs_are_read_or_refused():
+    assert parse_disturbances("pull_back@120:30, hold@60:40") == (
+        Disturbance("hold", 60, 40),
+        Disturbance("pull_back", 120, 30),
+    )
+    for spec, message in (
+        ("push@10:5", "unknown disturbance 'push'"),
+        ("hold@ten:5", "must read KIND@STEP:DURATION"),
+        ("hold@10:0", "DURATION >= 1"),
+        ("hold@10:20,slow@25:5", "overlap"),
+    ):
+        with pytest.raises(OptionError, match=message):
+            get_suite("insertion").make_env(disturb=spec)
 
 
 def test_bad_actions_and_options_are_refused():
