@@ -27,7 +27,7 @@ from mmhub.runs import read_metrics, read_run_info
 # (the default), anything tuned on [TUNING_SEED, +SEED_SPAN). Collected episodes use 32-bit hashes of
 # (base seed, index), so a recorded scene and a rollout practically never share a seed.
 EVAL_SEED = 1_000_000
-TUNING_SEED = 3_000_000
+TUNING_SEED = 2_000_000
 SEED_SPAN = 1_000_000
 
 

@@ -93,9 +93,18 @@ SMOKE_TRAIN_STEPS = 20
 CHUNK = 10  # consecutive seeds per worker job: one policy load and one environment each
 
 
-def attempts(job: tuple[str, bool, str, int, int, int | None]) -> list[RolloutResult]:
+# BIP's tuned defaults, searched on the tuning seeds (--tune): observation noise x lookahead
+TUNING_GRID = [
+    {"noise_scale": noise, "lookahead_steps": lookahead}
+    for noise in ("10", "100", "1000")
+    for lookahead in ("0", "2")
+]
+TUNED_MODEL = "bip_teleop_ft_17"
+
+
+def attempts(job: tuple[str, bool, str, int, int, int | None, dict | None]) -> list[RolloutResult]:
     """A chunk of consecutive seeds of one row: one policy, one environment."""
-    run, varied, disturb, first_seed, count, max_steps = job
+    run, varied, disturb, first_seed, count, max_steps, overrides = job
     return rollout(
         run,
         "insertion",
@@ -105,6 +114,46 @@ def attempts(job: tuple[str, bool, str, int, int, int | None]) -> list[RolloutRe
         progress=False,
         variation=varied,
         disturb=disturb,
+        overrides=overrides,
+    )
+
+
+def tune(
+    report: Report, run: Path, count: int, max_steps: int | None, workers: int | None, smoke: bool
+) -> None:
+    """BIP's noise x lookahead grid on the tuning seeds, varied start, undisturbed and under every
+    disturbance: a table of successes and the choice (most undisturbed successes, then most
+    disturbed ones). --smoke: two cells, undisturbed and held."""
+    grid, specs = TUNING_GRID, ["", *DISTURBANCES.values()]
+    if smoke:
+        grid, specs = grid[:2], specs[:2]
+    jobs = [
+        (str(run), True, spec, TUNING_SEED, count, max_steps, overrides)
+        for overrides in grid
+        for spec in specs
+    ]
+    results = progress_map(attempts, jobs, workers, "tuning grid", initializer=single_thread_torch)
+    wins = {}
+    for (_, _, spec, _, _, _, overrides), chunk in zip(jobs, results, strict=True):
+        wins.setdefault(tuple(overrides.items()), {})[spec] = sum(r.success for r in chunk)
+    rows = [
+        [dict(key)["noise_scale"], dict(key)["lookahead_steps"], *cells.values()]
+        for key, cells in wins.items()
+    ]
+    best = max(wins, key=lambda key: (wins[key][""], sum(wins[key].values())))
+    report.metrics["tuning"] = {
+        "seeds": [TUNING_SEED, TUNING_SEED + count - 1],
+        "grid": [{**dict(key), "successes": cells} for key, cells in wins.items()],
+        "chosen": dict(best),
+    }
+    report.tables.append(
+        Table(
+            f"Tuning BIP ({TUNED_MODEL}) on tuning seeds {TUNING_SEED:,}-{TUNING_SEED + count - 1:,}: "
+            f"successes of {count}, varied start; chosen: noise x{dict(best)['noise_scale']}, "
+            f"lookahead {dict(best)['lookahead_steps']}",
+            ["noise_scale", "lookahead_steps", "undisturbed", *list(DISTURBANCES)[: len(specs) - 1]],
+            rows,
+        )
     )
 
 
@@ -120,6 +169,13 @@ def main() -> None:
         default="",
         metavar="KIND@STEP:DURATION[,...]",
         help="run every row of the table under this disturbance (hold, pull_back, slow, fast)",
+    )
+    parser.add_argument(
+        "--tune",
+        type=int,
+        default=0,
+        metavar="N",
+        help="first search BIP's noise x lookahead on N attempts per cell from the tuning seeds",
     )
     parser.add_argument(
         "--smoke", action="store_true", help="the same pipeline on tiny data, 1 attempt a row, in minutes"
@@ -158,7 +214,7 @@ def main() -> None:
     cells = sorted({(str(runs[m]), varied, spec) for _, (m, _, _, _, varied, _, spec) in table_rows})
     max_steps = SMOKE_MAX_STEPS if args.smoke else None  # None: the suite's own limit
     jobs = [
-        (run, varied, spec, EVAL_SEED + first, min(CHUNK, args.attempts - first), max_steps)
+        (run, varied, spec, EVAL_SEED + first, min(CHUNK, args.attempts - first), max_steps, None)
         for first in range(0, args.attempts, CHUNK)
         for run, varied, spec in cells
     ]
@@ -168,6 +224,8 @@ def main() -> None:
         success.setdefault((run, varied, spec), []).extend(results)
 
     report = Report("Bimanual insertion: BIP vs ProMP vs BC (closed loop, research Table 3.1, extended)")
+    if args.tune:
+        tune(report, runs[TUNED_MODEL], 1 if args.smoke else args.tune, max_steps, args.workers, args.smoke)
     rows, details, forces = [], [], {}
     for i, (model, modality, ft, extended, varied, research, spec) in table_rows:
         results = sorted(success[(str(runs[model]), varied, spec)], key=lambda r: r.seed)
@@ -231,8 +289,8 @@ def main() -> None:
         )
     )
     report.notes.append(
-        f"Rollout seeds: reported rows use {EVAL_SEED:,} on; every tuned default (BIP's noise, lookahead "
-        f"and phase dynamics) was chosen on {TUNING_SEED:,}-{TUNING_SEED + SEED_SPAN - 1:,}, which no "
+        f"Rollout seeds: reported rows use {EVAL_SEED:,} on; tuning (`--tune`, the search behind BIP's "
+        f"shipped noise and lookahead) uses {TUNING_SEED:,}-{TUNING_SEED + SEED_SPAN - 1:,}, which no "
         "reported row uses."
     )
     if forces:

@@ -25,8 +25,10 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
+from mmhub.evaluation import TUNING_SEED  # noqa: E402 - after the rendering backend is chosen
+
 LOOKAHEADS = (0, 5, 10, 14, 17, 19, 20)
-SEARCH_SEED = 2_000_000  # the search's trials use other seeds than the final evaluation's
+SEARCH_SEED = TUNING_SEED  # the search's trials never use the final evaluation's seeds
 TARGET = 90.0
 # --smoke: 1 demo per training object, 3 training steps, 1 trial per cell, two lookaheads, the final
 # evaluation on the first training object only, and trials that end within a second (grip opened

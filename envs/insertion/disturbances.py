@@ -8,12 +8,12 @@ interaction force: a robot that goes along with the partner keeps it small, a ro
 its own clock pushes through the partner, and a rollout whose force passes `SAFE_FORCE` is stopped
 and failed (a protective stop), as a collaborative arm must.
 
-`SAFE_FORCE` comes from the grasp: pushed or pulled with a slowly rising force while the arms hold
-still, the bracket slips in the Robotiq fingers at 24-34 N depending on the direction (24 N along
--y, the weakest; `scripts/eval_insertion_expert.py --grasp` measures it). A partner who pushes
-harder than that wrenches the bracket out of the grasp, so 20 N (a margin under the weakest
-direction) is the most the robots may let the interaction reach. ISO/TS 15066's quasi-static limit
-for a hand (140 N) is far above: the grasp is what binds.
+`SAFE_FORCE` comes from the grasp: pushed with a slowly rising force while the arms hold still (at
+the suite's default `joint_kp`), the bracket slips in the Robotiq fingers at 18-34 N depending on
+the direction (18 N along y, the arms' line, the weakest; `scripts/eval_insertion_expert.py`
+measures it). A partner who pushes harder than that wrenches the bracket out of the grasp, so 15 N,
+a margin under the weakest direction, is the most the robots may let the interaction reach.
+ISO/TS 15066's quasi-static limit for a hand (140 N) is far above: the grasp is what binds.
 
 Written `KIND@STEP:DURATION[,...]`, e.g. `hold@60:40,pull_back@120:30`: from control step STEP for
 DURATION steps (steps count from the first action of a rollout, at 20 Hz).
@@ -30,10 +30,10 @@ from ..common.ik import rotation_error
 from .expert import HOVER_BASE
 from .scene import PEG_CENTRE
 
-SAFE_FORCE = 20.0  # N: the grasp lets go of the bracket at 24 N (weakest direction)
-# a person's hand holding firmly: measured arm endpoint stiffness runs from a few hundred to about
-# 1,000 N/m (Mussa-Ivaldi et al., 1985); in series with the arms (about 1,800 N/m at the bracket
-# along x and y) a robot that runs 3 cm ahead of the hand meets about 20 N
+SAFE_FORCE = 15.0  # N: the grasp lets go of the bracket at 18 N (weakest direction)
+# a person's hand holding firmly: arm endpoint stiffness runs from a few hundred N/m relaxed to a
+# few kN/m braced (Mussa-Ivaldi et al., 1985); stiffer than the compliant arms (0.6 kN/m at the
+# bracket along x and y), so a held bracket stays nearly still while the arms strain against it
 GRIP_STIFFNESS, GRIP_DAMPING = 1500.0, 30.0  # N/m, N s/m
 CATCH_TIME = 0.25  # s: a hand taking a moving object brings it to the partner's pace in about this
 GRIP_REACH = 0.02  # m: the hand's rotational stiffness is the linear one times this squared

@@ -77,7 +77,8 @@ class InsertionWorld(DualArmWorld):
 
     def __init__(self, variation: bool = False, joint_kp: float = JOINT_KP, **world_options) -> None:
         self.variation = variation
-        super().__init__(controller_config=joint_controller_config(joint_kp), **world_options)
+        world_options.setdefault("controller_config", joint_controller_config(joint_kp))  # benches pass OSC
+        super().__init__(**world_options)
 
     def _scene_objects(self) -> list:
         self.bracket = make_bracket()

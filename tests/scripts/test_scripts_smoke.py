@@ -13,13 +13,14 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
+from mmhub.envs.insertion.disturbances import SAFE_FORCE
 
 ROOT = Path(__file__).resolve().parents[2]
 CALIBRATION = ROOT / "envs" / "slip" / "calibration.json"
 CALIBRATION_BEFORE = CALIBRATION.read_bytes()  # read at collection, before any script runs
 # script: its arguments besides --smoke ({out}: a fresh folder of its own); longest first
 SCRIPTS = {
-    "eval_insertion_table": ["--out", "{out}"],
+    "eval_insertion_table": ["--out", "{out}", "--tune", "1"],
     "eval_lang_visuomotor": ["--out", "{out}"],
     "eval_insertion_expert": ["--out", "{out}"],
     "calibrate_slip": ["--out", "{out}/calibration.json"],
@@ -201,12 +202,17 @@ def test_eval_insertion_expert(smoke_runs):
         assert 0.0 <= metrics[f"success_rate_{cell}"] <= 1.0 and metrics[f"mean_steps_{cell}"] > 0
     assert (out / "wrenches.png").stat().st_size > 0
     assert "Expert success" in (out / "report.md").read_text()
+    slips = metrics["grasp_slip_force_n"]
+    assert len(slips) == 6 and min(slips.values()) > SAFE_FORCE, (
+        "the safe force is below every direction's slip"
+    )
 
 
 def test_eval_insertion_table(smoke_runs):
     out, _ = smoke(smoke_runs, "eval_insertion_table")
     metrics = json.loads((out / "metrics.json").read_text())
-    assert [row["row"] for row in metrics["rows"]] == [2, 14, 16]
+    assert [row["row"] for row in metrics["rows"]] == [2, 14, 16, 17]
+    assert [row["disturb"] for row in metrics["rows"]] == ["", "", "", "hold@60:40"], "17: BIP held"
     assert all(len(row["attempts"]) == 1 for row in metrics["rows"])
     assert 0.0 <= metrics["success_rate"] <= 1.0
     timing = metrics["filter_update_ms"]
@@ -217,9 +223,16 @@ def test_eval_insertion_table(smoke_runs):
         "pulled back at 50% (30 steps)",
     }
     assert len(metrics["spatial_final_mean_bip_teleop_ft_17_contact"]) == 3
-    for figure in ("temporal_conditioning.png", "spatial_conditioning.png"):
+    for figure in ("temporal_conditioning.png", "spatial_conditioning.png", "interaction_force.png"):
         assert (out / figure).stat().st_size > 0
-    assert "Task success (1 attempts per row)" in (out / "report.md").read_text()
+    report = (out / "report.md").read_text()
+    assert "Task success (1 attempts per row, reporting seeds 1,000,000-1,000,000" in report
+    assert "uses 2,000,000-2,999,999, which no reported row uses" in report
+    tuning = metrics["tuning"]
+    assert tuning["seeds"] == [2_000_000, 2_000_000] and len(tuning["grid"]) == 2
+    assert tuning["chosen"] in [
+        {k: v for k, v in cell.items() if k != "successes"} for cell in tuning["grid"]
+    ]
 
 
 def test_eval_slip(smoke_runs):
