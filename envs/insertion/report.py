@@ -8,22 +8,29 @@ import numpy as np
 from .disturbances import SAFE_FORCE
 
 
-def force_figure(groups: dict[str, list]):
-    """One panel per group (label -> rollout results with `info["force_trace"]`): the grip force
-    after every control step, green for a success, red for a failure, the safe force dashed."""
+def force_figure(groups: dict[str, list], columns: int = 3):
+    """One panel per group (label -> rollout results with `info["force_trace"]`), `columns` to a
+    row: the grip force after every control step, green for a success, red for a failure, the
+    safe force dashed."""
     from mmhub.reports import plt
 
-    figure, axes = plt.subplots(1, len(groups), figsize=(4.2 * len(groups), 3.2), sharey=True, squeeze=False)
-    for axis, (label, results) in zip(axes[0], groups.items(), strict=True):
+    columns = min(columns, len(groups))
+    rows = -(-len(groups) // columns)
+    figure, axes = plt.subplots(
+        rows, columns, figsize=(4.2 * columns, 2.8 * rows), sharey=True, squeeze=False
+    )
+    for axis, (label, results) in zip(axes.flat, groups.items(), strict=False):
         for r in results:
             trace = np.asarray(r.info.get("force_trace", []))
-            axis.plot(
-                np.arange(len(trace)) / 20.0, trace, color="tab:green" if r.success else "tab:red", alpha=0.6
-            )
+            colour = "tab:green" if r.success else "tab:red"
+            axis.plot(np.arange(len(trace)) / 20.0, trace, color=colour, alpha=0.6)
         axis.axhline(SAFE_FORCE, color="k", linestyle="--", linewidth=1)
         axis.set_title(label, fontsize=9)
         axis.set_xlabel("time (s)")
-    axes[0, 0].set_ylabel("partner's grip force (N)")
+    for axis in axes.flat[len(groups) :]:
+        axis.set_visible(False)
+    for row in axes:
+        row[0].set_ylabel("partner's grip force (N)")
     return figure
 
 
