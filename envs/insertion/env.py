@@ -50,6 +50,7 @@ class InsertionEnv(SuiteEnv):
         self.world = InsertionWorld(variation=variation, joint_kp=joint_kp, cameras=cameras)
         self.schedule = tuple(disturbances)
         self.hand: PartnerHand | None = None
+        self.stopped = False  # a grip force passed SAFE_FORCE this episode
 
     def reset(self, seed: int) -> dict[str, Any]:
         self.rng = self.world.start(seed)
@@ -83,7 +84,7 @@ class InsertionEnv(SuiteEnv):
 
     def success(self) -> bool:
         """Inserted and released, without ever pushing through the partner."""
-        return not getattr(self, "stopped", False) and self.world.success()
+        return not self.stopped and self.world.success()
 
     # --- disturbances ----------------------------------------------------------------------
     def disturb(self, kind: str, steps: int) -> None:
