@@ -1,12 +1,12 @@
 """Disturbances of the insertion with physical meaning: a partner's hand on the bracket.
 
 Every kind is the same hand: a firm grip on the bracket (a spring-damper as stiff as a person's
-grip, `GRIP_STIFFNESS`) whose set-point the partner moves at their own pace. It stays where it took
-hold (`hold`), carries the bracket back toward where it started (`pull_back`), or on toward the
-pegs slower or faster than the demonstrations went (`slow`, `fast`). The force in that grip is the
-interaction force: a robot that goes along with the partner keeps it small, a robot that follows
-its own clock pushes through the partner, and a rollout whose force passes `SAFE_FORCE` is stopped
-and failed (a protective stop), as a collaborative arm must.
+grip, `GRIP_STIFFNESS`) that takes the bracket moving and, within `CATCH_TIME`, brings it to the
+partner's pace: to rest where it took hold (`hold`), back toward where it started (`pull_back`),
+or on toward the pegs slower or faster than the demonstrations went (`slow`, `fast`). The force in
+that grip is the interaction force: a robot that goes along with the partner keeps it small, a
+robot that follows its own clock pushes through the partner, and a rollout whose force passes
+`SAFE_FORCE` is stopped and failed (a protective stop), as a collaborative arm must.
 
 `SAFE_FORCE` comes from the grasp: pushed with a slowly rising force while the arms hold still (at
 the suite's default `joint_kp`), the bracket slips in the Robotiq fingers at 18-34 N depending on
@@ -33,7 +33,7 @@ from .scene import PEG_CENTRE
 SAFE_FORCE = 15.0  # N: the grasp lets go of the bracket at 18 N (weakest direction)
 # a person's hand holding firmly: arm endpoint stiffness runs from a few hundred N/m relaxed to a
 # few kN/m braced (Mussa-Ivaldi et al., 1985); stiffer than the compliant arms (0.6 kN/m at the
-# bracket along x and y), so a held bracket stays nearly still while the arms strain against it
+# bracket along x and y), so a held bracket moves far less than the arms are commanded to
 GRIP_STIFFNESS, GRIP_DAMPING = 1500.0, 30.0  # N/m, N s/m
 CATCH_TIME = 0.25  # s: a hand taking a moving object brings it to the partner's pace in about this
 GRIP_REACH = 0.02  # m: the hand's rotational stiffness is the linear one times this squared
