@@ -3,8 +3,8 @@ extended by one row per disturbance (a partner's hand on the bracket) for the ma
 
 Collects the demonstrations it needs (10 teleop / kinesthetic demos from the fixed start, then 7,
 or 3, more from varied starts: `collect --append --variation`), fits or trains every model with
-`mmhub train`, rolls each row out in parallel on the reporting seeds (EVAL_SEED on; nothing here is
-tuned, and what the defaults were tuned on used TUNING_SEED on), and writes metrics.json, report.md
+`mmhub train`, rolls each row out in parallel on the reporting seeds (EVAL_SEED on; `--tune` first
+searches BIP's noise x lookahead on the tuning seeds, TUNING_SEED on), and writes metrics.json, report.md
 and report.html with the table, the partner's grip force through every disturbed rollout, the phase
 tracking error on held-out demos, the temporal and spatial conditioning plots and the filter-update
 timing against a dense-covariance reference:

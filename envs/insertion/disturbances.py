@@ -26,9 +26,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from ..common.ik import rotation_error
 from .expert import HOVER_BASE
 from .scene import PEG_CENTRE
+from .world import spring_wrench
 
 SAFE_FORCE = 15.0  # N: the grasp lets go of the bracket at 18 N (weakest direction)
 # a person's hand holding firmly: arm endpoint stiffness runs from a few hundred N/m relaxed to a
@@ -121,15 +121,19 @@ class PartnerHand:
 
     def __call__(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
         self._move_hand()
-        velocity = np.empty(6)  # [angular, linear] in the world frame
-        mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, self.body_id, velocity, 0)
-        force = GRIP_STIFFNESS * (self.hand - data.xpos[self.body_id]) + GRIP_DAMPING * (
-            self.hand_velocity - velocity[3:]
+        wrench = spring_wrench(
+            model,
+            data,
+            self.body_id,
+            self.hand,
+            self.mat,
+            GRIP_STIFFNESS,
+            GRIP_DAMPING,
+            GRIP_REACH,
+            self.hand_velocity,
         )
-        rotation = rotation_error(self.mat, data.xmat[self.body_id].reshape(3, 3))
-        torque = GRIP_REACH**2 * (GRIP_STIFFNESS * rotation - GRIP_DAMPING * velocity[:3])
-        self.peak = max(self.peak, float(np.linalg.norm(force)))
-        return np.concatenate([force, torque])
+        self.peak = max(self.peak, float(np.linalg.norm(wrench[:3])))
+        return wrench
 
     def take_peak(self) -> float:
         peak, self.peak = self.peak, 0.0
@@ -148,10 +152,8 @@ def grasp_slip_force(
     direction = np.asarray(direction, dtype=np.float64) / np.linalg.norm(direction)
 
     def shift() -> float:
-        pos, mat = world.bracket_pose()
-        return max(
-            np.linalg.norm(mat.T @ (world.tcp_pose(a)[0] - pos) - world.grasp[a][0]) for a in world.grasp
-        )
+        held = world.held_poses()
+        return max(np.linalg.norm(held[a][0] - world.grasp[a][0]) for a in world.grasp)
 
     force = 0.0
     try:

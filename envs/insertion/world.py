@@ -43,6 +43,38 @@ def pose_matrix(pos: np.ndarray, mat: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return np.asarray(pos, dtype=np.float64).copy(), np.asarray(mat, dtype=np.float64).copy()
 
 
+def body_velocity(model: mujoco.MjModel, data: mujoco.MjData, body_id: int) -> tuple[np.ndarray, np.ndarray]:
+    """(linear, angular) velocity of a body in the world frame."""
+    velocity = np.empty(6)  # [angular, linear]
+    mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, body_id, velocity, 0)
+    return velocity[3:], velocity[:3]
+
+
+def spring_wrench(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    body_id: int,
+    pos: np.ndarray,
+    mat: np.ndarray,
+    stiffness: float,
+    damping: float,
+    reach: float = 0.02,
+    moving: np.ndarray | None = None,
+) -> np.ndarray:
+    """The wrench (force, torque; world frame) of a spring-damper pulling a body toward the pose
+    (pos, mat), whose anchor moves at `moving` m/s (still when None).
+
+    The rotational gains are the linear ones times `reach` squared, as for a hand holding the body
+    over a patch of that size; stiffer rotation would be unstable on the bracket's small inertia.
+    """
+    linear, angular = body_velocity(model, data, body_id)
+    anchor_velocity = np.zeros(3) if moving is None else moving
+    force = stiffness * (pos - data.xpos[body_id]) + damping * (anchor_velocity - linear)
+    rotation = rotation_error(mat, data.xmat[body_id].reshape(3, 3))
+    torque = reach**2 * (stiffness * rotation - damping * angular)
+    return np.concatenate([force, torque])
+
+
 def spring(
     body_id: int,
     pos: np.ndarray,
@@ -52,22 +84,13 @@ def spring(
     weight: float = 0.0,
     reach: float = 0.02,
 ):
-    """A spring-damper wrench pulling a body toward a pose (a hand or a clamp), plus weight support.
-
-    The rotational gains are the linear ones times `reach` squared, as for a hand holding the body
-    over a patch of that size; stiffer rotation would be unstable on the bracket's small inertia.
-    """
+    """A `spring_wrench` toward a fixed pose (a hand or a clamp), plus support of `weight` kg."""
     pos, mat = np.array(pos), np.array(mat)
 
     def wrench(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
-        velocity = np.empty(6)  # [angular, linear] in the world frame
-        mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, body_id, velocity, 0)
-        force = (
-            stiffness * (pos - data.xpos[body_id]) - damping * velocity[3:] + np.array([0, 0, weight * 9.81])
-        )
-        rotation = rotation_error(mat, data.xmat[body_id].reshape(3, 3))
-        torque = reach**2 * (stiffness * rotation - damping * velocity[:3])
-        return np.concatenate([force, torque])
+        result = spring_wrench(model, data, body_id, pos, mat, stiffness, damping, reach)
+        result[2] += weight * 9.81
+        return result
 
     return wrench
 
@@ -101,11 +124,7 @@ class InsertionWorld(DualArmWorld):
 
     def bracket_velocity(self) -> np.ndarray:
         """Linear velocity of the bracket (m/s, world frame)."""
-        velocity = np.empty(6)  # [angular, linear]
-        mujoco.mj_objectVelocity(
-            self.mj_model, self.mj_data, mujoco.mjtObj.mjOBJ_BODY, self.bracket_body, velocity, 0
-        )
-        return velocity[3:].copy()
+        return body_velocity(self.mj_model, self.mj_data, self.bracket_body)[0].copy()
 
     def bracket_state(self) -> np.ndarray:
         """Position and quaternion (wxyz) of the bracket: observation.environment_state."""
@@ -141,13 +160,18 @@ class InsertionWorld(DualArmWorld):
         """Where each gripper's tool point must be for the bracket to be at (pos, mat)."""
         return {a: (pos + mat @ p, mat @ r) for a, (p, r) in self.grasp.items()}
 
-    def measure_grasp(self) -> None:
-        """Each tool's pose in the bracket frame as the fingers actually hold it."""
+    def held_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Each tool's pose in the bracket frame now."""
         pos, mat = self.bracket_pose()
-        self.grasp = {}
+        poses = {}
         for a in ARMS:
             tool_pos, tool_mat = self.tcp_pose(a)
-            self.grasp[a] = (mat.T @ (tool_pos - pos), mat.T @ tool_mat)
+            poses[a] = (mat.T @ (tool_pos - pos), mat.T @ tool_mat)
+        return poses
+
+    def measure_grasp(self) -> None:
+        """Each tool's pose in the bracket frame as the fingers actually hold it."""
+        self.grasp = self.held_poses()
 
     def _place_objects(self, rng: np.random.Generator) -> None:
         d = self.mj_data
