@@ -3,7 +3,8 @@
 Runs each scripted demonstrator on fresh seeds (no cameras: success does not depend on them), in
 parallel worker processes, and writes metrics.json, report.md and report.html with the success
 table, a plot of one teleop and one kinesthetic episode's wrist wrenches, and the force at which the
-bracket slips in the grasp per direction (what the disturbances' `SAFE_FORCE` is chosen from):
+bracket slips in the grasp per direction (what the disturbances' `SAFE_FORCE` is chosen from) and
+the arms' stiffness at the bracket:
 
     .venv/bin/python scripts/eval_insertion_expert.py --episodes 40 --out outputs/insertion_expert
     .venv/bin/python scripts/eval_insertion_expert.py --smoke --out /tmp/expert   # one episode a cell
@@ -17,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 from mmhub.envs import make_env
-from mmhub.envs.insertion.disturbances import SAFE_FORCE, grasp_slip_force
+from mmhub.envs.insertion.disturbances import SAFE_FORCE, bracket_stiffness, grasp_slip_force
 from mmhub.envs.insertion.env import run_demonstration
 from mmhub.envs.insertion.suite import MODALITIES
 
@@ -150,9 +151,11 @@ def main() -> None:
             for sign, s in (("+", 1), ("-", -1))
         }
         slips = {name: grasp_slip_force(env, d) for name, d in directions.items()}
+        stiffness = {axis: bracket_stiffness(env, np.eye(3)[i]) for i, axis in enumerate("xyz")}
     finally:
         env.close()
     report.metrics["grasp_slip_force_n"] = slips
+    report.metrics["bracket_stiffness_n_per_m"] = stiffness
     report.tables.append(
         Table(
             f"Force at which the bracket slips 3 mm in the grasp, arms still (safe force: {SAFE_FORCE:g} N)",
@@ -160,8 +163,16 @@ def main() -> None:
             [[name, force] for name, force in slips.items()],
         )
     )
+    report.tables.append(
+        Table(
+            "The arms' stiffness at the bracket (10 N push, arms holding their joints; suite's joint_kp)",
+            ["axis (world)", "N/m"],
+            [[axis, value] for axis, value in stiffness.items()],
+        )
+    )
     print(write_report(report, out))
     print("grasp slips at (N):", slips)
+    print("stiffness at the bracket (N/m):", {k: round(v) for k, v in stiffness.items()})
     for row in rows:
         print(f"{row[0]:12s} {row[1]:14s} {row[2]:>6s}  {row[3]:.1f}%  mean steps {row[4]:.0f}")
 

@@ -168,3 +168,23 @@ def grasp_slip_force(
         return limit
     finally:
         world.push("probe", world.bracket_body, None)
+
+
+def bracket_stiffness(env, direction: np.ndarray, seed: int = 1, force: float = 10.0) -> float:
+    """The arms' stiffness at the bracket along `direction` (N/m): a constant `force` pushes the held
+    bracket for 1.5 s while the arms hold their start joints; force over displacement."""
+    world = env.world
+    env.reset(seed)
+    hold = np.concatenate([world.start_joints, [1.0, 1.0]])
+    direction = np.asarray(direction, dtype=np.float64) / np.linalg.norm(direction)
+    for _ in range(5):
+        world.act(hold[:12], hold[12:])
+    before = world.bracket_pose()[0]
+    push = np.concatenate([force * direction, np.zeros(3)])
+    world.push("probe", world.bracket_body, lambda model, data: push)
+    try:
+        for _ in range(30):
+            world.act(hold[:12], hold[12:])
+    finally:
+        world.push("probe", world.bracket_body, None)
+    return force / abs((world.bracket_pose()[0] - before) @ direction)

@@ -18,8 +18,8 @@ from mmhub.suite import Episode, OptionError, Suite, SuiteOptions, option
 
 MODALITIES = ("teleop", "kinesthetic")  # the experts of `expert.EXPERTS`
 # the arms' joint position gain: about 0.6 kN/m at the bracket along x and y (150, the other robot
-# suites' gain, is 1.8 kN/m), softer than a partner's firm grip (1.5 kN/m), as a collaborative arm
-# in contact is; the experts succeed as often as at 150 (`scripts/eval_insertion_expert.py`)
+# suites' gain, gave 1.7-2.1 kN/m in a probe), softer than a partner's firm grip (1.5 kN/m), as a
+# collaborative arm in contact is; the experts still succeed (scripts/eval_insertion_expert.py)
 JOINT_KP = 40.0
 CAMERA_SIZES = {"agentview": (96, 128), "wrist_left": (64, 64), "wrist_right": (64, 64)}
 TEMPLATES = [

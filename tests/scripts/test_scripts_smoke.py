@@ -206,6 +206,8 @@ def test_eval_insertion_expert(smoke_runs):
     assert len(slips) == 6 and min(slips.values()) > SAFE_FORCE, (
         "the safe force is below every direction's slip"
     )
+    stiffness = metrics["bracket_stiffness_n_per_m"]
+    assert set(stiffness) == {"x", "y", "z"} and all(v > 0 for v in stiffness.values())
 
 
 def test_eval_insertion_table(smoke_runs):
