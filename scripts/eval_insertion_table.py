@@ -3,10 +3,11 @@ extended by one row per disturbance (a partner's hand on the bracket) for the ma
 
 Collects the demonstrations it needs (10 teleop / kinesthetic demos from the fixed start, then 7,
 or 3, more from varied starts: `collect --append --variation`), fits or trains every model with
-`mmhub train`, rolls each row out in parallel on the reporting seeds (EVAL_SEED on; `--tune` first
-searches BIP's noise x lookahead on the tuning seeds, TUNING_SEED on), and writes metrics.json, report.md
-and report.html with the table, the partner's grip force through every disturbed rollout, the phase
-tracking error on held-out demos, the temporal and spatial conditioning plots and the filter-update
+`mmhub train`, rolls each row out in parallel on the reporting seeds (EVAL_SEED on; `--tune` also
+searches BIP's admittance gain x lookahead on the tuning seeds, TUNING_SEED on; `--resume` reuses
+the rollout chunks an interrupted run finished), and writes metrics.json, report.md and report.html
+with the table, the partner's grip force through every disturbed rollout, the phase tracking error
+on held-out demos, the temporal and spatial conditioning plots and the filter-update
 timing against a dense-covariance reference:
 
     .venv/bin/python scripts/eval_insertion_table.py --attempts 30 --out outputs/bip
@@ -17,7 +18,9 @@ timing against a dense-covariance reference:
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -93,19 +96,31 @@ SMOKE_TRAIN_STEPS = 20
 CHUNK = 10  # consecutive seeds per worker job: one policy load and one environment each
 
 
-# BIP's tuned defaults, searched on the tuning seeds (--tune): observation noise x lookahead
+# BIP's tuned defaults, searched on the tuning seeds (--tune): phase admittance gain x lookahead, at
+# the observation noise x100 that the noise {10, 100, 1000} x lookahead {0, 2} grid chose without
+# admittance (most undisturbed successes, 8 tuning seeds)
 TUNING_GRID = [
-    {"noise_scale": noise, "lookahead_steps": lookahead}
-    for noise in ("10", "100", "1000")
+    {"admittance_gain": gain, "lookahead_steps": lookahead}
+    for gain in ("0", "2.5e-4", "5e-4", "1e-3")
     for lookahead in ("0", "2")
 ]
 TUNED_MODEL = "bip_teleop_ft_17"
 
 
-def attempts(job: tuple[str, bool, str, int, int, int | None, dict | None]) -> list[RolloutResult]:
-    """A chunk of consecutive seeds of one row: one policy, one environment."""
-    run, varied, disturb, first_seed, count, max_steps, overrides = job
-    return rollout(
+KEPT_INFO = ("peak_force", "force_stop", "force_trace")  # what the table and figures read of a rollout
+
+
+def attempts(job: tuple[str, bool, str, int, int, int | None, dict | None, str]) -> list[RolloutResult]:
+    """A chunk of consecutive seeds of one row: one policy, one environment. Its results are kept
+    in the `cache` folder, where `--resume` finds a chunk that an interrupted run finished."""
+    run, varied, disturb, first_seed, count, max_steps, overrides, cache = job
+    key = hashlib.sha1(json.dumps(job[:-1]).encode()).hexdigest()[:16]
+    path = Path(cache) / f"{key}.json"
+    if path.exists():
+        return [
+            RolloutResult(**{**entry, "states": np.zeros((0,))}) for entry in json.loads(path.read_text())
+        ]
+    results = rollout(
         run,
         "insertion",
         count,
@@ -116,30 +131,46 @@ def attempts(job: tuple[str, bool, str, int, int, int | None, dict | None]) -> l
         disturb=disturb,
         overrides=overrides,
     )
+    kept = [
+        {
+            "seed": r.seed,
+            "success": r.success,
+            "episode_return": r.episode_return,
+            "length": r.length,
+            "info": {k: r.info[k] for k in KEPT_INFO if k in r.info},
+        }
+        for r in results
+    ]
+    path.write_text(json.dumps(kept, default=float))
+    return results
 
 
 def tune(
-    report: Report, run: Path, count: int, max_steps: int | None, workers: int | None, smoke: bool
+    report: Report,
+    run: Path,
+    count: int,
+    max_steps: int | None,
+    workers: int | None,
+    smoke: bool,
+    cache: Path,
 ) -> None:
-    """BIP's noise x lookahead grid on the tuning seeds, varied start, undisturbed and under every
+    """BIP's TUNING_GRID on the tuning seeds, varied start, undisturbed and under every
     disturbance: a table of successes and the choice (most undisturbed successes, then most
     disturbed ones). --smoke: two cells, undisturbed and held."""
     grid, specs = TUNING_GRID, ["", *DISTURBANCES.values()]
     if smoke:
         grid, specs = grid[:2], specs[:2]
     jobs = [
-        (str(run), True, spec, TUNING_SEED, count, max_steps, overrides)
+        (str(run), True, spec, TUNING_SEED, count, max_steps, overrides, str(cache))
         for overrides in grid
         for spec in specs
     ]
     results = progress_map(attempts, jobs, workers, "tuning grid", initializer=single_thread_torch)
     wins = {}
-    for (_, _, spec, _, _, _, overrides), chunk in zip(jobs, results, strict=True):
+    for (_, _, spec, _, _, _, overrides, _), chunk in zip(jobs, results, strict=True):
         wins.setdefault(tuple(overrides.items()), {})[spec] = sum(r.success for r in chunk)
-    rows = [
-        [dict(key)["noise_scale"], dict(key)["lookahead_steps"], *cells.values()]
-        for key, cells in wins.items()
-    ]
+    knobs = list(grid[0])
+    rows = [[*dict(key).values(), *cells.values()] for key, cells in wins.items()]
     best = max(wins, key=lambda key: (wins[key][""], sum(wins[key].values())))
     report.metrics["tuning"] = {
         "seeds": [TUNING_SEED, TUNING_SEED + count - 1],
@@ -149,9 +180,9 @@ def tune(
     report.tables.append(
         Table(
             f"Tuning BIP ({TUNED_MODEL}) on tuning seeds {TUNING_SEED:,}-{TUNING_SEED + count - 1:,}: "
-            f"successes of {count}, varied start; chosen: noise x{dict(best)['noise_scale']}, "
-            f"lookahead {dict(best)['lookahead_steps']}",
-            ["noise_scale", "lookahead_steps", "undisturbed", *list(DISTURBANCES)[: len(specs) - 1]],
+            f"successes of {count}, varied start; chosen: "
+            + ", ".join(f"{knob} {value}" for knob, value in best),
+            [*knobs, "undisturbed", *list(DISTURBANCES)[: len(specs) - 1]],
             rows,
         )
     )
@@ -175,7 +206,10 @@ def main() -> None:
         type=int,
         default=0,
         metavar="N",
-        help="first search BIP's noise x lookahead on N attempts per cell from the tuning seeds",
+        help="also search BIP's admittance gain x lookahead on N attempts per cell from the tuning seeds",
+    )
+    parser.add_argument(
+        "--resume", action="store_true", help="reuse the rollout chunks an interrupted run finished"
     )
     parser.add_argument(
         "--smoke", action="store_true", help="the same pipeline on tiny data, 1 attempt a row, in minutes"
@@ -194,6 +228,10 @@ def main() -> None:
             name: collect_batches("insertion", out / "data" / name, batches, seed=seed, workers=args.workers)
             for name, (seed, batches) in DATASETS.items()
         }
+    cache = out / "attempts"  # one file per finished chunk of rollouts (--resume)
+    if cache.exists() and not args.resume:
+        shutil.rmtree(cache)
+    cache.mkdir(parents=True, exist_ok=True)
     runs = {}
     for name, (family, dataset, where, overrides) in MODELS.items():
         runs[name] = out / "runs" / name
@@ -214,7 +252,7 @@ def main() -> None:
     cells = sorted({(str(runs[m]), varied, spec) for _, (m, _, _, _, varied, _, spec) in table_rows})
     max_steps = SMOKE_MAX_STEPS if args.smoke else None  # None: the suite's own limit
     jobs = [
-        (run, varied, spec, EVAL_SEED + first, min(CHUNK, args.attempts - first), max_steps, None)
+        (run, varied, spec, EVAL_SEED + first, min(CHUNK, args.attempts - first), max_steps, None, str(cache))
         for first in range(0, args.attempts, CHUNK)
         for run, varied, spec in cells
     ]
@@ -225,7 +263,8 @@ def main() -> None:
 
     report = Report("Bimanual insertion: BIP vs ProMP vs BC (closed loop, research Table 3.1, extended)")
     if args.tune:
-        tune(report, runs[TUNED_MODEL], 1 if args.smoke else args.tune, max_steps, args.workers, args.smoke)
+        count = 1 if args.smoke else args.tune
+        tune(report, runs[TUNED_MODEL], count, max_steps, args.workers, args.smoke, cache)
     rows, details, forces = [], [], {}
     for i, (model, modality, ft, extended, varied, research, spec) in table_rows:
         results = sorted(success[(str(runs[model]), varied, spec)], key=lambda r: r.seed)
@@ -290,8 +329,8 @@ def main() -> None:
     )
     report.notes.append(
         f"Rollout seeds: reported rows use {EVAL_SEED:,} on; tuning (`--tune`, the search behind BIP's "
-        f"shipped noise and lookahead) uses {TUNING_SEED:,}-{TUNING_SEED + SEED_SPAN - 1:,}, which no "
-        "reported row uses."
+        f"shipped admittance gain and lookahead) uses {TUNING_SEED:,}-{TUNING_SEED + SEED_SPAN - 1:,}, "
+        "which no reported row uses."
     )
     if forces:
         from mmhub.envs.insertion.report import force_figure

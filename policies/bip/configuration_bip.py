@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 from mmhub.policies.primitives.configuration_primitives import PrimitiveConfig
+
+from .admittance import SENSOR_IN_TCP
 
 
 @dataclass
@@ -16,3 +18,9 @@ class BIPConfig(PrimitiveConfig):
     # the phase to stop while the bracket is held and to run back when it is pulled back
     # (replayed held-out demos, 40-step hold: the phase advances 0.043 with 1e-6, 0.116 with 1e-8)
     phase_velocity_noise: float = 1e-6
+    # phase admittance (admittance.py): phase velocity change per newton of resistance along the
+    # object's predicted path, per step; 0 turns it off (needs the wrench, tcp and object modalities)
+    admittance_gain: float = 5e-4
+    admittance_dead_band: float = 1.0  # newtons of resistance that do not move the phase
+    admittance_horizon: float = 0.02  # phase ahead at which the object's direction of travel is read
+    sensor_in_tcp: list[list[float]] = field(default_factory=lambda: [list(r) for r in SENSOR_IN_TCP])

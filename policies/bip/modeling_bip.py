@@ -16,8 +16,11 @@ from mmhub.policies.primitives.representation import episode_arrays
 
 from mmhub.policy import Prediction
 
+from .admittance import PhaseAdmittance
 from .configuration_bip import BIPConfig
 from .filter import EnsembleFilter
+
+ADMITTANCE_MODALITIES = ("object", "tcp", "wrench")  # the path, the tools' orientation, the forces
 
 
 class BIPPolicy(PrimitivePolicy):
@@ -28,6 +31,16 @@ class BIPPolicy(PrimitivePolicy):
     config: BIPConfig
 
     _filter: EnsembleFilter | None = None  # built from the fitted arrays on first use
+    resistance = 0.0  # newtons against the predicted motion at the last step (phase admittance)
+
+    def __init__(self, config: BIPConfig, stats: dict | None = None) -> None:
+        super().__init__(config, stats)
+        names = [m.name for m in self.modality_list]
+        missing = [n for n in ADMITTANCE_MODALITIES if n not in names]
+        if config.admittance_gain and missing:
+            raise ValueError(
+                f"{self.name}: admittance_gain needs the modalities {missing}; set it to 0 without them"
+            )
 
     @property
     def filter(self) -> EnsembleFilter:
@@ -61,11 +74,30 @@ class BIPPolicy(PrimitivePolicy):
         if self.config.num_demos:
             self.filter.reset()
 
+    @property
+    def admittance(self) -> PhaseAdmittance | None:
+        c = self.config
+        if not c.admittance_gain:
+            return None
+        return PhaseAdmittance(
+            self.rep, c.admittance_gain, c.admittance_dead_band, c.admittance_horizon, c.sensor_in_tcp
+        )
+
     def step_filter(self, observation: dict[str, Any]) -> None:
-        """Advance the filter one control step and condition it on `observation`."""
+        """Advance the filter one control step, condition it on `observation`, then let the
+        resistance the wrists feel along the predicted path change the phase velocity."""
+        f = self.filter
         if self.steps > 0:
-            self.filter.predict()
-        self.filter.update(self.observed_values(observation))
+            f.predict()
+        sample = self.tared(observation)
+        f.update(self.rep.scaled(sample, self.config.observed))
+        admittance = self.admittance
+        if admittance is not None and all(self.rep.by_name[n].feature in sample for n in ("tcp", "wrench")):
+            wrench, tcp = (self.rep.unscaled(self.rep.scaled(sample, [n]), [n]) for n in ("wrench", "tcp"))
+            self.resistance = admittance.resistance(
+                f.weights.mean(axis=0), float(f.phase.mean()), wrench, tcp
+            )
+            f.phase_velocity[:] += admittance.phase_acceleration(self.resistance)
         self.steps += 1
 
     def select_action(self, observation: dict[str, Any]) -> np.ndarray:

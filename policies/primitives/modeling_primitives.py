@@ -28,9 +28,11 @@ class PrimitivePolicy(Policy):
         super().__init__(config, stats)
         self.modality_list = modalities_from_config(config.modalities)
         names = [m.name for m in self.modality_list]
-        unknown = [n for n in [*config.observed, config.controlled] if n not in names]
+        unknown = [n for n in [*config.observed, *config.tare, config.controlled] if n not in names]
         if unknown:
-            raise ValueError(f"{self.name}: observed/controlled modalities {unknown} are not among {names}")
+            raise ValueError(
+                f"{self.name}: observed/tared/controlled modalities {unknown} are not among {names}"
+            )
         dims = sum(m.dims for m in self.modality_list)
         weights = sum(m.weights for m in self.modality_list)
         n = config.num_demos
@@ -41,6 +43,7 @@ class PrimitivePolicy(Policy):
         self.register_buffer("phase_velocity", torch.zeros(n, dtype=torch.float64))
         self._rep: Representation | None = None
         self.steps, self.released = 0, False
+        self.tare_bias: dict[str, np.ndarray] | None = None  # this episode's, from its first reading
 
     @property
     def rep(self) -> Representation:
@@ -79,6 +82,7 @@ class PrimitivePolicy(Policy):
     def reset(self) -> None:
         self.steps = 0
         self.released = False
+        self.tare_bias = None
 
     def command(self, weights: np.ndarray, phase: np.ndarray, ahead: np.ndarray) -> np.ndarray:
         """Joint commands read at `ahead` (per member, averaged), then both gripper commands."""
@@ -102,13 +106,29 @@ class PrimitivePolicy(Policy):
         )
         return self.noise.numpy() * scale
 
-    def observed_values(self, observation: dict[str, Any]) -> np.ndarray:
+    def tared(self, observation: dict[str, Any]) -> dict[str, np.ndarray]:
+        """The observation's input features as float arrays, each `tare` modality less this
+        episode's bias: its first reading minus the demonstrations' mean start."""
         sample = {
-            k: np.asarray(v, dtype=np.float64).reshape(-1)
+            k: np.asarray(v, dtype=np.float64).reshape(-1).copy()
             for k, v in observation.items()
             if k in self.config.input_features
         }
-        return self.rep.scaled(sample, self.config.observed)
+        names = [n for n in self.config.tare if self.rep.by_name[n].feature in sample]
+        if self.tare_bias is None:
+            mean_weights = self.weights.numpy().mean(axis=0)
+            self.tare_bias = {}
+            for name in names:
+                m = self.rep.by_name[name]
+                start = self.rep.unscaled(self.rep.values(mean_weights, np.array(0.0), [name]), [name])
+                self.tare_bias[name] = sample[m.feature][m.start : m.stop] - start
+        for name, bias in self.tare_bias.items():
+            m = self.rep.by_name[name]
+            sample[m.feature][m.start : m.stop] -= bias
+        return sample
+
+    def observed_values(self, observation: dict[str, Any]) -> np.ndarray:
+        return self.rep.scaled(self.tared(observation), self.config.observed)
 
     def trajectories(self, weights: np.ndarray, phases: np.ndarray) -> np.ndarray:
         """All modalities, unscaled, for each weight vector at its own phases: (S, n, D)."""

@@ -5,6 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
+from mmhub.policies.bip.admittance import SENSOR_IN_TCP
 from mmhub.policies.bip.configuration_bip import BIPConfig
 from mmhub.policies.bip.modeling_bip import BIPPolicy
 from mmhub.policies.primitives.basis import Basis
@@ -57,10 +58,13 @@ def config(cls, **overrides):
         input_features=["observation.joints"],
         modalities=MODALITIES,
         observed=["joints"],
+        tare=[],
         action_size=4,
         lookahead_steps=0.0,
         noise_scale=1.0,  # synthetic demos: the basis-fit residual is the true observation noise
     )
+    if cls is BIPConfig:
+        fields["admittance_gain"] = 0.0  # no object, tools or wrench here (see the carried demos)
     return cls(**{**fields, **overrides})
 
 
@@ -93,10 +97,10 @@ def test_representation_reconstructs_demonstrations():
     )
 
 
-def fitted(cls=BIPPolicy, config_cls=BIPConfig, **overrides):
+def fitted(cls=BIPPolicy, config_cls=BIPConfig, make_demos=demos, **overrides):
     rng = np.random.default_rng(1)
     policy = cls(config(config_cls, **overrides))
-    policy.fit(dataset(demos(rng)))
+    policy.fit(dataset(make_demos(rng)))
     return policy
 
 
@@ -171,9 +175,107 @@ def test_promp_conditions_on_observations_with_a_clock():
     np.testing.assert_array_equal(policy.mu, before)  # predicting does not advance the belief
 
 
+# --- a carried object: its path, the tools that hold it and the wrists' forces -------------------
+CARRIED = {
+    **MODALITIES,
+    "object": {
+        "feature": "observation.environment_state",
+        "dims": [0, 3],
+        "basis": "gaussian",
+        "size": 7,
+        "width": 0.02,
+    },
+    "tcp": {"feature": "observation.tcp", "dims": [0, 14], "basis": "polynomial", "size": 1},
+    "wrench": {"feature": "observation.wrench", "dims": [0, 12], "basis": "polynomial", "size": 1},
+}
+TOOLS = np.tile([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], 2)  # both tools at the origin, world-aligned
+
+
+def carried(joints, wrench=None):
+    """A frame of the carried-object demos: the object moves along +x with the first joint."""
+    return {
+        "observation.joints": joints,
+        "observation.environment_state": np.array([0.2 * joints[1], 0.0, 0.1]),
+        "observation.tcp": TOOLS,
+        "observation.wrench": np.zeros(12) if wrench is None else wrench,
+    }
+
+
+def carried_demos(rng, count=12):
+    out = []
+    for demo in demos(rng, count):
+        frames = [carried(q) for q in demo["observation.joints"]]
+        arrays = {k: np.stack([f[k] for f in frames]) for k in frames[0]}
+        arrays["observation.tcp"] = arrays["observation.tcp"] + rng.normal(
+            0, 1e-3, arrays["observation.tcp"].shape
+        )
+        arrays["observation.wrench"] = rng.normal(0, 0.3, arrays["observation.wrench"].shape)
+        out.append({**arrays, "action": demo["action"]})
+    return out
+
+
+def arm_forces(world_force):
+    """Both wrists' readings (sensor frames) of `world_force` each, tools world-aligned."""
+    force = np.asarray(SENSOR_IN_TCP).T @ world_force
+    return np.concatenate([force, np.zeros(3), force, np.zeros(3)])
+
+
+def test_resistance_along_the_predicted_path_slows_the_phase_and_a_pull_speeds_it():
+    fields = dict(
+        input_features=list(carried(np.zeros(2))),
+        modalities=CARRIED,
+        observed=["joints", "object"],
+        tare=["wrench"],
+        admittance_gain=1e-3,
+        # the wrists' 0.3 N noise stays under the dead band; 5 N per arm does not
+        admittance_dead_band=2.0,
+    )
+    motion = curve(np.linspace(0, 1, 80), 0.0)
+    advance = {}
+    for label, world_force in {"free": 0.0, "resisted": 5.0, "pulled along": -5.0}.items():
+        policy = fitted(make_demos=carried_demos, **fields)
+        policy.reset()
+        for t in range(30):
+            policy.select_action(carried(motion[t]))
+        start = float(policy.filter.phase.mean())
+        for t in range(30, 40):  # the motion goes on; the wrists feel the force along +x
+            policy.select_action(carried(motion[t], arm_forces([world_force, 0.0, 0.0])))
+        advance[label] = float(policy.filter.phase.mean()) - start
+        assert policy.resistance == pytest.approx(2 * world_force, abs=0.5)  # both wrists, along +x
+    assert advance["resisted"] < advance["free"] - 0.02
+    assert advance["pulled along"] > advance["free"] + 0.02
+
+
+def test_a_constant_wrench_bias_is_tared_away_on_the_first_reading():
+    fields = dict(
+        input_features=list(carried(np.zeros(2))),
+        modalities=CARRIED,
+        observed=["joints", "object", "wrench"],
+        tare=["wrench"],
+        admittance_gain=1e-3,
+    )
+    motion = curve(np.linspace(0, 1, 80), 0.0)
+    runs = {}
+    for label, bias in {"true": 0.0, "biased": 15.0}.items():
+        policy = fitted(make_demos=carried_demos, **fields)
+        policy.reset()
+        actions = [policy.select_action(carried(q, np.full(12, bias))) for q in motion[:40]]
+        runs[label] = (np.array(actions), float(policy.filter.phase.mean()))
+    np.testing.assert_allclose(runs["biased"][0], runs["true"][0], atol=1e-6)
+    untared = fitted(make_demos=carried_demos, **{**fields, "tare": []})
+    untared.reset()
+    for q in motion[:40]:
+        untared.select_action(carried(q, np.full(12, 15.0)))
+    assert abs(float(untared.filter.phase.mean()) - runs["true"][1]) > 0.05, (
+        "without the tare the bias misleads"
+    )
+
+
 def test_unfitted_and_misconfigured_policies_say_so():
     with pytest.raises(ValueError, match="not among"):
         BIPPolicy(config(BIPConfig, observed=["wrench"]))
+    with pytest.raises(ValueError, match="admittance_gain needs"):
+        BIPPolicy(config(BIPConfig, admittance_gain=1e-3))
     with pytest.raises(RuntimeError, match="has not been fitted"):
         BIPPolicy(config(BIPConfig)).select_action({"observation.joints": np.zeros(2)})
 
@@ -208,3 +310,27 @@ def test_train_and_eval_bip_on_recorded_insertion_demos(tmp_path):
     metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())
     assert 0.0 <= metrics["success_rate"] <= 1.0 and metrics["env_options"] == {"variation": True}
     assert metrics["offline"]["phase_tracking_error"] < 0.2
+
+
+def test_the_wrist_forces_in_the_world_frame_come_from_what_the_policy_observes():
+    """The admittance rotates the F/T readings with the observed tool poses (SENSOR_IN_TCP); on the
+    insertion scene that equals the simulator's own sensor frames."""
+    from mmhub.envs import make_env
+    from mmhub.policies.bip.admittance import wrist_force_world
+
+    env = make_env("insertion", variation=True)
+    try:
+        obs = env.reset(0)
+        env.disturb("hold", 40)
+        action = np.concatenate([obs["observation.joints"][:12] + 0.03, [1.0, 1.0]]).astype(np.float32)
+        for _ in range(8):  # the arms strain against the partner's grip
+            obs = env.step(action).observation
+        world = env.world.wrench_world()
+        expected = world[:3] + world[6:9]
+        assert np.linalg.norm(expected) > 2.0
+        observed = wrist_force_world(
+            obs["observation.wrench"], obs["observation.tcp"], np.array(SENSOR_IN_TCP)
+        )
+        np.testing.assert_allclose(observed, expected, atol=1e-3 * np.linalg.norm(expected))
+    finally:
+        env.close()
