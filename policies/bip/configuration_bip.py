@@ -19,7 +19,8 @@ class BIPConfig(PrimitiveConfig):
     # (replayed held-out demos, 40-step hold: the phase advances 0.043 with 1e-6, 0.116 with 1e-8)
     phase_velocity_noise: float = 1e-6
     # phase admittance (admittance.py): phase velocity change per newton of resistance along the
-    # object's predicted path, per step; 0 turns it off (needs the wrench, tcp and object modalities)
+    # object's predicted path, per step; acts while the wrench is observed; 0 turns it off (needs the
+    # wrench, tcp and object modalities)
     admittance_gain: float = 5e-4
     admittance_dead_band: float = 1.0  # newtons of resistance that do not move the phase
     admittance_horizon: float = 0.02  # phase ahead at which the object's direction of travel is read

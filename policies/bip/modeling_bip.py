@@ -76,8 +76,9 @@ class BIPPolicy(PrimitivePolicy):
 
     @property
     def admittance(self) -> PhaseAdmittance | None:
+        """The phase admittance, while the F/T sensors it reads are observed (not for a no-F/T BIP)."""
         c = self.config
-        if not c.admittance_gain:
+        if not c.admittance_gain or "wrench" not in c.observed:
             return None
         return PhaseAdmittance(
             self.rep, c.admittance_gain, c.admittance_dead_band, c.admittance_horizon, c.sensor_in_tcp
@@ -92,7 +93,7 @@ class BIPPolicy(PrimitivePolicy):
         sample = self.tared(observation)
         f.update(self.rep.scaled(sample, self.config.observed))
         admittance = self.admittance
-        if admittance is not None and all(self.rep.by_name[n].feature in sample for n in ("tcp", "wrench")):
+        if admittance is not None:
             wrench, tcp = (self.rep.unscaled(self.rep.scaled(sample, [n]), [n]) for n in ("wrench", "tcp"))
             self.resistance = admittance.resistance(
                 f.weights.mean(axis=0), float(f.phase.mean()), wrench, tcp

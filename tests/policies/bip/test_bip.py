@@ -224,7 +224,7 @@ def test_resistance_along_the_predicted_path_slows_the_phase_and_a_pull_speeds_i
     fields = dict(
         input_features=list(carried(np.zeros(2))),
         modalities=CARRIED,
-        observed=["joints", "object"],
+        observed=["joints", "object", "wrench"],
         tare=["wrench"],
         admittance_gain=1e-3,
         # the wrists' 0.3 N noise stays under the dead band; 5 N per arm does not
@@ -244,6 +244,8 @@ def test_resistance_along_the_predicted_path_slows_the_phase_and_a_pull_speeds_i
         assert policy.resistance == pytest.approx(2 * world_force, abs=0.5)  # both wrists, along +x
     assert advance["resisted"] < advance["free"] - 0.02
     assert advance["pulled along"] > advance["free"] + 0.02
+    blind = fitted(make_demos=carried_demos, **{**fields, "observed": ["joints", "object"]})
+    assert blind.admittance is None, "a BIP that does not observe the F/T sensors does not feel them"
 
 
 def test_a_constant_wrench_bias_is_tared_away_on_the_first_reading():
