@@ -112,16 +112,18 @@ KEPT_INFO = ("peak_force", "force_stop", "force_trace")  # what the table and fi
 
 def attempts(job: tuple[str, bool, str, int, int, int | None, dict | None, str]) -> list[RolloutResult]:
     """A chunk of consecutive seeds of one row: one policy, one environment. Its results are kept
-    in the `cache` folder, where `--resume` finds a chunk that an interrupted run finished."""
+    in the `cache` folder, where `--resume` finds a chunk that an interrupted run finished with
+    the same policy configuration."""
     run, varied, disturb, first_seed, count, max_steps, overrides, cache = job
-    key = hashlib.sha1(json.dumps(job[:-1]).encode()).hexdigest()[:16]
-    path = Path(cache) / f"{key}.json"
+    policy = load_policy(run, overrides)
+    described = json.dumps([job[1:-1], policy.config.to_dict()], sort_keys=True, default=str)
+    path = Path(cache) / f"{Path(run).name}-{hashlib.sha1(described.encode()).hexdigest()[:16]}.json"
     if path.exists():
         return [
             RolloutResult(**{**entry, "states": np.zeros((0,))}) for entry in json.loads(path.read_text())
         ]
     results = rollout(
-        run,
+        policy,
         "insertion",
         count,
         seed=first_seed,
@@ -129,7 +131,6 @@ def attempts(job: tuple[str, bool, str, int, int, int | None, dict | None, str])
         progress=False,
         variation=varied,
         disturb=disturb,
-        overrides=overrides,
     )
     kept = [
         {

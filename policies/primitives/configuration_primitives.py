@@ -50,8 +50,8 @@ class PrimitiveConfig(PolicyConfig):
         default_factory=lambda: ["joints", "tcp", "object", "wrench"]
     )  # drop "wrench": no F/T
     controlled: str = "command"
-    # modalities re-zeroed on an episode's first observation to the demonstrations' start: a sensor
-    # that reads a constant bias this run (an F/T sensor off its tare) is re-tared, as a real cell does
+    # modalities zeroed on an episode's first reading, as the recording zeroed them (the F/T sensors
+    # once the bracket hangs from them): a constant bias of this run's sensors is re-tared away
     tare: list[str] = field(default_factory=lambda: ["wrench"])
     action_size: int = 14  # the command dims, then one gripper command per arm
     lookahead_steps: float = 2.0  # commands are read this many (estimated) steps ahead of the phase

@@ -43,7 +43,7 @@ class PrimitivePolicy(Policy):
         self.register_buffer("phase_velocity", torch.zeros(n, dtype=torch.float64))
         self._rep: Representation | None = None
         self.steps, self.released = 0, False
-        self.tare_bias: dict[str, np.ndarray] | None = None  # this episode's, from its first reading
+        self.tare_bias: dict[str, np.ndarray] | None = None  # this episode's first tared readings
 
     @property
     def rep(self) -> Representation:
@@ -107,24 +107,18 @@ class PrimitivePolicy(Policy):
         return self.noise.numpy() * scale
 
     def tared(self, observation: dict[str, Any]) -> dict[str, np.ndarray]:
-        """The observation's input features as float arrays, each `tare` modality less this
-        episode's bias: its first reading minus the demonstrations' mean start."""
+        """The observation's input features as float arrays, each `tare` modality less its first
+        reading of the episode (zeroed there, as the recording zeroed it)."""
         sample = {
             k: np.asarray(v, dtype=np.float64).reshape(-1).copy()
             for k, v in observation.items()
             if k in self.config.input_features
         }
-        names = [n for n in self.config.tare if self.rep.by_name[n].feature in sample]
+        tared = [self.rep.by_name[n] for n in self.config.tare if self.rep.by_name[n].feature in sample]
         if self.tare_bias is None:
-            mean_weights = self.weights.numpy().mean(axis=0)
-            self.tare_bias = {}
-            for name in names:
-                m = self.rep.by_name[name]
-                start = self.rep.unscaled(self.rep.values(mean_weights, np.array(0.0), [name]), [name])
-                self.tare_bias[name] = sample[m.feature][m.start : m.stop] - start
-        for name, bias in self.tare_bias.items():
-            m = self.rep.by_name[name]
-            sample[m.feature][m.start : m.stop] -= bias
+            self.tare_bias = {m.name: sample[m.feature][m.start : m.stop].copy() for m in tared}
+        for m in tared:
+            sample[m.feature][m.start : m.stop] -= self.tare_bias[m.name]
         return sample
 
     def observed_values(self, observation: dict[str, Any]) -> np.ndarray:
