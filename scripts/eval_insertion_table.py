@@ -178,6 +178,7 @@ def tune(
         "grid": [{**dict(key), "successes": cells} for key, cells in wins.items()],
         "chosen": dict(best),
     }
+    print(f"tuning: chose {dict(best)} from {report.metrics['tuning']['grid']}", flush=True)
     report.tables.append(
         Table(
             f"Tuning BIP ({TUNED_MODEL}) on tuning seeds {TUNING_SEED:,}-{TUNING_SEED + count - 1:,}: "
@@ -250,8 +251,12 @@ def main() -> None:
         disturbed = [(model, spec) for spec in specs for model in models]
         for i, (model, spec) in enumerate(disturbed, start=len(ROWS) + 1):
             table_rows.append((i, (model, "teleop", True, "+7", True, None, spec)))
-    cells = sorted({(str(runs[m]), varied, spec) for _, (m, _, _, _, varied, _, spec) in table_rows})
     max_steps = SMOKE_MAX_STEPS if args.smoke else None  # None: the suite's own limit
+    report = Report("Bimanual insertion: BIP vs ProMP vs BC (closed loop, research Table 3.1, extended)")
+    if args.tune:  # first, so that a search whose choice is not the shipped default shows it early
+        count = 1 if args.smoke else args.tune
+        tune(report, runs[TUNED_MODEL], count, max_steps, args.workers, args.smoke, cache)
+    cells = sorted({(str(runs[m]), varied, spec) for _, (m, _, _, _, varied, _, spec) in table_rows})
     jobs = [
         (run, varied, spec, EVAL_SEED + first, min(CHUNK, args.attempts - first), max_steps, None, str(cache))
         for first in range(0, args.attempts, CHUNK)
@@ -262,10 +267,6 @@ def main() -> None:
     for (run, varied, spec, *_), results in zip(jobs, chunks, strict=True):
         success.setdefault((run, varied, spec), []).extend(results)
 
-    report = Report("Bimanual insertion: BIP vs ProMP vs BC (closed loop, research Table 3.1, extended)")
-    if args.tune:
-        count = 1 if args.smoke else args.tune
-        tune(report, runs[TUNED_MODEL], count, max_steps, args.workers, args.smoke, cache)
     rows, details, forces = [], [], {}
     for i, (model, modality, ft, extended, varied, research, spec) in table_rows:
         results = sorted(success[(str(runs[model]), varied, spec)], key=lambda r: r.seed)
