@@ -235,6 +235,7 @@ def test_eval_insertion_table(smoke_runs):
     assert tuning["chosen"] in [
         {k: v for k, v in cell.items() if k != "successes"} for cell in tuning["grid"]
     ]
+    assert len(list((out / "attempts").glob("*.json"))) == 4 + 2 * 2, "every chunk kept for --resume"
 
 
 def test_eval_slip(smoke_runs):
