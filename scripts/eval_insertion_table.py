@@ -4,11 +4,11 @@ extended by one row per disturbance (a partner's hand on the bracket) for the ma
 Collects the demonstrations it needs (10 teleop / kinesthetic demos from the fixed start, then 7,
 or 3, more from varied starts: `collect --append --variation`), fits or trains every model with
 `mmhub train`, rolls each row out in parallel on the reporting seeds (EVAL_SEED on; `--tune` also
-searches BIP's admittance gain x lookahead on the tuning seeds, TUNING_SEED on; `--resume` reuses
-the rollout chunks an interrupted run finished), and writes metrics.json, report.md and report.html
-with the table, the partner's grip force through every disturbed rollout, the phase tracking error
-on held-out demos, the temporal and spatial conditioning plots and the filter-update
-timing against a dense-covariance reference:
+searches BIP's admittance gain x lookahead and the kinesthetic lookahead on the tuning seeds;
+`--resume` reuses the rollout chunks an interrupted run finished), and writes metrics.json,
+report.md and report.html with the table, the partner's grip force through every disturbed
+rollout, the phase tracking error on held-out demos, the temporal and spatial conditioning plots
+and the filter-update timing against a dense-covariance reference:
 
     .venv/bin/python scripts/eval_insertion_table.py --attempts 30 --out outputs/bip
     .venv/bin/python scripts/eval_insertion_table.py --disturb hold@60:40 --out outputs/held  # all rows held
@@ -35,6 +35,7 @@ from mmhub.reports import Report, Table, plt, write_report
 from mmhub.training import train
 
 NO_FT = '["joints", "tcp", "object"]'
+KINESTHETIC = {"lookahead_steps": "12"}  # what --tune chose for the kinesthetic models (KINESTHETIC_GRID)
 BC_INPUTS = '["observation.joints", "observation.tcp", "observation.environment_state", "observation.wrench"]'
 # name: (family, dataset, where, overrides)
 MODELS = {
@@ -43,8 +44,8 @@ MODELS = {
     "bip_teleop_ft_17": ("bip", "teleop17", None, {}),
     "bip_teleop_noft_10": ("bip", "teleop17", {"variation": "false"}, {"observed": NO_FT}),
     "bip_teleop_noft_17": ("bip", "teleop17", None, {"observed": NO_FT}),
-    "bip_kin_10": ("bip", "kin17", {"variation": "false"}, {"observed": NO_FT}),
-    "bip_kin_17": ("bip", "kin17", None, {"observed": NO_FT}),
+    "bip_kin_10": ("bip", "kin17", {"variation": "false"}, {"observed": NO_FT, **KINESTHETIC}),
+    "bip_kin_17": ("bip", "kin17", None, {"observed": NO_FT, **KINESTHETIC}),
     # not a table row: R for the wrench as the basis fit says (x1), to show what F/T conditioning does
     "bip_teleop_ft_17_wrench_x1": ("bip", "teleop17", None, {"modality_noise": '{"wrench": 1.0}'}),
     "promp_teleop_ft_10": ("promp", "teleop17", {"variation": "false"}, {}),
@@ -99,12 +100,22 @@ CHUNK = 10  # consecutive seeds per worker job: one policy load and one environm
 # BIP's tuned defaults, searched on the tuning seeds (--tune): phase admittance gain x lookahead, at
 # the observation noise x100 that the noise {10, 100, 1000} x lookahead {0, 2} grid chose without
 # admittance (most undisturbed successes, 8 tuning seeds)
-TUNING_GRID = [
+TELEOP_GRID = [
     {"admittance_gain": gain, "lookahead_steps": lookahead}
     for gain in ("0", "2.5e-4", "5e-4", "1e-3")
     for lookahead in ("0", "2")
 ]
-TUNED_MODEL = "bip_teleop_ft_17"
+# ... and the kinesthetic models' lookahead: commands recorded while a hand guides the arms do not
+# lead the joints as a space mouse's do, so read at the phase they barely move the compliant arms
+KINESTHETIC_GRID = [{"lookahead_steps": lookahead} for lookahead in ("2", "6", "12", "18")]
+# model: (grid, conditions as (label, varied start, disturbance)); the first condition ranks first
+TUNING = {
+    "bip_teleop_ft_17": (
+        TELEOP_GRID,
+        [("undisturbed", True, ""), *[(label, True, spec) for label, spec in DISTURBANCES.items()]],
+    ),
+    "bip_kin_17": (KINESTHETIC_GRID, [("fixed start", False, ""), ("varied start", True, "")]),
+}
 
 
 KEPT_INFO = ("peak_force", "force_stop", "force_trace")  # what the table and figures read of a rollout
@@ -148,46 +159,51 @@ def attempts(job: tuple[str, bool, str, int, int, int | None, dict | None, str])
 
 def tune(
     report: Report,
-    run: Path,
+    runs: dict[str, Path],
     count: int,
     max_steps: int | None,
     workers: int | None,
     smoke: bool,
     cache: Path,
 ) -> None:
-    """BIP's TUNING_GRID on the tuning seeds, varied start, undisturbed and under every
-    disturbance: a table of successes and the choice (most undisturbed successes, then most
-    disturbed ones). --smoke: two cells, undisturbed and held."""
-    grid, specs = TUNING_GRID, ["", *DISTURBANCES.values()]
-    if smoke:
-        grid, specs = grid[:2], specs[:2]
+    """Every TUNING grid on `count` tuning seeds per cell and condition: a table of successes per
+    model and the choice (most successes in the first condition, then in all). --smoke: two cells,
+    two conditions."""
+    cells = [
+        (model, overrides, condition)
+        for model, (grid, conditions) in TUNING.items()
+        for overrides in (grid[:2] if smoke else grid)
+        for condition in (conditions[:2] if smoke else conditions)
+    ]
     jobs = [
-        (str(run), True, spec, TUNING_SEED, count, max_steps, overrides, str(cache))
-        for overrides in grid
-        for spec in specs
+        (str(runs[model]), varied, spec, TUNING_SEED, count, max_steps, overrides, str(cache))
+        for model, overrides, (_, varied, spec) in cells
     ]
     results = progress_map(attempts, jobs, workers, "tuning grid", initializer=single_thread_torch)
-    wins = {}
-    for (_, _, spec, _, _, _, overrides, _), chunk in zip(jobs, results, strict=True):
-        wins.setdefault(tuple(overrides.items()), {})[spec] = sum(r.success for r in chunk)
-    knobs = list(grid[0])
-    rows = [[*dict(key).values(), *cells.values()] for key, cells in wins.items()]
-    best = max(wins, key=lambda key: (wins[key][""], sum(wins[key].values())))
-    report.metrics["tuning"] = {
-        "seeds": [TUNING_SEED, TUNING_SEED + count - 1],
-        "grid": [{**dict(key), "successes": cells} for key, cells in wins.items()],
-        "chosen": dict(best),
-    }
-    print(f"tuning: chose {dict(best)} from {report.metrics['tuning']['grid']}", flush=True)
-    report.tables.append(
-        Table(
-            f"Tuning BIP ({TUNED_MODEL}) on tuning seeds {TUNING_SEED:,}-{TUNING_SEED + count - 1:,}: "
-            f"successes of {count}, varied start; chosen: "
-            + ", ".join(f"{knob} {value}" for knob, value in best),
-            [*knobs, "undisturbed", *list(DISTURBANCES)[: len(specs) - 1]],
-            rows,
+    wins: dict[str, dict[tuple, dict[str, int]]] = {}
+    for (model, overrides, (label, _, _)), chunk in zip(cells, results, strict=True):
+        row = wins.setdefault(model, {}).setdefault(tuple(overrides.items()), {})
+        row[label] = sum(r.success for r in chunk)
+    report.metrics["tuning"] = {}
+    for model, cells in wins.items():
+        best = max(cells, key=lambda key: (next(iter(cells[key].values())), sum(cells[key].values())))
+        report.metrics["tuning"][model] = {
+            "seeds": [TUNING_SEED, TUNING_SEED + count - 1],
+            "grid": [{**dict(key), "successes": wins_} for key, wins_ in cells.items()],
+            "chosen": dict(best),
+        }
+        print(
+            f"tuning {model}: chose {dict(best)} from {report.metrics['tuning'][model]['grid']}", flush=True
         )
-    )
+        first = next(iter(cells.values()))
+        report.tables.append(
+            Table(
+                f"Tuning {model} on tuning seeds {TUNING_SEED:,}-{TUNING_SEED + count - 1:,}: successes of "
+                f"{count}; chosen: " + ", ".join(f"{knob} {value}" for knob, value in best),
+                [*dict(best), *first],
+                [[*dict(key).values(), *row.values()] for key, row in cells.items()],
+            )
+        )
 
 
 def main() -> None:
@@ -208,7 +224,7 @@ def main() -> None:
         type=int,
         default=0,
         metavar="N",
-        help="also search BIP's admittance gain x lookahead on N attempts per cell from the tuning seeds",
+        help="also search BIP's TUNING grids on N attempts per cell from the tuning seeds",
     )
     parser.add_argument(
         "--resume", action="store_true", help="reuse the rollout chunks an interrupted run finished"
@@ -255,7 +271,7 @@ def main() -> None:
     report = Report("Bimanual insertion: BIP vs ProMP vs BC (closed loop, research Table 3.1, extended)")
     if args.tune:  # first, so that a search whose choice is not the shipped default shows it early
         count = 1 if args.smoke else args.tune
-        tune(report, runs[TUNED_MODEL], count, max_steps, args.workers, args.smoke, cache)
+        tune(report, runs, count, max_steps, args.workers, args.smoke, cache)
     cells = sorted({(str(runs[m]), varied, spec) for _, (m, _, _, _, varied, _, spec) in table_rows})
     jobs = [
         (run, varied, spec, EVAL_SEED + first, min(CHUNK, args.attempts - first), max_steps, None, str(cache))

@@ -230,12 +230,14 @@ def test_eval_insertion_table(smoke_runs):
     report = (out / "report.md").read_text()
     assert "Task success (1 attempts per row, reporting seeds 1,000,000-1,000,000" in report
     assert "uses 2,000,000-2,999,999, which no reported row uses" in report
-    tuning = metrics["tuning"]
-    assert tuning["seeds"] == [2_000_000, 2_000_000] and len(tuning["grid"]) == 2
-    assert tuning["chosen"] in [
-        {k: v for k, v in cell.items() if k != "successes"} for cell in tuning["grid"]
-    ]
-    assert len(list((out / "attempts").glob("*.json"))) == 4 + 2 * 2, "every chunk kept for --resume"
+    assert set(metrics["tuning"]) == {"bip_teleop_ft_17", "bip_kin_17"}
+    for tuning in metrics["tuning"].values():
+        assert tuning["seeds"] == [2_000_000, 2_000_000] and len(tuning["grid"]) == 2
+        assert tuning["chosen"] in [
+            {k: v for k, v in cell.items() if k != "successes"} for cell in tuning["grid"]
+        ]
+    # 4 table cells, 2 models x 2 grid cells x 2 conditions of tuning
+    assert len(list((out / "attempts").glob("*.json"))) == 4 + 2 * 2 * 2, "every chunk kept for --resume"
 
 
 def test_eval_slip(smoke_runs):
