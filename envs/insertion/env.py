@@ -44,8 +44,10 @@ class InsertionEnv(SuiteEnv):
         variation: bool = False,
         disturbances: tuple[Disturbance, ...] = (),
         joint_kp: float = JOINT_KP,
+        wrench_bias: float = 0.0,
     ) -> None:
         self.render = render
+        self.wrench_bias = wrench_bias  # N on every force reading, from each reset on
         cameras = CAMERA_SIZES if render else None
         self.world = InsertionWorld(variation=variation, joint_kp=joint_kp, cameras=cameras)
         self.schedule = tuple(disturbances)
@@ -59,6 +61,8 @@ class InsertionEnv(SuiteEnv):
         self.stopped = False
         self.start_pose = self.world.bracket_pose()
         self.task = describe(TEMPLATES, instruction_rng(seed))
+        if self.wrench_bias:
+            self.offset_readings(wrench=np.tile([self.wrench_bias] * 3 + [0.0] * 3, 2))
         return self.observation()
 
     def observation(self) -> dict[str, Any]:

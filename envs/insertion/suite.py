@@ -101,6 +101,11 @@ class InsertionOptions(SuiteOptions):
         "fast (envs/insertion/disturbances.py); a grip force over the safe force fails the rollout",
         scope="env",
     )
+    wrench_bias: float = option(
+        0.0,
+        "a constant bias (N) on every force reading of both wrist F/T sensors, as a sensor off its tare",
+        scope="env",
+    )
 
     def __post_init__(self) -> None:
         from .disturbances import DisturbanceError, parse_disturbances
@@ -123,7 +128,8 @@ class InsertionSuite(Suite):
         from .disturbances import parse_disturbances
         from .env import InsertionEnv
 
-        return InsertionEnv(render, options.variation, parse_disturbances(options.disturb), options.joint_kp)
+        disturbances = parse_disturbances(options.disturb)
+        return InsertionEnv(render, options.variation, disturbances, options.joint_kp, options.wrench_bias)
 
     def report_rollouts(self, report, results: list, out) -> None:
         """Under a disturbance: the partner's grip force through every rollout and its peaks."""

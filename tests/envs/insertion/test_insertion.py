@@ -94,6 +94,17 @@ def test_disturbance_specs_are_read_or_refused():
             get_suite("insertion").make_env(disturb=spec)
 
 
+def test_the_wrench_bias_option_offsets_every_force_reading_from_each_reset():
+    clean, biased = make_env("insertion"), make_env("insertion", wrench_bias=15.0)
+    try:
+        for _ in range(2):  # it survives a reset
+            shift = biased.reset(0)["observation.wrench"] - clean.reset(0)["observation.wrench"]
+        np.testing.assert_allclose(shift, np.tile([15.0, 15.0, 15.0, 0.0, 0.0, 0.0], 2), atol=1e-4)
+    finally:
+        clean.close()
+        biased.close()
+
+
 def test_bad_actions_and_options_are_refused():
     suite = get_suite("insertion")
     with pytest.raises(ValueError, match="unknown teaching modality 'mouse'"):
