@@ -395,14 +395,18 @@ def main() -> None:
         )
     )
 
-    traces = phase_runs(load_policy(runs["bip_teleop_ft_17"]), steps=SMOKE_MAX_STEPS if args.smoke else 450)
+    shown = {"undisturbed": "", **{f"{label} ({spec})": spec for label, spec in DISTURBANCES.items()}}
+    traces = phase_runs(
+        load_policy(runs["bip_teleop_ft_17"]), shown, steps=SMOKE_MAX_STEPS if args.smoke else 450
+    )
     figure, axis = plt.subplots(figsize=(7, 4))
     for label, phases in traces.items():
         axis.plot(np.arange(len(phases)) / 20.0, phases, label=label)
     axis.set_xlabel("time (s)")
     axis.set_ylabel("estimated phase")
     axis.legend()
-    report.add_figure(out, "temporal_conditioning.png", "Temporal conditioning: estimated phase", figure)
+    caption = f"Temporal conditioning: estimated phase of BIP teleop F/T +7, seed {EVAL_SEED:,}, varied start"
+    report.add_figure(out, "temporal_conditioning.png", caption, figure)
     report.metrics["phase_traces"] = traces
 
     phase, paths = (0.02, 20) if args.smoke else (0.55, 200)

@@ -10,7 +10,6 @@ interface; the environment comes from the suite registry, so nothing here import
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -30,31 +29,23 @@ def _make_env(**options) -> SuiteEnv:
     return SUITES.get(SUITE)().make_env(**options)
 
 
-def phase_runs(policy: BIPPolicy, steps: int = 450, seed: int = EVAL_SEED) -> dict[str, list[float]]:
-    """The estimated phase after every control step of three rollouts from `seed` (fixed start):
-    undisturbed; the bracket held still by a partner's hand for 40 steps once the phase reaches 0.6;
-    and carried back toward its start for 30 steps once it reaches 0.5. A rollout stops at success,
-    at a force stop (the robots pushed through the partner) or after `steps`."""
-    disturbances: dict[str, tuple[float, Callable[[SuiteEnv], None] | None]] = {
-        "undisturbed": (np.inf, None),
-        "held at 60% (40 steps)": (0.6, lambda env: env.disturb("hold", 40)),
-        "pulled back at 50% (30 steps)": (0.5, lambda env: env.disturb("pull_back", 30)),
-    }
+def phase_runs(
+    policy: BIPPolicy, disturbances: dict[str, str], steps: int = 450, seed: int = EVAL_SEED
+) -> dict[str, list[float]]:
+    """The estimated phase after every control step of one rollout from `seed` (varied start) per
+    disturbance (label -> KIND@STEP:DURATION, "" for none). A rollout stops at success, at a force
+    stop (the robots pushed through the partner) or after `steps`."""
     traces = {}
-    for label, (at_phase, disturb) in disturbances.items():
-        env = _make_env()
+    for label, spec in disturbances.items():
+        env = _make_env(variation=True, disturb=spec)
         try:
             obs = env.reset(seed)
             policy.reset()
-            phases, disturbed = [], False
+            phases = []
             for _ in range(steps):
                 result = env.step(policy.select_action(obs))
                 obs = result.observation
-                phase = float(policy.filter.phase.mean())
-                phases.append(phase)
-                if disturb is not None and not disturbed and phase >= at_phase:
-                    disturb(env)
-                    disturbed = True
+                phases.append(float(policy.filter.phase.mean()))
                 if result.done:
                     break
         finally:
