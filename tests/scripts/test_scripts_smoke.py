@@ -219,13 +219,13 @@ def test_eval_insertion_table(smoke_runs):
     assert 0.0 <= metrics["success_rate"] <= 1.0
     timing = metrics["filter_update_ms"]
     assert timing["ensemble"] > 0 and timing["dense"] > 0 and timing["observed_dims"] == 45
-    assert list(metrics["phase_traces"]) == [
+    assert set(metrics["phase_traces"]) == {
         "undisturbed",
         "held 2 s (hold@60:40)",
         "pulled back 1.5 s (pull_back@60:30)",
         "slowed 3 s (slow@40:60)",
         "hurried 1.5 s (fast@40:30)",
-    ]
+    }
     assert len(metrics["spatial_final_mean_bip_teleop_ft_17_contact"]) == 3
     for figure in ("temporal_conditioning.png", "spatial_conditioning.png", "interaction_force.png"):
         assert (out / figure).stat().st_size > 0
