@@ -185,23 +185,23 @@ def tune(
         row = wins.setdefault(model, {}).setdefault(tuple(overrides.items()), {})
         row[label] = sum(r.success for r in chunk)
     report.metrics["tuning"] = {}
-    for model, cells in wins.items():
-        best = max(cells, key=lambda key: (next(iter(cells[key].values())), sum(cells[key].values())))
+    for model, by_cell in wins.items():
+        best = max(by_cell, key=lambda key: (next(iter(by_cell[key].values())), sum(by_cell[key].values())))
         report.metrics["tuning"][model] = {
             "seeds": [TUNING_SEED, TUNING_SEED + count - 1],
-            "grid": [{**dict(key), "successes": wins_} for key, wins_ in cells.items()],
+            "grid": [{**dict(key), "successes": row} for key, row in by_cell.items()],
             "chosen": dict(best),
         }
         print(
             f"tuning {model}: chose {dict(best)} from {report.metrics['tuning'][model]['grid']}", flush=True
         )
-        first = next(iter(cells.values()))
+        first = next(iter(by_cell.values()))
         report.tables.append(
             Table(
                 f"Tuning {model} on tuning seeds {TUNING_SEED:,}-{TUNING_SEED + count - 1:,}: successes of "
                 f"{count}; chosen: " + ", ".join(f"{knob} {value}" for knob, value in best),
                 [*dict(best), *first],
-                [[*dict(key).values(), *row.values()] for key, row in cells.items()],
+                [[*dict(key).values(), *row.values()] for key, row in by_cell.items()],
             )
         )
 

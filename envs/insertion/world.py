@@ -124,7 +124,7 @@ class InsertionWorld(DualArmWorld):
 
     def bracket_velocity(self) -> np.ndarray:
         """Linear velocity of the bracket (m/s, world frame)."""
-        return body_velocity(self.mj_model, self.mj_data, self.bracket_body)[0].copy()
+        return body_velocity(self.mj_model, self.mj_data, self.bracket_body)[0]
 
     def bracket_state(self) -> np.ndarray:
         """Position and quaternion (wxyz) of the bracket: observation.environment_state."""

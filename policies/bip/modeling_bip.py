@@ -94,7 +94,7 @@ class BIPPolicy(PrimitivePolicy):
         f.update(self.rep.scaled(sample, self.config.observed))
         admittance = self.admittance
         if admittance is not None:
-            wrench, tcp = (self.rep.unscaled(self.rep.scaled(sample, [n]), [n]) for n in ("wrench", "tcp"))
+            wrench, tcp = (self.rep.by_name[n].reading(sample) for n in ("wrench", "tcp"))
             self.resistance = admittance.resistance(
                 f.weights.mean(axis=0), float(f.phase.mean()), wrench, tcp
             )

@@ -116,9 +116,9 @@ class PrimitivePolicy(Policy):
         }
         tared = [self.rep.by_name[n] for n in self.config.tare if self.rep.by_name[n].feature in sample]
         if self.tare_bias is None:
-            self.tare_bias = {m.name: sample[m.feature][m.start : m.stop].copy() for m in tared}
+            self.tare_bias = {m.name: m.reading(sample).copy() for m in tared}
         for m in tared:
-            sample[m.feature][m.start : m.stop] -= self.tare_bias[m.name]
+            m.reading(sample)[:] -= self.tare_bias[m.name]
         return sample
 
     def observed_values(self, observation: dict[str, Any]) -> np.ndarray:

@@ -35,6 +35,10 @@ class Modality:
     def weights(self) -> int:
         return self.dims * self.basis.count
 
+    def reading(self, sample: dict[str, np.ndarray]) -> np.ndarray:
+        """This modality's raw values in a frame (or a (T, ...) trajectory) of features (a view)."""
+        return np.asarray(sample[self.feature], dtype=np.float64)[..., self.start : self.stop]
+
 
 def modalities_from_config(spec: dict[str, dict]) -> list[Modality]:
     """`{name: {feature, dims: [start, stop], basis, size, width}}` as Modality objects.
@@ -88,9 +92,10 @@ class Representation:
         parts = []
         for n in names:
             m = self.by_name[n]
-            raw = np.asarray(sample[m.feature], dtype=np.float64)[..., m.start : m.stop]
             i = self.dim_offset[n]
-            parts.append((raw - self.mean[i : i + m.dims]) / self.scale[self.modalities.index(m)])
+            parts.append(
+                (m.reading(sample) - self.mean[i : i + m.dims]) / self.scale[self.modalities.index(m)]
+            )
         return np.concatenate(parts, axis=-1)
 
     def unscaled(self, values: np.ndarray, names: list[str]) -> np.ndarray:
