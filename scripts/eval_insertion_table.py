@@ -97,13 +97,17 @@ SMOKE_TRAIN_STEPS = 20
 CHUNK = 10  # consecutive seeds per worker job: one policy load and one environment each
 
 
-# BIP's tuned defaults, searched on the tuning seeds (--tune): phase admittance gain x lookahead, at
-# the observation noise x100 that the noise {10, 100, 1000} x lookahead {0, 2} grid chose without
-# admittance (most undisturbed successes, 8 tuning seeds)
+# BIP's tuned defaults, searched on the tuning seeds (--tune): phase admittance gain x its speed cap
+# (anti-windup), at the observation noise x100 and lookahead 2 that earlier grids on these seeds
+# chose (noise {10, 100, 1000} x lookahead {0, 2} without admittance; then gain {0, 2.5e-4, 5e-4,
+# 1e-3} x lookahead {0, 2}, 6 seeds: lookahead 2 won at every gain but 5e-4, where it lost by one)
 TELEOP_GRID = [
-    {"admittance_gain": gain, "lookahead_steps": lookahead}
-    for gain in ("0", "2.5e-4", "5e-4", "1e-3")
-    for lookahead in ("0", "2")
+    {"admittance_gain": "0"},
+    *(
+        {"admittance_gain": gain, "admittance_max_speedup": cap}
+        for gain in ("2.5e-4", "5e-4", "1e-3")
+        for cap in ("0", "2", "3")
+    ),
 ]
 # ... and the kinesthetic models' lookahead: commands recorded while a hand guides the arms do not
 # lead the joints as a space mouse's do, so read at the phase they barely move the compliant arms
@@ -347,7 +351,7 @@ def main() -> None:
     )
     report.notes.append(
         f"Rollout seeds: reported rows use {EVAL_SEED:,} on; tuning (`--tune`, the search behind BIP's "
-        f"shipped admittance gain and lookahead) uses {TUNING_SEED:,}-{TUNING_SEED + SEED_SPAN - 1:,}, "
+        f"shipped admittance gain, its speed cap and the lookahead) uses {TUNING_SEED:,}-{TUNING_SEED + SEED_SPAN - 1:,}, "
         "which no reported row uses."
     )
     if forces:

@@ -9,7 +9,11 @@ direction of travel; outside a dead band every member's phase velocity changes b
 per step, as an admittance controller turns force into velocity:
 
     d = p(w_mean, phi + horizon) - p(w_mean, phi),     r = (R_l S f_l + R_r S f_r) . d / |d|,
-    phi_dot_j -= gain * sign(r) * max(|r| - dead_band, 0)
+    phi_dot_j -= gain * sign(r) * max(|r| - dead_band, 0),    phi_dot_j <= max_speedup * max_k phi_dot_k^demo
+
+The cap is the integral's anti-windup: pulled along by a hurried partner, the velocity would build up
+until the phase had overtaken the partner, and when the partner stops the primitive would push
+through them (the exploration probe behind it is in the README's insertion notes).
 
 with p the object's position modality, R the observed tool orientation, S the sensor frame in the
 tool frame and f the (tared) wrist forces.
@@ -56,12 +60,14 @@ class PhaseAdmittance:
         self,
         representation: Representation,
         gain: float,
+        max_speed: float,
         dead_band: float,
         horizon: float,
         sensor_in_tcp: np.ndarray,
     ) -> None:
         self.rep = representation
-        self.gain, self.dead_band, self.horizon = gain, dead_band, horizon
+        self.gain, self.max_speed = gain, max_speed
+        self.dead_band, self.horizon = dead_band, horizon
         self.sensor_in_tcp = np.asarray(sensor_in_tcp, dtype=np.float64)
 
     def direction(self, weights: np.ndarray, phase: float) -> np.ndarray | None:
@@ -79,7 +85,8 @@ class PhaseAdmittance:
             return 0.0
         return float(wrist_force_world(wrench, tcp, self.sensor_in_tcp) @ direction)
 
-    def phase_acceleration(self, resistance: float) -> float:
-        """The change of every member's phase velocity this step."""
+    def phase_velocity(self, velocity: np.ndarray, resistance: float) -> np.ndarray:
+        """Every member's phase velocity after this step's `resistance` (no cap while max_speed is 0)."""
         excess = max(abs(resistance) - self.dead_band, 0.0)
-        return -self.gain * float(np.sign(resistance)) * excess
+        changed = velocity - self.gain * float(np.sign(resistance)) * excess
+        return np.minimum(changed, self.max_speed) if self.max_speed else changed

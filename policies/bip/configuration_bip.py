@@ -23,6 +23,9 @@ class BIPConfig(PrimitiveConfig):
     # wrench, tcp and object modalities). Chosen by the table script's --tune 6 on the tuning seeds:
     # successes of 30 (6 undisturbed + 6 per disturbance) 7 at 0, 27 at 2.5e-4, 26 at 5e-4 and 1e-3
     admittance_gain: float = 2.5e-4
+    # ... and the most phase velocity it may reach, in multiples of the fastest demonstration's
+    # (its anti-windup; 0: no cap)
+    admittance_max_speedup: float = 2.0
     admittance_dead_band: float = 1.0  # newtons of resistance that do not move the phase
     admittance_horizon: float = 0.02  # phase ahead at which the object's direction of travel is read
     sensor_in_tcp: list[list[float]] = field(default_factory=lambda: [list(r) for r in SENSOR_IN_TCP])

@@ -81,7 +81,12 @@ class BIPPolicy(PrimitivePolicy):
         if not c.admittance_gain or "wrench" not in c.observed:
             return None
         return PhaseAdmittance(
-            self.rep, c.admittance_gain, c.admittance_dead_band, c.admittance_horizon, c.sensor_in_tcp
+            self.rep,
+            c.admittance_gain,
+            c.admittance_max_speedup * float(self.phase_velocity.max()),
+            c.admittance_dead_band,
+            c.admittance_horizon,
+            c.sensor_in_tcp,
         )
 
     def step_filter(self, observation: dict[str, Any]) -> None:
@@ -98,7 +103,7 @@ class BIPPolicy(PrimitivePolicy):
             self.resistance = admittance.resistance(
                 f.weights.mean(axis=0), float(f.phase.mean()), wrench, tcp
             )
-            f.phase_velocity[:] += admittance.phase_acceleration(self.resistance)
+            f.phase_velocity[:] = admittance.phase_velocity(f.phase_velocity, self.resistance)
         self.steps += 1
 
     def select_action(self, observation: dict[str, Any]) -> np.ndarray:

@@ -248,6 +248,30 @@ def test_resistance_along_the_predicted_path_slows_the_phase_and_a_pull_speeds_i
     assert blind.admittance is None, "a BIP that does not observe the F/T sensors does not feel them"
 
 
+def test_a_long_pull_speeds_the_phase_up_to_the_cap_and_no_further():
+    fields = dict(
+        input_features=list(carried(np.zeros(2))),
+        modalities=CARRIED,
+        observed=["joints", "object", "wrench"],
+        tare=["wrench"],
+        admittance_gain=1e-3,
+    )
+    motion = curve(np.linspace(0, 1, 80), 0.0)
+    fastest = {}
+    for label, cap in {"uncapped": 0.0, "capped": 1.5}.items():
+        policy = fitted(make_demos=carried_demos, **fields, admittance_max_speedup=cap)
+        policy.reset()
+        for t in range(30):
+            policy.select_action(carried(motion[t]))
+        fastest[label] = 0.0
+        for t in range(30, 40):  # pulled along +x by 10 N per wrist
+            policy.select_action(carried(motion[t], arm_forces([-10.0, 0.0, 0.0])))
+            fastest[label] = max(fastest[label], float(policy.filter.phase_velocity.max()))
+        demo_pace = float(policy.phase_velocity.max())
+    assert fastest["uncapped"] > 2 * demo_pace, "the integral winds up without the cap"
+    assert fastest["capped"] <= 1.5 * demo_pace + 1e-12
+
+
 def test_a_constant_wrench_bias_is_tared_away_on_the_first_reading():
     fields = dict(
         input_features=list(carried(np.zeros(2))),
