@@ -46,6 +46,11 @@ def batch_for(config: dict[str, Any], episode_index: int, suite=None) -> tuple[i
     return episode, {**options, **overrides}
 
 
+def dataset_schema(suite, collect_config: dict[str, Any]):
+    """The schema a dataset was recorded with: its suite's, under its first batch's options."""
+    return suite.schema_for(suite.options(collect_config.get("options", {}), "collect"))
+
+
 def _record(job: tuple[str, int, int, dict[str, Any]]) -> tuple[int, Episode]:
     suite_name, index, seed, options = job
     return index, SUITES.get(suite_name)().record_episode(seed, **options)
@@ -83,10 +88,17 @@ def collect(
     given = dict(options or {})
     parsed = suite.options(given, "collect").to_dict("collect")
     config = {"seed": 0 if seed is None else seed, "options": parsed}
-    recorder = DatasetRecorder(root, suite.schema, collect_config=config, resume=resume or append)
+    schema = suite.schema_for(suite.options(parsed, "collect"))
+    recorder = DatasetRecorder(root, schema, collect_config=config, resume=resume or append)
+    recorder.schema = dataset_schema(suite, recorder.collect_config)  # its first batch's features
     start = recorder.num_episodes
     current_seed, current_options = batch_settings(recorder.collect_config, start)
     if append:
+        if recorder.schema.names != schema.names:
+            raise ValueError(
+                f"{recorder.root} was recorded with the features {recorder.schema.names}; these options "
+                f"record {schema.names}. A dataset keeps one set of features: record these to a new --root"
+            )
         if start >= episodes:
             raise ValueError(
                 f"{recorder.root} already holds {start} episodes; --append records episodes up to "

@@ -161,6 +161,11 @@ class Suite(ABC):
             return values
         return self.options_class.parse(dict(values or {}), scope)
 
+    def schema_for(self, options: SuiteOptions) -> SuiteSchema:
+        """The schema of a dataset collected with `options`: `schema`, unless a collect option adds
+        a feature (slip's `grasp_camera`). A dataset keeps the schema of its first batch."""
+        return self.schema
+
     def step_limit(self, options: Mapping[str, Any]) -> int:
         """Control steps after which a rollout under `options` is cut off."""
         return self.max_steps

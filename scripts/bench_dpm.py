@@ -5,7 +5,9 @@
     python scripts/bench_dpm.py --smoke                          # the same calls, a few repeats each
 
 Prints milliseconds per call and ratios: deterministic control step vs the 10 ms budget of the
-100 Hz loop and vs one simulation step; 500 Monte Carlo dropout passes batched vs one at a time.
+100 Hz loop and vs one simulation step; 500 Monte Carlo dropout passes batched vs one at a time;
+one frame of the slip suite's `grasp_camera` view vs the simulation step (what recording it at
+every frame costs a collection, which is why the option is off by default).
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ def _timed(fn, repeats: int) -> float:
 
 def main() -> None:
     from mmhub.envs import make_env
+    from mmhub.envs.slip.env import SlipEnv
+    from mmhub.envs.slip.suite import GRASP_CAMERA_SIZE
 
     from mmhub.policy import load_policy
     from mmhub.registry import POLICIES
@@ -66,6 +70,10 @@ def main() -> None:
         observations.append(env.step(action).observation)
     sim_ms = (time.perf_counter() - start) / args.steps * 1000
     env.close()
+    camera_env = SlipEnv(object=2, grasp_camera=True)  # as a grasp_camera collection records
+    camera_env.reset(0)
+    frame_ms = _timed(lambda: camera_env.world.render("grasp"), args.steps)
+    camera_env.close()
 
     policy.reset()
     calls = iter(observations * 3)
@@ -77,6 +85,11 @@ def main() -> None:
     )
     print(f"torch threads: {args.threads}; model: {'trained ' + args.run if args.run else 'untrained'}")
     print(f"slip simulation step (baseline): {sim_ms:.2f} ms (1.00x)")
+    height, width = GRASP_CAMERA_SIZE
+    print(
+        f"grasp_camera frame ({height}x{width}, rendered every 100 Hz step when recorded): "
+        f"{frame_ms:.2f} ms = {frame_ms / sim_ms:.2f}x the simulation step"
+    )
     print(
         f"DPM control step (window update + deterministic pass + controller): {control_ms:.3f} ms "
         f"= {control_ms / sim_ms:.3f}x the simulation step, {control_ms / BUDGET_MS:.3f}x the 10 ms budget"

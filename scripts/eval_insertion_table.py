@@ -351,8 +351,8 @@ def main() -> None:
     )
     report.notes.append(
         f"Rollout seeds: reported rows use {EVAL_SEED:,} on; tuning (`--tune`, the search behind BIP's "
-        f"shipped admittance gain, its speed cap and the lookahead) uses {TUNING_SEED:,}-{TUNING_SEED + SEED_SPAN - 1:,}, "
-        "which no reported row uses."
+        "shipped admittance gain, its speed cap and the lookahead) uses "
+        f"{TUNING_SEED:,}-{TUNING_SEED + SEED_SPAN - 1:,}, which no reported row uses."
     )
     if forces:
         from mmhub.envs.insertion.report import force_figure

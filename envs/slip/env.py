@@ -18,6 +18,8 @@ from .suite import (
     DYNAMIC_ACCEL,
     DYNAMIC_SECONDS,
     FPS,
+    GRASP_CAMERA_SIZE,
+    GRASP_IMAGE,
     HANGING_DEG,
     HANGING_REST_STEPS,
     MAX_LOOSENING,
@@ -36,7 +38,8 @@ from .world import FORWARD_TOOL, SlipWorld, rot_x
 class SlipEnv(SuiteEnv):
     """A slip trial. The action is the gripper command in units; the env loosens the grip by the
     object's calibrated amount at reset (`observation["grip.loosened"]` is that command) and gives the
-    slope itself, so a controller only chooses when to send 255 (close)."""
+    slope itself, so a controller only chooses when to send 255 (close). With `grasp_camera` every
+    observation carries the grasp view too (what a `grasp_camera` collection records)."""
 
     def __init__(
         self,
@@ -44,12 +47,13 @@ class SlipEnv(SuiteEnv):
         dynamic: bool = False,
         target: float = 90.0,
         loosening_units: int | None = None,
+        grasp_camera: bool = False,
     ) -> None:
         self.obj = get_object(object)
         self.dynamic = dynamic
         self.target = target
         self.loosening = loosening(self.obj) if loosening_units is None else loosening_units
-        self.world = SlipWorld(self.obj)
+        self.world = SlipWorld(self.obj, cameras={"grasp": GRASP_CAMERA_SIZE} if grasp_camera else None)
 
     @property
     def loosened_command(self) -> float:
@@ -69,10 +73,13 @@ class SlipEnv(SuiteEnv):
             "observation.state": readings["joints"],
             "observation.joints": readings["joints"],
             "observation.tactile": readings["tactile"][: len(TACTILE)],
+            "observation.wrench": readings["wrench"][:6],  # the holding (left) arm
             "annotation.object_angle": np.array([self.world.angle]),
             "annotation.grip_force": np.array([self.world.grip_force]),
         }
         obs = {k: np.asarray(v, dtype=np.float32) for k, v in obs.items()}
+        if "grasp" in self.world.camera_sizes:
+            obs["observation.images.grasp"] = self.world.render("grasp")
         obs["grip.loosened"] = np.float32(self.loosened_command)
         obs["goal.angle"] = np.float32(self.target)
         obs["task"] = self.task
@@ -177,15 +184,20 @@ def calibrate_loosening(obj: SlipObject, seed: int = 0) -> tuple[int | None, lis
     return None, trials
 
 
-def record_demonstration(seed: int, object: int, dynamic: bool) -> Episode:  # noqa: A002
+def record_demonstration(
+    seed: int,
+    object: int,  # noqa: A002
+    dynamic: bool,
+    grasp_camera: bool = False,
+) -> Episode:
     """The loosened grip held until the object hangs down, from `seed`, as a recorded episode."""
-    env = SlipEnv(object=object, dynamic=dynamic, target=DEMO_END_DEG)
+    env = SlipEnv(object=object, dynamic=dynamic, target=DEMO_END_DEG, grasp_camera=grasp_camera)
     try:
         observations, actions, seconds = run_slip(env, seed, DEMO_END_DEG, MAX_SECONDS)
         held = env.world.held()
     finally:
         env.close()
-    schema_keys = {*SCHEMA.names, "task"}
+    schema_keys = {*SCHEMA.names, GRASP_IMAGE.name, "task"}
     frames = [
         {**{k: v for k, v in o.items() if k in schema_keys}, "action": a}
         for o, a in zip(observations, actions, strict=True)

@@ -11,11 +11,12 @@ research's "rotate the object using acceleration"), which then runs on under gra
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from mmhub.envs.common.features import joint_features, tactile_feature
+from mmhub.envs.common.features import WRENCH, joint_features, tactile_feature
 
 from mmhub.schema import Feature, SuiteSchema
 from mmhub.suite import Episode, Suite, SuiteOptions, option
@@ -32,6 +33,7 @@ MAX_LOOSENING = 15  # units the grid search tries after a full grasp
 TOLERANCE = 8.0  # degrees: a trial stopped this close to its target is a success
 REST_STEPS, REST_RATE = 10, 0.05  # at rest: under 0.05 deg per step for 10 steps
 HANGING_DEG, HANGING_REST_STEPS = 150.0, 30  # come to rest past 150 degrees: it has slipped through
+GRASP_CAMERA_SIZE = (64, 64)  # the grasp_camera view: what the object does is all it needs to show
 TEMPLATES = [
     "let the <object> slip to <angle> degrees",
     "{rotate|turn|tip} the <object> to <angle> degrees in the gripper",
@@ -46,6 +48,14 @@ SCHEMA = SuiteSchema(
     features=(
         *joint_features(),
         tactile_feature(),
+        Feature(
+            "observation.wrench",
+            "float32",
+            (6,),
+            WRENCH[:6],
+            "the holding (left) wrist's F/T sensor in its own frame (N, N m), zeroed once the object "
+            "is lifted: the object's turning shifts its weight's moment about the wrist",
+        ),
         Feature(
             "action",
             "float32",
@@ -87,6 +97,12 @@ class SlipOptions(SuiteOptions):
     suite = "slip"
     object: int = option(TRAINING_OBJECTS[1], f"object number 1..{len(OBJECTS)} (1 and 2 are for training)")
     dynamic: bool = option(False, "the gripper jerks back after the slope, so acceleration starts the slip")
+    grasp_camera: bool = option(
+        False,
+        f"also record observation.images.grasp, a {GRASP_CAMERA_SIZE[0]}x{GRASP_CAMERA_SIZE[1]} side view "
+        "of the grasp at every frame (off by default: it costs more than the physics step, see the card)",
+        scope="collect",
+    )
     target: float = option(90.0, "angle (deg) a controlled trial must stop the object at", scope="env")
     loosening_units: int | None = option(
         None, "gripper units opened after the full grasp (default: the calibrated ones)", scope="env"
@@ -98,11 +114,25 @@ class SlipOptions(SuiteOptions):
             raise ValueError(f"slip target must be between 0 and 180 degrees, got {self.target}")
 
 
+GRASP_IMAGE = Feature(
+    "observation.images.grasp",
+    "video",
+    (*GRASP_CAMERA_SIZE, 3),
+    None,
+    "side view of the grasp along the grip axis (only in datasets collected with grasp_camera=true)",
+)
+
+
 class SlipSuite(Suite):
     name = "slip"
     schema = SCHEMA
     max_steps = int(MAX_SECONDS * FPS)
     options_class = SlipOptions
+
+    def schema_for(self, options: SuiteOptions) -> SuiteSchema:
+        if not options.grasp_camera:
+            return SCHEMA
+        return dataclasses.replace(SCHEMA, features=(*SCHEMA.features, GRASP_IMAGE))
 
     def build_env(self, options: SlipOptions, render: bool):
         from .env import SlipEnv
@@ -123,7 +153,7 @@ class SlipSuite(Suite):
     def run_expert(self, seed: int, options: SlipOptions) -> Episode:
         from .env import record_demonstration
 
-        return record_demonstration(seed, options.object, options.dynamic)
+        return record_demonstration(seed, options.object, options.dynamic, options.grasp_camera)
 
     def report_rollouts(self, report, results: list, out) -> None:
         """Final-angle offset from the target per object (the research's Figure 2.9)."""

@@ -68,6 +68,9 @@ def squeeze(command: float, deformable: bool) -> float:
 class SlipWorld(DualArmWorld):
     """One object in the left gripper; `angle` is its rotation about the grip axis (degrees)."""
 
+    # looking along the grip axis from beside the held object, so its turn shows in profile
+    extra_cameras = {"grasp": ((0.5, 0.0, 1.15), (0.1, 0.0, 1.13))}
+
     def __init__(self, obj: SlipObject, **world_options) -> None:
         self.obj = obj
         self.command = 255.0
@@ -190,6 +193,7 @@ class SlipWorld(DualArmWorld):
         for _ in range(10):
             self.act_arm(q)
         self.hold_joints, self.hold_pose = q, self.tcp_pose("left")
+        self.zero_wrench()  # tared on the hand and the object it holds, as after a real lift
         self._angle = self._raw_angle()
         for t in self.tactile.values():
             t.reset()

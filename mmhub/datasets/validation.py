@@ -143,7 +143,9 @@ def _problems(root: Path, meta, suite: str, recorded: list[dict[str, Any]]) -> l
     from mmhub.registry import SUITES
 
     if suite in SUITES.names():  # a suite this installation lacks is checked as plain LeRobot
-        schema = SUITES.get(suite)().schema
+        from mmhub.collect import dataset_schema
+
+        schema = dataset_schema(SUITES.get(suite)(), read_suite_info(root).get("collect", {}))
         for key, feature in schema.lerobot_features().items():
             stored = meta.features.get(key)
             if (

@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import file_bytes
 from mmhub.envs import get_suite, make_env
 from mmhub.envs.slip.env import run_slip
 from mmhub.envs.slip.objects import OBJECTS, get_object, read_calibration
@@ -13,6 +14,7 @@ from mmhub.envs.slip.world import FULL_GRIP, squeeze
 from mmhub.collect import collect
 from mmhub.datasets import open_lerobot
 from mmhub.datasets.recorder import read_episode_info
+from mmhub.datasets.validation import validate_dataset
 
 FAST_OBJECT = 5  # the marker passes 90 degrees in about 2 s at its loosening
 
@@ -86,6 +88,20 @@ def test_tactile_image_turns_with_the_object():
     assert np.abs(np.array([o["observation.tactile"][56:] for o in observations])).max() > 0
 
 
+def test_wrist_wrench_is_tared_after_the_lift_and_feels_the_object_turn():
+    env = make_env("slip", object=FAST_OBJECT)
+    try:
+        observations, _, _ = run_slip(env, seed=1, until_deg=100, seconds=7)
+    finally:
+        env.close()
+    angles = np.array([o["annotation.object_angle"][0] for o in observations])
+    wrench = np.array([o["observation.wrench"] for o in observations])
+    assert wrench.shape[1] == 6
+    np.testing.assert_allclose(wrench[0], 0.0, atol=1e-6)
+    early, late = wrench[np.argmin(np.abs(angles - 15))], wrench[np.argmin(np.abs(angles - 95))]
+    assert np.linalg.norm(late[:3] - early[:3]) > 0.1, "the object's weight swings forward of the grip"
+
+
 def test_dynamic_variant_slips_from_accelerating_the_gripper():
     static = make_env("slip", object=FAST_OBJECT)
     dynamic = make_env("slip", object=FAST_OBJECT, dynamic=True)
@@ -154,3 +170,27 @@ def test_collect_writes_a_slip_dataset_with_object_metadata_and_a_card(tmp_path)
     assert dataset.meta.fps == 100
     stored = json.loads((root / "meta" / "info.json").read_text())["features"]
     assert stored["annotation.object_angle"]["names"] == ["angle_deg"]
+
+
+@pytest.mark.slow
+def test_grasp_camera_records_a_view_of_the_turning_object_and_the_dataset_keeps_its_features(tmp_path):
+    root = collect(
+        "slip",
+        1,
+        tmp_path / "cam",
+        workers=1,
+        options={"object": str(FAST_OBJECT), "grasp_camera": "true"},
+        progress=False,
+    )
+    assert validate_dataset(root) == []
+    dataset = open_lerobot(root)
+    first, last = (
+        dataset[0]["observation.images.grasp"],
+        dataset[len(dataset) - 1]["observation.images.grasp"],
+    )
+    assert tuple(first.shape) == (3, 64, 64)
+    assert float((first - last).abs().mean()) > 0.01, "upright at the start, hanging down at the end"
+    before = file_bytes(root)
+    with pytest.raises(ValueError, match="keeps one set of features"):
+        collect("slip", 2, root, append=True, options={"object": str(FAST_OBJECT)}, progress=False)
+    assert file_bytes(root) == before

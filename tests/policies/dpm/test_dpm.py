@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from conftest import file_bytes
 
 from mmhub.cli import main
 from mmhub.datasets import FrameTable, WindowedDataset
@@ -114,3 +115,10 @@ def test_cli_collects_trains_and_evaluates_on_the_slip_suite(tmp_path, capsys):
     assert metrics["rollouts"][0]["object"] == 5 and "angle" in metrics["rollouts"][0]
     assert set(metrics["per_object"]) == {"5"}
     assert (out / "offset_per_object.png").exists()
+    assert json.loads((run / "config.json").read_text())["lookahead"] == 0, "the measured default"
+    trained = file_bytes(run)
+    assert main([*args, "--set", "lookahead=5", "--out", str(tmp_path / "ahead")]) == 0
+    assert json.loads((tmp_path / "ahead" / "metrics.json").read_text())["config_overrides"] == {
+        "lookahead": "5"
+    }
+    assert file_bytes(run) == trained, "an evaluation's --set leaves the run as trained"
