@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from mmhub.policy import PolicyConfig
+from mmhub.policy import PolicyConfig, config_field, one_of
 
 TACTILE, ANGLE = "observation.tactile", "annotation.object_angle"
 
@@ -16,6 +16,9 @@ class DPMConfig(PolicyConfig):
     input_features: list[str] = field(default_factory=lambda: [TACTILE])  # 56 static + 2 dynamic
     output_features: list[str] = field(default_factory=lambda: [ANGLE])
     history: int = 5  # tactile frames before the current one: the window t-5..t
+    # "dataset": every channel standardized by the dataset's statistics (the research); "per_pad":
+    # each pad's taxels divided by its total force (processor_dpm.per_pad)
+    tactile_input: str = config_field("dataset", check=one_of(("dataset", "per_pad")))
     horizon: int = 20  # predicted angles t..t+20 (one step = 10 ms at 100 Hz)
     recurrent_size: int = 64  # two recurrent (LSTM) layers of this width
     dense_sizes: list[int] = field(default_factory=lambda: [128, 64])  # then the output layer: 3 dense

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 from conftest import file_bytes
+from mmhub.policies.dpm.processor_dpm import per_pad
 
 from mmhub.cli import main
 from mmhub.datasets import FrameTable, WindowedDataset
@@ -91,6 +92,17 @@ def test_controller_closes_when_the_lookahead_prediction_reaches_the_target(dpm_
     assert actions[:9] == [243.0] * 9 and actions[9:] == [255.0] * 3, actions
     with pytest.raises(KeyError, match="grip.loosened"):
         policy.select_action({TACTILE: np.zeros(58, np.float32)})
+
+
+def test_per_pad_input_sees_the_contact_shape_whatever_the_squeeze():
+    rng = np.random.default_rng(0)
+    window = torch.from_numpy(rng.uniform(0, 2, (6, 58))).float()
+    squeezed = window.clone()
+    squeezed[:, :28] *= 3.0  # pad a pressed three times as hard, its force changing as fast
+    squeezed[:, 56] *= 3.0
+    np.testing.assert_allclose(per_pad(squeezed), per_pad(window), rtol=1e-5)
+    assert not torch.allclose(per_pad(window[:, torch.randperm(58)]), per_pad(window)), "the shape shows"
+    np.testing.assert_allclose(per_pad(window)[:, :28].mean(-1), 1.0, rtol=1e-5)
 
 
 def test_offline_report_has_error_boxes_and_monte_carlo_spread_per_target(dpm_run, slip_dataset, tmp_path):
