@@ -73,12 +73,19 @@ def test_closing_stops_the_object_near_where_it_closed():
         env.close()
 
 
-def test_tactile_image_turns_with_the_object():
+@pytest.fixture(scope="module")
+def slip_to_100():
+    """The fast object's observations from the loosened grasp until it passes 100 degrees."""
     env = make_env("slip", object=FAST_OBJECT)
     try:
         observations, _, _ = run_slip(env, seed=1, until_deg=100, seconds=7)
     finally:
         env.close()
+    return observations
+
+
+def test_tactile_image_turns_with_the_object(slip_to_100):
+    observations = slip_to_100
     angles = np.array([o["annotation.object_angle"][0] for o in observations])
     taxels = np.array([o["observation.tactile"][:28].reshape(7, 4) for o in observations])
     early, late = taxels[np.argmin(np.abs(angles - 15))], taxels[np.argmin(np.abs(angles - 80))]
@@ -88,12 +95,8 @@ def test_tactile_image_turns_with_the_object():
     assert np.abs(np.array([o["observation.tactile"][56:] for o in observations])).max() > 0
 
 
-def test_wrist_wrench_is_tared_after_the_lift_and_feels_the_object_turn():
-    env = make_env("slip", object=FAST_OBJECT)
-    try:
-        observations, _, _ = run_slip(env, seed=1, until_deg=100, seconds=7)
-    finally:
-        env.close()
+def test_wrist_wrench_is_tared_after_the_lift_and_feels_the_object_turn(slip_to_100):
+    observations = slip_to_100
     angles = np.array([o["annotation.object_angle"][0] for o in observations])
     wrench = np.array([o["observation.wrench"] for o in observations])
     assert wrench.shape[1] == 6

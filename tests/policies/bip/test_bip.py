@@ -220,16 +220,21 @@ def arm_forces(world_force):
     return np.concatenate([force, np.zeros(3), force, np.zeros(3)])
 
 
-def test_resistance_along_the_predicted_path_slows_the_phase_and_a_pull_speeds_it():
-    fields = dict(
+def feeling(**overrides) -> dict:
+    """The config of a BIP that carries the synthetic object and feels the wrists, tared."""
+    return dict(
         input_features=list(carried(np.zeros(2))),
         modalities=CARRIED,
         observed=["joints", "object", "wrench"],
         tare=["wrench"],
         admittance_gain=1e-3,
-        # the wrists' 0.3 N noise stays under the dead band; 5 N per arm does not
-        admittance_dead_band=2.0,
+        **overrides,
     )
+
+
+def test_resistance_along_the_predicted_path_slows_the_phase_and_a_pull_speeds_it():
+    # the wrists' 0.3 N noise stays under the dead band; 5 N per arm does not
+    fields = feeling(admittance_dead_band=2.0)
     motion = curve(np.linspace(0, 1, 80), 0.0)
     advance = {}
     for label, world_force in {"free": 0.0, "resisted": 5.0, "pulled along": -5.0}.items():
@@ -249,17 +254,10 @@ def test_resistance_along_the_predicted_path_slows_the_phase_and_a_pull_speeds_i
 
 
 def test_a_long_pull_speeds_the_phase_up_to_the_cap_and_no_further():
-    fields = dict(
-        input_features=list(carried(np.zeros(2))),
-        modalities=CARRIED,
-        observed=["joints", "object", "wrench"],
-        tare=["wrench"],
-        admittance_gain=1e-3,
-    )
     motion = curve(np.linspace(0, 1, 80), 0.0)
     fastest = {}
     for label, cap in {"uncapped": 0.0, "capped": 1.5}.items():
-        policy = fitted(make_demos=carried_demos, **fields, admittance_max_speedup=cap)
+        policy = fitted(make_demos=carried_demos, **feeling(admittance_max_speedup=cap))
         policy.reset()
         for t in range(30):
             policy.select_action(carried(motion[t]))
@@ -273,13 +271,7 @@ def test_a_long_pull_speeds_the_phase_up_to_the_cap_and_no_further():
 
 
 def test_a_constant_wrench_bias_is_tared_away_on_the_first_reading():
-    fields = dict(
-        input_features=list(carried(np.zeros(2))),
-        modalities=CARRIED,
-        observed=["joints", "object", "wrench"],
-        tare=["wrench"],
-        admittance_gain=1e-3,
-    )
+    fields = feeling()
     motion = curve(np.linspace(0, 1, 80), 0.0)
     runs = {}
     for label, bias in {"true": 0.0, "biased": 15.0}.items():
