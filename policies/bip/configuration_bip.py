@@ -20,11 +20,12 @@ class BIPConfig(PrimitiveConfig):
     phase_velocity_noise: float = 1e-6
     # phase admittance (admittance.py): phase velocity change per newton of resistance along the
     # object's predicted path, per step; acts while the wrench is observed; 0 turns it off (needs the
-    # wrench, tcp and object modalities). Chosen by the table script's --tune 6 on the tuning seeds:
-    # successes of 30 (6 undisturbed + 6 per disturbance) 7 at 0, 27 at 2.5e-4, 26 at 5e-4 and 1e-3
-    admittance_gain: float = 2.5e-4
+    # wrench, tcp and object modalities) ...
+    admittance_gain: float = 5e-4
     # ... and the most phase velocity it may reach, in multiples of the fastest demonstration's
-    # (its anti-windup; 0: no cap)
+    # (its anti-windup; 0: no cap). Both chosen by the table script's --tune 8 on the tuning seeds:
+    # successes of 40 (8 undisturbed + 8 per disturbance) 13 at gain 0; 36, 38, 36 at 2.5e-4 with
+    # cap none, 2, 3; 36, 40, 37 at 5e-4; 36, 37, 36 at 1e-3
     admittance_max_speedup: float = 2.0
     admittance_dead_band: float = 1.0  # newtons of resistance that do not move the phase
     admittance_horizon: float = 0.02  # phase ahead at which the object's direction of travel is read
