@@ -200,12 +200,16 @@ def tune(
             f"tuning {model}: chose {dict(best)} from {report.metrics['tuning'][model]['grid']}", flush=True
         )
         first = next(iter(by_cell.values()))
+        knobs = list(dict.fromkeys(knob for key in by_cell for knob, _ in key))  # "-": a cell without it
         report.tables.append(
             Table(
                 f"Tuning {model} on tuning seeds {TUNING_SEED:,}-{TUNING_SEED + count - 1:,}: successes of "
                 f"{count}; chosen: " + ", ".join(f"{knob} {value}" for knob, value in best),
-                [*dict(best), *first],
-                [[*dict(key).values(), *row.values()] for key, row in by_cell.items()],
+                [*knobs, *first],
+                [
+                    [dict(key).get(knob, "-") for knob in knobs] + [*row.values()]
+                    for key, row in by_cell.items()
+                ],
             )
         )
 

@@ -16,9 +16,12 @@ class DPMConfig(PolicyConfig):
     input_features: list[str] = field(default_factory=lambda: [TACTILE])  # 56 static + 2 dynamic
     output_features: list[str] = field(default_factory=lambda: [ANGLE])
     history: int = 5  # tactile frames before the current one: the window t-5..t
-    # "dataset": every channel standardized by the dataset's statistics (the research); "per_pad":
-    # each pad's taxels divided by its total force (processor_dpm.per_pad)
-    tactile_input: str = config_field("dataset", check=one_of(("dataset", "per_pad")))
+    # "per_pad": each pad's taxels divided by its total force (processor_dpm.per_pad); "dataset":
+    # every channel standardized by the dataset's statistics (the research). Trained on objects 1
+    # and 2 (README's commands), the dataset-standardized model predicted the unseen soft objects
+    # 25 degrees ahead at 60-100 degrees and stopped them 13-14 short of 90; per_pad 3 ahead, 3-4
+    # short (README: the slip numbers)
+    tactile_input: str = config_field("per_pad", check=one_of(("dataset", "per_pad")))
     horizon: int = 20  # predicted angles t..t+20 (one step = 10 ms at 100 Hz)
     recurrent_size: int = 64  # two recurrent (LSTM) layers of this width
     dense_sizes: list[int] = field(default_factory=lambda: [128, 64])  # then the output layer: 3 dense
