@@ -100,7 +100,7 @@ class SlipOptions(SuiteOptions):
     grasp_camera: bool = option(
         False,
         f"also record observation.images.grasp, a {GRASP_CAMERA_SIZE[0]}x{GRASP_CAMERA_SIZE[1]} side view "
-        "of the grasp at every frame (off by default: it costs more than the physics step, see the card)",
+        "of the grasp at every frame (off by default for its cost, measured in the card)",
         scope="collect",
     )
     target: float = option(90.0, "angle (deg) a controlled trial must stop the object at", scope="env")
