@@ -86,9 +86,10 @@ def collect(
     suite = SUITES.get(suite_name)()
     # typed and checked before anything is written; the dataset records every collection option
     given = dict(options or {})
-    parsed = suite.options(given, "collect").to_dict("collect")
+    typed = suite.options(given, "collect")
+    parsed = typed.to_dict("collect")
     config = {"seed": 0 if seed is None else seed, "options": parsed}
-    schema = suite.schema_for(suite.options(parsed, "collect"))
+    schema = suite.schema_for(typed)
     recorder = DatasetRecorder(root, schema, collect_config=config, resume=resume or append)
     recorder.schema = dataset_schema(suite, recorder.collect_config)  # its first batch's features
     start = recorder.num_episodes
