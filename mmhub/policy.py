@@ -281,6 +281,10 @@ class Policy(nn.Module, ABC):
     def report_offline(self, dataset, report, out: Path) -> None:  # noqa: B027 - most have no figures
         """Add family-specific tables and figures about held-out episodes to an evaluation report."""
 
+    def tune(self, run: Path, train_episodes: list[dict], progress: bool = True) -> None:  # noqa: B027
+        """After training: settings chosen by trying the trained policy out (the DPM's controller),
+        written into the run. `train_episodes` is the training split's episode metadata."""
+
     def observation_batch(self, observation: dict[str, Any]) -> dict[str, torch.Tensor]:
         return _as_batch(observation, self.config.input_features)
 

@@ -300,6 +300,9 @@ def train(
             f"{run}: no policy was written: the validation loss was never finite "
             f"(last: {last.get('loss')} at step {last.get('step')}); try a smaller lr"
         )
+    if main:  # the best policy on validation, as written
+        load_policy(run).tune(run, [table.episode_info[e] for e in splits["train"]], progress)
+    accelerator.wait_for_everyone()
     return run
 
 

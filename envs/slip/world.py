@@ -15,7 +15,7 @@ Physics of the grip, as modelled here:
   (`GRIP_LAG`), like a real gripper's motor.
 - The skin also resists slipping with a viscous torque proportional to the squeeze (rubber's
   velocity-dependent friction), which makes slips take seconds as in the research, not tenths.
-- Friction is made nearly exact (impratio 50), so a held object does not creep.
+- Friction is made nearly exact (impratio 200), so a held object does not creep.
 """
 
 from __future__ import annotations
@@ -34,17 +34,23 @@ LIFT = 0.1
 PAD_BEHIND_TCP = 0.0036  # the Panda pads' centres sit this far behind its grip site
 COM_HEIGHT = 0.08  # centre of mass above the grip point, along the object
 LENGTH, BELOW_GRIP = 0.18, 0.03  # object length; how much of it is below the grip
-COLLAR_HALF = {False: 0.0025, True: 0.0025}  # half length of the line contact on each pad
+# half length of the line contact on each pad; a soft object flattens into a longer one. At 2.5 mm
+# the 519 g soft box crept on under a full grasp (0.40 N m of friction torque against 0.41 of
+# gravity at 90 degrees): 25 degrees past any target in 10 s. At 4 mm the foam bar no longer
+# slipped at the grid's widest opening (15 units)
+COLLAR_HALF = {False: 0.0025, True: 0.0032}
 RIDGE_RADIUS = 0.004
 UNIT = 0.085 / 255  # opening per gripper unit (m): the Robotiq 2F-85's scale
 SKIN = {False: 15 * UNIT / 2, True: 17 * UNIT / 2}  # skin + object compression per pad at full grasp
-CONTACT_SOLREF = {False: (0.01, 1.0), True: (0.02, 1.0)}  # deformable: softer contact
+# the fingertip skin's compliance, for every object. At 0.01 s a rigid object's ridge rode up on
+# one end past about 90 degrees: one contact point per pad, and the tactile image lost the angle
+CONTACT_SOLREF = (0.02, 1.0)
 FULL_GRIP = 80.0  # N per pad at a full grasp
 GRIP_LAG = 0.05  # s, time constant of the squeeze following a command
 SKIN_DAMPING = 0.002  # N m s / rad of slip, per newton of squeeze (+-30% per episode)
 PAD_FRICTION = 1.0  # rubber fingertip skin
 FINGER_STROKE = 0.05  # m per finger (robosuite's Panda hand: 0.04)
-IMPRATIO, NOSLIP = 200.0, 0
+IMPRATIO = 200.0
 FINGER_KP = 20000.0  # N/m (robosuite's Panda hand: 1000)
 OPEN_FORCE = 20.0  # N, finger force limit while moving open
 DROPPED = 0.03  # m between grip point and pads: the object has fallen out
@@ -92,7 +98,7 @@ class SlipWorld(DualArmWorld):
             geom_rgbas=[self.obj.rgba] * 3,
             geom_frictions=[[1.0, 0.005, 0.0001]] * 3,
             locations_relative_to_center=True,
-            solref=CONTACT_SOLREF[soft],
+            solref=CONTACT_SOLREF,
             obj_types=["collision"] * 3,
         )
         # the mass and its distribution are the object's, not the geoms' density
@@ -126,7 +132,6 @@ class SlipWorld(DualArmWorld):
         for geom in self.pad_geoms["left"]:
             m.geom_friction[geom] = (PAD_FRICTION, 0.005, 0.0001)
         m.opt.impratio = IMPRATIO  # near-exact (Coulomb) friction: a held object does not creep
-        m.opt.noslip_iterations = NOSLIP
         self.pad_body = m.geom_bodyid[self.pad_geoms["left"][0]]
 
     def _pre_action(self, action, policy_step=False) -> None:

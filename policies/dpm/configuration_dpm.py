@@ -8,6 +8,7 @@ from typing import ClassVar
 from mmhub.policy import PolicyConfig, config_field, one_of
 
 TACTILE, ANGLE = "observation.tactile", "annotation.object_angle"
+STEP_SECONDS = 0.01  # one predicted step: the slip suite's 100 Hz
 
 
 @dataclass
@@ -40,8 +41,19 @@ class DPMConfig(PolicyConfig):
     target_angle: float = 90.0  # the controller's default target (the env's goal overrides it)
     # which predicted step the controller compares with the target: the research used 19 for its
     # robot's latency; here the gripper acts within a 10 ms step, and scripts/eval_slip.py's search
-    # (training objects, seeds from 2,000,000) found 0 best: mean |offset| 13.3 deg against 23.2
+    # (training objects, tuning seeds) found 0 best (README: the slip numbers)
     lookahead: int = 0
+    # the object turns on while the grip force rises after the close, the faster it turned the
+    # further: the controller closes once the predicted angle plus v^2 / (2 braking) reaches the
+    # target, v the angular velocity the model predicts (deg/s, over `velocity_steps`); 0 = not
+    # modelled. `mmhub train dpm` picks it from `tune_brakings` (below)
+    braking: float = config_field(0.0, minimum=0)  # deg/s^2
+    velocity_steps: int = config_field(5, minimum=1)
+    # after training: `tune_trials` rollouts to `target_angle` per training object (the objects of
+    # the training split) and candidate, on tuning seeds; the least mean |offset| is written to the
+    # run's config and every candidate to its metrics. 0 keeps `braking` as set
+    tune_trials: int = config_field(5, minimum=0)
+    tune_brakings: list[float] = field(default_factory=lambda: [0.0, 2000.0, 3000.0, 4500.0, 7000.0])
     confirm_steps: int = 5  # grasp validated: predictions below the target for this many steps
     eval_targets: list[float] = field(default_factory=lambda: [20.0 * i for i in range(1, 9)])  # 20..160
 

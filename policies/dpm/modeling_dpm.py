@@ -4,11 +4,12 @@ Two recurrent layers read the window of static taxels and dynamic channels, thei
 flattened and three dense layers separated by dropout predict the object's angle for the next 20
 steps. Control is deterministic (dropout off); `predict(samples=500)` keeps dropout on for Monte
 Carlo dropout. The controller (eq. 2.3) closes the gripper once the predicted angle `lookahead`
-steps ahead reaches the target.
+steps ahead, plus the distance the object needs to brake at its predicted speed, reaches the target.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 from pathlib import Path
 from typing import Any
@@ -21,7 +22,7 @@ from torch import nn
 from mmhub.datasets.loading import iterate_batches
 from mmhub.policy import Policy, Prediction
 
-from .configuration_dpm import ANGLE, TACTILE, DPMConfig
+from .configuration_dpm import ANGLE, STEP_SECONDS, TACTILE, DPMConfig
 from .processor_dpm import DPMProcessor
 
 CLOSE = 255.0  # gripper command of a full grasp
@@ -40,6 +41,10 @@ class DPMPolicy(Policy):
             raise ValueError(f"dpm config lacks feature_shapes for {missing}; train it on a slip dataset")
         if not 0 <= config.lookahead <= config.horizon:
             raise ValueError(f"lookahead must be within 0..{config.horizon}, got {config.lookahead}")
+        if config.velocity_steps > config.horizon:
+            raise ValueError(
+                f"velocity_steps must be within 1..{config.horizon}, got {config.velocity_steps}"
+            )
         self.processor = DPMProcessor(config, stats)
         channels = int(np.prod(config.feature_shapes[TACTILE]))
         self.recurrent = nn.LSTM(channels, config.recurrent_size, num_layers=2, batch_first=True)
@@ -87,22 +92,59 @@ class DPMPolicy(Policy):
         self._closed = False
         self.last_prediction: np.ndarray | None = None
 
+    def stopping_angle(self, predicted: np.ndarray) -> float:
+        """Where the object would come to rest if the gripper closed now: the angle predicted
+        `lookahead` steps ahead plus v^2 / (2 braking), v the predicted angular velocity (deg/s)."""
+        ahead = float(predicted[self.config.lookahead])
+        if self.config.braking <= 0:
+            return ahead
+        k = self.config.velocity_steps
+        velocity = max(0.0, float(predicted[k] - predicted[0]) / (k * STEP_SECONDS))
+        return ahead + velocity**2 / (2 * self.config.braking)
+
     @torch.no_grad()
     def select_action(self, observation: dict[str, Any]) -> np.ndarray:
-        """Keep the loosened grip (`grip.loosened`) until the angle predicted `lookahead` steps ahead
-        reaches the target (`goal.angle`), then close (255) and stay closed."""
+        """Keep the loosened grip (`grip.loosened`) until the predicted stopping angle reaches the
+        target (`goal.angle`), then close (255) and stay closed."""
         if "grip.loosened" not in observation:
             raise KeyError("the dpm controller needs observation['grip.loosened'] (the slip env gives it)")
         self._window.append(np.asarray(observation[TACTILE], dtype=np.float32))
         target = float(observation.get("goal.angle", self.config.target_angle))
         if not self._closed and len(self._window) == self._window.maxlen:
             self.last_prediction = self.predict({TACTILE: np.stack(self._window)}).mean.numpy()
-            ahead = self.last_prediction[self.config.lookahead]
+            stopping = self.stopping_angle(self.last_prediction)
             if self._confirmed < self.config.confirm_steps:  # the grasp is validated first
-                self._confirmed = self._confirmed + 1 if ahead < target else 0
-            elif ahead >= target:
+                self._confirmed = self._confirmed + 1 if stopping < target else 0
+            elif stopping >= target:
                 self._closed = True
         return np.array([CLOSE if self._closed else float(observation["grip.loosened"])], dtype=np.float32)
+
+    def tune(self, run: Path, train_episodes: list[dict], progress: bool = True) -> None:
+        """Pick `braking` from `tune_brakings` by rollouts with the training split's objects
+        (`controller_search`, tuning seeds); write it to the run's config, every candidate to its
+        metrics (split "controller")."""
+        from mmhub.runs import log_metrics
+
+        from .controller_search import TARGET_KEY, search
+
+        if not self.config.tune_trials:
+            return
+        objects = sorted({int(e["object"]) for e in train_episodes if "object" in e})
+        if not objects:
+            raise ValueError(f"{run}: the training episodes name no slip object to tune the controller on")
+        candidates = [{"braking": str(b)} for b in self.config.tune_brakings]
+        best, curve = search(
+            run, candidates, objects, self.config.tune_trials, self.config.target_angle, progress=progress
+        )
+        for i, outcome in enumerate(curve):
+            log_metrics(run, {"split": "controller", "objects": objects, "chosen": i == best, **outcome})
+        self.config = dataclasses.replace(self.config, braking=float(curve[best]["braking"]))
+        self.save_pretrained(run)
+        if progress:
+            print(
+                f"controller: braking {self.config.braking:g} deg/s^2 ({TARGET_KEY} "
+                f"{curve[best][TARGET_KEY]:.1f} on objects {objects}, tuning seeds)"
+            )
 
     # --- data: slip samples only, balanced over angles ----------------------------------------
     def select_samples(self, dataset, split: str):

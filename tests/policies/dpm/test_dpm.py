@@ -26,6 +26,7 @@ def slip_dataset(recorded):
 @pytest.fixture(scope="module")
 def dpm_run(slip_dataset, tmp_path_factory):
     overrides = {"steps": "30", "eval_every": "15", "batch_size": "64", "split": "[0.34, 0.33, 0.33]"}
+    overrides["tune_trials"] = "0"  # the controller search is the CLI test's (rollouts take seconds)
     return train("dpm", slip_dataset, tmp_path_factory.mktemp("runs") / "dpm", overrides, progress=False)
 
 
@@ -94,6 +95,34 @@ def test_controller_closes_when_the_lookahead_prediction_reaches_the_target(dpm_
         policy.select_action({TACTILE: np.zeros(58, np.float32)})
 
 
+def test_braking_closes_earlier_the_faster_the_object_is_predicted_to_turn(dpm_run, monkeypatch):
+    policy = load_policy(dpm_run)
+    policy.config.confirm_steps, policy.config.braking = 1, 2000.0
+
+    def closing_angle(speed: float) -> float:
+        """The current predicted angle at which the gripper closes, when it is one degree more at
+        every call and the object is predicted to turn on at `speed` deg/s."""
+        current = []
+
+        def fake_predict(observation, samples=1):
+            current.append(40 + len(current))
+            return Prediction(mean=current[-1] + speed * 0.01 * torch.arange(21.0))
+
+        monkeypatch.setattr(policy, "predict", fake_predict)
+        policy.reset()
+        obs = {
+            TACTILE: np.zeros(58, np.float32),
+            "grip.loosened": np.float32(243),
+            "goal.angle": np.float32(90),
+        }
+        while policy.select_action(obs)[0] < 255:
+            pass
+        return current[-1]
+
+    # at 200 deg/s the object needs 200^2 / (2 * 2000) = 10 degrees to stop; at 20 deg/s, 0.1
+    assert closing_angle(200.0) == 80 and closing_angle(20.0) == 90
+
+
 def test_per_pad_input_sees_the_contact_shape_whatever_the_squeeze():
     rng = np.random.default_rng(0)
     window = torch.from_numpy(rng.uniform(0, 2, (6, 58))).float()
@@ -119,7 +148,19 @@ def test_offline_report_has_error_boxes_and_monte_carlo_spread_per_target(dpm_ru
 def test_cli_collects_trains_and_evaluates_on_the_slip_suite(tmp_path, capsys):
     data, run, out = tmp_path / "slip", tmp_path / "dpm", tmp_path / "eval"
     assert main(["collect", "slip", "--episodes", "2", "--object", "5", "--root", str(data)]) == 0
-    assert main(["train", "dpm", "--dataset", str(data), "--out", str(run), "--set", "steps=20"]) == 0
+    tuning = ["--set", "tune_trials=1", "--set", "tune_brakings=[0, 3000]"]
+    assert (
+        main(["train", "dpm", "--dataset", str(data), "--out", str(run), "--set", "steps=20", *tuning]) == 0
+    )
+    searched = [
+        r
+        for r in map(json.loads, (run / "metrics.jsonl").read_text().splitlines())
+        if r["split"] == "controller"
+    ]
+    assert [r["braking"] for r in searched] == ["0", "3000"] and all(r["objects"] == [5] for r in searched)
+    chosen = min(searched, key=lambda r: r["mean_abs_offset_deg"])
+    assert [r["chosen"] for r in searched] == [r is chosen for r in searched]
+    assert load_policy(run).config.braking == float(chosen["braking"]), "the chosen braking is the run's"
     args = ["eval", str(run), "--env", "slip", "--target", "90", "--trials", "1", "--object", "5"]
     assert main([*args, "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
