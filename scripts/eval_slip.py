@@ -1,17 +1,17 @@
 """The research's slip-control evaluation, end to end, on this machine.
 
-1. data: 100 demonstrations of a 180-degree slip with each training object (1 and 2);
-2. `mmhub train dpm` on them (70/20/10 split by episode, balanced angles);
+1. data: N demonstrations of a 180-degree slip with each training object (1 and 2), as the static
+   slip and as the dynamic variant (the README's commands at N = 100);
+2. `mmhub train dpm` on all of them (`dpm`: braking searched by training, on the four training
+   conditions) and on the static ones alone (`dpm_static`: the research's training data);
 3. offline: prediction error per target angle and Monte Carlo dropout spread (`mmhub eval --dataset`);
-4. the controller's lookahead l: rollouts to a 90-degree target with the training objects for
-   each l (a config override, the run folder is left as trained), the curve plotted, the best l
-   written to lookahead.json;
-5. `mmhub eval --env slip --target 90 --trials 10 --set lookahead=<best>`: every object, static and
-   dynamic variant.
+4. the lookahead curve: rollouts to 90 degrees in the four training conditions for each lookahead l
+   (a config override; the run folder is left as trained), on tuning seeds;
+5. `mmhub eval RUN --env slip --target 90 --trials 10`: every object, static and dynamic variant,
+   both runs as trained (what the README's commands give), on reporting seeds.
 
-    python scripts/eval_slip.py --out outputs/slip          # about 25 min on 2 cores
-    python scripts/eval_slip.py --episodes 4 --steps 50 --trials 1 --search-trials 1 --out /tmp/s
-    python scripts/eval_slip.py --smoke --out /tmp/s        # the same steps on tiny data, a minute or two
+    python scripts/eval_slip.py --resume --out outputs/slip   # about 40 min on 2 cores
+    python scripts/eval_slip.py --smoke --out /tmp/s          # the same steps on tiny data, minutes
 """
 
 from __future__ import annotations
@@ -25,97 +25,67 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from mmhub.evaluation import TUNING_SEED  # noqa: E402 - after the rendering backend is chosen
+from mmhub.evaluation import EVAL_SEED, TUNING_SEED, seed_range  # noqa: E402 - after the GL backend
 
-LOOKAHEADS = (0, 5, 10, 14, 17, 19, 20)
-SEARCH_SEED = TUNING_SEED  # the search's trials never use the final evaluation's seeds
+LOOKAHEADS = (0, 2, 5, 10, 19)
 TARGET = 90.0
-# --smoke: 1 demo per training object, 3 training steps, 1 trial per cell, two lookaheads, the final
-# evaluation on the first training object only, and trials that end within a second (grip opened
-# wide: the object drops), so every step runs in a few minutes
+VARIANTS = {"static": {}, "dynamic": {"dynamic": True}}
+RUNS = {"dpm": None, "dpm_static": {"dynamic": "false"}}  # name -> `--where` of its training data
+# --smoke: 1 demo per object and variant, 3 training steps, 1 trial per search cell, two
+# lookaheads and two brakings, the final evaluation on the first training object only, and trials
+# that end within a second (grip opened wide: the object drops), so every step runs in minutes
 SMOKE = {"episodes": 1, "steps": 3, "trials": 1, "search_trials": 1}
 SMOKE_LOOKAHEADS = (0, 19)
 SMOKE_TRIAL = {"loosening_units": 30}
-
-
-def _search_trials(job: tuple[str, int, int, int, dict]) -> tuple[int, list[tuple[float, bool]]]:
-    from mmhub.evaluation import rollout
-
-    run, lookahead, obj, trials, env_options = job
-    results = rollout(
-        run,
-        "slip",
-        trials,
-        seed=SEARCH_SEED,
-        progress=False,
-        overrides={"lookahead": str(lookahead)},
-        object=obj,
-        target=TARGET,
-        **env_options,
-    )
-    return lookahead, [(r.info["angle"] - TARGET, bool(r.success)) for r in results]
+SMOKE_TRAINING = {"tune_brakings": "[0, 3000]"}
 
 
 def collect_data(root: Path, episodes: int) -> Path:
-    """`episodes` demonstrations of each training object, one batch per object (resumable)."""
+    """`episodes` demonstrations of each training object, static then dynamic, one batch each
+    (resumable)."""
     from mmhub.envs.slip.objects import TRAINING_OBJECTS
 
     from mmhub.collect import collect_batches
 
-    batches = [(episodes * (i + 1), {"object": obj}) for i, obj in enumerate(TRAINING_OBJECTS)]
-    return collect_batches("slip", root, batches)
+    conditions = [{"object": o, "dynamic": d} for d in (False, True) for o in TRAINING_OBJECTS]
+    return collect_batches("slip", root, [(episodes * (i + 1), c) for i, c in enumerate(conditions)])
 
 
-def search_lookahead(
-    run: Path,
-    trials: int,
-    out: Path,
-    workers: int,
-    lookaheads: tuple[int, ...] = LOOKAHEADS,
-    env_options: dict | None = None,
-) -> tuple[int, list[dict]]:
+def train_runs(data: Path, out: Path, steps: int, training: dict[str, str]) -> dict[str, Path]:
+    from mmhub.training import train
+
+    runs = {}
+    for name, where in RUNS.items():
+        runs[name] = out / name
+        if not (runs[name] / "config.json").exists():
+            train("dpm", data, runs[name], {"steps": str(steps), **training}, where=where)
+    return runs
+
+
+def lookahead_curve(run: Path, trials: int, lookaheads: tuple[int, ...], trial: dict) -> tuple[int, list]:
     from mmhub.envs.slip.objects import TRAINING_OBJECTS
+    from mmhub.policies.dpm.controller_search import search
 
-    from mmhub.parallel import progress_map, single_thread_torch
-
-    jobs = [(str(run), la, obj, trials, env_options or {}) for la in lookaheads for obj in TRAINING_OBJECTS]
-    outcomes: dict[int, list[tuple[float, bool]]] = {la: [] for la in lookaheads}
-    for lookahead, runs in progress_map(
-        _search_trials, jobs, workers, "lookahead", initializer=single_thread_torch
-    ):
-        outcomes[lookahead] += runs
-    curve = []
-    for la in lookaheads:
-        offsets = [o for o, _ in outcomes[la]]
-        curve.append(
-            {
-                "lookahead": la,
-                "trials": len(offsets),
-                "mean_offset_deg": sum(offsets) / len(offsets),
-                "mean_abs_offset_deg": sum(abs(o) for o in offsets) / len(offsets),
-                "success_rate": sum(s for _, s in outcomes[la]) / len(offsets),
-            }
-        )
-    best = min(curve, key=lambda c: c["mean_abs_offset_deg"])["lookahead"]
-    _plot_curve(curve, best, out / "lookahead.png")
-    return best, curve
+    conditions = [{"object": o, **v, **trial} for o in TRAINING_OBJECTS for v in VARIANTS.values()]
+    best, curve = search(run, [{"lookahead": str(la)} for la in lookaheads], conditions, trials, TARGET)
+    return int(curve[best]["lookahead"]), curve
 
 
-def _plot_curve(curve: list[dict], best: int, path: Path) -> None:
+def _plot_curve(curve: list[dict], key: str, chosen: str, label: str, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     figure, axis = plt.subplots(figsize=(6, 3.5))
-    xs = [c["lookahead"] for c in curve]
+    xs = [float(c[key]) for c in curve]
     axis.plot(xs, [c["mean_offset_deg"] for c in curve], marker="o", label="mean offset")
     axis.plot(xs, [c["mean_abs_offset_deg"] for c in curve], marker="s", label="mean |offset|")
     axis.axhline(0, color="grey", lw=0.8)
-    axis.axvline(best, color="tab:green", ls="--", label=f"chosen l = {best}")
-    axis.set_xlabel("lookahead l (steps of 10 ms)")
+    axis.axvline(float(chosen), color="tab:green", ls="--", label=f"{key} = {chosen}")
+    axis.set_xlabel(label)
     axis.set_ylabel("final angle - 90 (deg)")
-    axis.set_title("training objects 1 and 2")
+    axis.set_title("training objects 1 and 2, static and dynamic (tuning seeds)")
     axis.legend()
     figure.tight_layout()
     figure.savefig(path, dpi=110)
@@ -126,86 +96,127 @@ def main() -> None:
     from mmhub.envs.slip.objects import TRAINING_OBJECTS
 
     from mmhub.evaluation import evaluate
-    from mmhub.training import train
+    from mmhub.runs import read_metrics
 
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--out", type=Path, default=None, help="default outputs/slip; --smoke: a temp dir")
-    parser.add_argument("--episodes", type=int, default=100, help="demonstrations per training object")
+    parser.add_argument("--episodes", type=int, default=100, help="demonstrations per object and variant")
     parser.add_argument("--steps", type=int, default=4000, help="DPM training steps")
     parser.add_argument("--trials", type=int, default=10, help="trials per object in the final evaluation")
-    parser.add_argument("--search-trials", type=int, default=5, help="trials per training object and l")
+    parser.add_argument("--search-trials", type=int, default=5, help="trials per condition and lookahead")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--resume", action="store_true", help="keep every finished step's outputs")
     parser.add_argument("--smoke", action="store_true", help="every step on tiny data (sets the counts)")
     args = parser.parse_args()
     if args.smoke:
         vars(args).update(SMOKE)
     out = args.out or (Path(tempfile.mkdtemp(prefix="mmhub-slip-")) if args.smoke else Path("outputs/slip"))
     out.mkdir(parents=True, exist_ok=True)
+    lookaheads, trial = (SMOKE_LOOKAHEADS, SMOKE_TRIAL) if args.smoke else (LOOKAHEADS, {})
+    training = {"tune_trials": str(args.search_trials), **(SMOKE_TRAINING if args.smoke else {})}
 
     data = collect_data(out / "data" / "train", args.episodes)
-    run = out / "dpm"
-    if not (run / "config.json").exists():
-        train("dpm", data, run, {"steps": str(args.steps)})
-    evaluate(run, out / "offline", dataset=data)
-
-    lookaheads, trial = (SMOKE_LOOKAHEADS, SMOKE_TRIAL) if args.smoke else (LOOKAHEADS, {})
-    best, curve = search_lookahead(run, args.search_trials, out, args.workers, lookaheads, trial)
-    (out / "lookahead.json").write_text(json.dumps({"chosen": best, "curve": curve}, indent=2))
+    runs = train_runs(data, out, args.steps, training)
+    if not (args.resume and (out / "offline" / "metrics.json").exists()):
+        evaluate(runs["dpm"], out / "offline", dataset=data)
+    curve_file = out / "lookahead.json"
+    if args.resume and curve_file.exists():
+        best, curve = (json.loads(curve_file.read_text())[k] for k in ("chosen", "curve"))
+    else:
+        best, curve = lookahead_curve(runs["dpm"], args.search_trials, lookaheads, trial)
+        curve_file.write_text(json.dumps({"chosen": best, "curve": curve}, indent=2))
+    _plot_curve(curve, "lookahead", str(best), "lookahead l (steps of 10 ms)", out / "lookahead.png")
+    braking = [r for r in read_metrics(runs["dpm"]) if r.get("split") == "controller"]
+    if braking:
+        chosen = next(r["braking"] for r in braking if r["chosen"])
+        _plot_curve(braking, "braking", chosen, "braking (deg/s^2; 0 = not modelled)", out / "braking.png")
 
     if args.smoke:  # the suite runs every object unless one is named
         trial = {**trial, "object": TRAINING_OBJECTS[0]}
-    for name, options in (("static", {}), ("dynamic", {"dynamic": True})):
-        evaluate(
-            run,
-            out / name,
-            env="slip",
-            episodes=args.trials,
-            env_options={"target": TARGET, **options, **trial},
-            overrides={"lookahead": str(best)},  # the run folder keeps its trained config
-        )
-    _summary(out, best, curve)
+    for name, run in runs.items():
+        for variant, options in VARIANTS.items():
+            target = out / f"{name}_{variant}"
+            if not (args.resume and (target / "metrics.json").exists()):
+                evaluate(
+                    run,
+                    target,
+                    env="slip",
+                    episodes=args.trials,
+                    env_options={"target": TARGET, **options, **trial},
+                    workers=args.workers,
+                )
+    _summary(out, runs, best, curve, braking, args.trials)
 
 
-def _summary(out: Path, best: int, curve: list[dict]) -> None:
+def _offset_table(per_object: dict) -> list[str]:
+    lines = ["| object | mean | std | mean abs | within 8 deg |", "|---|---|---|---|---|"]
+    lines += [
+        f"| {i} | {m['mean_offset_deg']:+.1f} | {m['std_deg']:.1f} | {m['mean_abs_offset_deg']:.1f} | "
+        f"{m['successes']}/{m['trials']} |"
+        for i, m in per_object.items()
+    ]
+    return lines
+
+
+def _summary(out: Path, runs: dict, best: int, curve: list[dict], braking: list[dict], trials: int) -> None:
     from mmhub.envs.slip.objects import TRAINING_OBJECTS
     from mmhub.envs.slip.suite import TOLERANCE
 
+    from mmhub.policy import load_config
+
     offline = json.loads((out / "offline" / "metrics.json").read_text())["offline"]
-    lines = ["# Slip control with the DPM", "", "## Offline (test split)", ""]
+    lines = ["# Slip control with the DPM", ""]
+    lines += [
+        f"Tuning (the braking search inside `mmhub train dpm`, the lookahead curve) ran on seeds "
+        f"{TUNING_SEED:,}+ ({seed_range(TUNING_SEED)} range); every table of final angles on "
+        f"{EVAL_SEED:,}-{EVAL_SEED + trials - 1:,} per object ({seed_range(EVAL_SEED)} range).",
+        "",
+        "## Offline (test split of `dpm`)",
+        "",
+    ]
     lines += [
         f"- {k}: {v:.3g}" if isinstance(v, float) else f"- {k}: {v}"
         for k, v in offline.items()
         if k != "episodes"
     ]
-    lines += [
-        "",
-        f"## Lookahead search (chosen l = {best})",
-        "",
-        "| l | trials | mean offset | mean abs offset | success |",
-    ]
-    lines += ["|---|---|---|---|---|"]
+    if braking:
+        lines += ["", "## Braking search (`mmhub train dpm`, training conditions)", ""]
+        lines += ["| braking (deg/s^2) | trials | mean offset | mean abs offset | within 8 deg |"]
+        lines += ["|---|---|---|---|---|"]
+        lines += [
+            f"| {c['braking']}{' (chosen)' if c['chosen'] else ''} | {c['trials']} | "
+            f"{c['mean_offset_deg']:+.1f} | {c['mean_abs_offset_deg']:.1f} | "
+            f"{100 * c['within_tolerance']:.0f}% |"
+            for c in braking
+        ]
+    default = load_config(runs["dpm"]).lookahead
+    lines += ["", f"## Lookahead curve (best l = {best}; the runs use l = {default})", ""]
+    lines += ["| l | trials | mean offset | mean abs offset | within 8 deg |", "|---|---|---|---|---|"]
     lines += [
         f"| {c['lookahead']} | {c['trials']} | {c['mean_offset_deg']:+.1f} | "
-        f"{c['mean_abs_offset_deg']:.1f} | {100 * c['success_rate']:.0f}% |"
+        f"{c['mean_abs_offset_deg']:.1f} | {100 * c['within_tolerance']:.0f}% |"
         for c in curve
     ]
-    for name in ("static", "dynamic"):
-        per_object = json.loads((out / name / "metrics.json").read_text())["per_object"]
-        ok = [int(i) for i, m in per_object.items() if abs(m["mean_offset_deg"]) <= TOLERANCE]
-        unseen = [i for i in ok if i not in TRAINING_OBJECTS]
-        lines += ["", f"## {name}: final angle - 90 per object", "", "| object | mean | std | mean abs |"]
-        lines += ["|---|---|---|---|"]
-        lines += [
-            f"| {i} | {m['mean_offset_deg']:+.1f} | {m['std_deg']:.1f} | {m['mean_abs_offset_deg']:.1f} |"
-            for i, m in per_object.items()
-        ]
-        lines += [
-            "",
-            f"Mean within +-{TOLERANCE:.0f} deg: {len(ok)} of {len(per_object)} objects "
-            f"({len(unseen)} of 6 unseen).",
-        ]
+    for name in runs:
+        config = load_config(runs[name])
+        trained_on = "static and dynamic slips" if name == "dpm" else "static slips only (the research)"
+        lines += ["", f"## `{name}`: trained on {trained_on}, braking {config.braking:g} deg/s^2"]
+        for variant in VARIANTS:
+            per_object = json.loads((out / f"{name}_{variant}" / "metrics.json").read_text())["per_object"]
+            ok = [int(i) for i, m in per_object.items() if abs(m["mean_offset_deg"]) <= 5.0]
+            unseen = [i for i in ok if i not in TRAINING_OBJECTS]
+            within = sum(m["successes"] for m in per_object.values())
+            total = sum(m["trials"] for m in per_object.values())
+            lines += ["", f"### {variant}: final angle - 90 per object", "", *_offset_table(per_object), ""]
+            lines += [
+                f"Mean within +-5 deg: {len(ok)} of {len(per_object)} objects ({len(unseen)} unseen); "
+                f"within +-{TOLERANCE:.0f}: "
+                f"{sum(abs(m['mean_offset_deg']) <= TOLERANCE for m in per_object.values())} objects; "
+                f"trials within +-{TOLERANCE:.0f} and held: {within}/{total}."
+            ]
+    lines += ["", "![lookahead](lookahead.png)"] + (["", "![braking](braking.png)"] if braking else [])
     (out / "report.md").write_text("\n".join(lines) + "\n")
     print(f"summary written to {out / 'report.md'}")
 

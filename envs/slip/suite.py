@@ -183,7 +183,13 @@ class SlipSuite(Suite):
                 ]
             )
         report.metrics["per_object"] = {
-            str(row[0]): {"mean_offset_deg": row[3], "std_deg": row[4], "mean_abs_offset_deg": row[5]}
+            str(row[0]): {
+                "mean_offset_deg": row[3],
+                "std_deg": row[4],
+                "mean_abs_offset_deg": row[5],
+                "trials": row[2],
+                "successes": sum(r.success for r in by_object[row[0]]),
+            }
             for row in rows
         }
         report.tables.append(

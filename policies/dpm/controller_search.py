@@ -1,5 +1,6 @@
 """Choosing the slip controller's settings by rollouts: each candidate (a set of config overrides)
-runs `trials` trials per object to one target on tuning seeds, and the least mean |offset| wins.
+runs `trials` trials per condition (slip env options: an object, the dynamic variant) to one
+target on tuning seeds, and the least mean |offset| wins.
 
 `mmhub train dpm` searches `braking` this way after training (`DPMPolicy.tune`);
 scripts/eval_slip.py draws the lookahead curve with it.
@@ -14,10 +15,10 @@ from typing import Any
 TARGET_KEY = "mean_abs_offset_deg"  # what the search minimizes
 
 
-def _trials(job: tuple[str, dict[str, str], int, int, float, dict[str, Any]]) -> list[float]:
+def _trials(job: tuple[str, dict[str, str], dict[str, Any], int, float]) -> list[float]:
     from mmhub.evaluation import TUNING_SEED, rollout
 
-    run, overrides, obj, trials, target, env_options = job
+    run, overrides, condition, trials, target = job
     results = rollout(
         run,
         "slip",
@@ -25,9 +26,8 @@ def _trials(job: tuple[str, dict[str, str], int, int, float, dict[str, Any]]) ->
         seed=TUNING_SEED,  # the search never sees the seeds reported numbers come from
         progress=False,
         overrides=overrides,
-        object=obj,
         target=target,
-        **env_options,
+        **condition,
     )
     return [r.info["angle"] - target for r in results]
 
@@ -35,12 +35,11 @@ def _trials(job: tuple[str, dict[str, str], int, int, float, dict[str, Any]]) ->
 def search(
     run: str | Path,
     candidates: list[dict[str, str]],
-    objects: list[int],
+    conditions: list[dict[str, Any]],
     trials: int,
     target: float,
     workers: int | None = None,
     progress: bool = True,
-    env_options: dict[str, Any] | None = None,
 ) -> tuple[int, list[dict[str, Any]]]:
     """Every candidate's outcome (its overrides, trials, mean offset, mean |offset|, share within
     the suite's tolerance) and the index of the best one."""
@@ -48,7 +47,7 @@ def search(
 
     from mmhub.parallel import progress_map, single_thread_torch
 
-    jobs = [(str(run), c, obj, trials, target, env_options or {}) for c in candidates for obj in objects]
+    jobs = [(str(run), c, condition, trials, target) for c in candidates for condition in conditions]
     offsets = progress_map(
         _trials,
         jobs,
@@ -59,7 +58,7 @@ def search(
     )
     curve = []
     for i, candidate in enumerate(candidates):
-        mine = [o for runs in offsets[i * len(objects) : (i + 1) * len(objects)] for o in runs]
+        mine = [o for runs in offsets[i * len(conditions) : (i + 1) * len(conditions)] for o in runs]
         curve.append(
             {
                 **candidate,

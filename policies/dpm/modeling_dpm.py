@@ -120,30 +120,35 @@ class DPMPolicy(Policy):
         return np.array([CLOSE if self._closed else float(observation["grip.loosened"])], dtype=np.float32)
 
     def tune(self, run: Path, train_episodes: list[dict], progress: bool = True) -> None:
-        """Pick `braking` from `tune_brakings` by rollouts with the training split's objects
-        (`controller_search`, tuning seeds); write it to the run's config, every candidate to its
-        metrics (split "controller")."""
+        """Pick `braking` from `tune_brakings` by rollouts in the training split's conditions (each
+        object, static or dynamic as recorded; `controller_search`, tuning seeds); write it to the
+        run's config, every candidate to its metrics (split "controller")."""
         from mmhub.runs import log_metrics
 
         from .controller_search import TARGET_KEY, search
 
         if not self.config.tune_trials:
             return
-        objects = sorted({int(e["object"]) for e in train_episodes if "object" in e})
-        if not objects:
+        recorded = {
+            (int(e["object"]), bool(e.get("dynamic", False))) for e in train_episodes if "object" in e
+        }
+        if not recorded:
             raise ValueError(f"{run}: the training episodes name no slip object to tune the controller on")
+        conditions = [{"object": obj, "dynamic": dynamic} for obj, dynamic in sorted(recorded)]
         candidates = [{"braking": str(b)} for b in self.config.tune_brakings]
         best, curve = search(
-            run, candidates, objects, self.config.tune_trials, self.config.target_angle, progress=progress
+            run, candidates, conditions, self.config.tune_trials, self.config.target_angle, progress=progress
         )
         for i, outcome in enumerate(curve):
-            log_metrics(run, {"split": "controller", "objects": objects, "chosen": i == best, **outcome})
+            log_metrics(
+                run, {"split": "controller", "conditions": conditions, "chosen": i == best, **outcome}
+            )
         self.config = dataclasses.replace(self.config, braking=float(curve[best]["braking"]))
         self.save_pretrained(run)
         if progress:
             print(
                 f"controller: braking {self.config.braking:g} deg/s^2 ({TARGET_KEY} "
-                f"{curve[best][TARGET_KEY]:.1f} on objects {objects}, tuning seeds)"
+                f"{curve[best][TARGET_KEY]:.1f} over {conditions}, tuning seeds)"
             )
 
     # --- data: slip samples only, balanced over angles ----------------------------------------

@@ -247,14 +247,23 @@ def test_eval_slip(smoke_runs):
 
     out, _ = smoke(smoke_runs, "eval_slip")
     lookahead = json.loads((out / "lookahead.json").read_text())
-    assert [c["lookahead"] for c in lookahead["curve"]] == [0, 19]
-    run_config = json.loads((out / "dpm" / "config.json").read_text())
-    assert run_config["lookahead"] == DPMConfig().lookahead, "the search must not rewrite the run's config"
-    static = json.loads((out / "static" / "metrics.json").read_text())
-    assert static["config_overrides"] == {"lookahead": str(lookahead["chosen"])}
-    assert list(static["per_object"]) == ["1"]
+    assert [c["lookahead"] for c in lookahead["curve"]] == ["0", "19"]
+    for run in ("dpm", "dpm_static"):
+        config = json.loads((out / run / "config.json").read_text())
+        assert config["lookahead"] == DPMConfig().lookahead, "the curve must not rewrite the run's config"
+        searched = [json.loads(line) for line in (out / run / "metrics.jsonl").read_text().splitlines()]
+        chosen = [r["braking"] for r in searched if r["split"] == "controller" and r["chosen"]]
+        assert [float(b) for b in chosen] == [config["braking"]], "training chose the run's braking"
+        for variant in ("static", "dynamic"):
+            final = json.loads((out / f"{run}_{variant}" / "metrics.json").read_text())
+            assert final["config_overrides"] == {} and list(final["per_object"]) == ["1"]
+            assert final["env_options"].get("dynamic", False) == (variant == "dynamic")
+    conditions = {json.dumps(c, sort_keys=True) for c in searched[-1]["conditions"]}
+    assert len(conditions) == 2, "dpm_static is tuned on the static training slips only"
     assert json.loads((out / "offline" / "metrics.json").read_text())["offline"]["mae_deg"] >= 0
-    assert "## Lookahead search" in (out / "report.md").read_text()
+    report = (out / "report.md").read_text()
+    assert "## Lookahead curve" in report and "## Braking search" in report and "### dynamic" in report
+    assert (out / "braking.png").stat().st_size > 0
 
 
 def test_eval_tabletop_detector(smoke_runs):

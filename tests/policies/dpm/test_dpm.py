@@ -157,7 +157,9 @@ def test_cli_collects_trains_and_evaluates_on_the_slip_suite(tmp_path, capsys):
         for r in map(json.loads, (run / "metrics.jsonl").read_text().splitlines())
         if r["split"] == "controller"
     ]
-    assert [r["braking"] for r in searched] == ["0", "3000"] and all(r["objects"] == [5] for r in searched)
+    assert [r["braking"] for r in searched] == ["0", "3000"] and all(
+        r["conditions"] == [{"object": 5, "dynamic": False}] for r in searched
+    )
     chosen = min(searched, key=lambda r: r["mean_abs_offset_deg"])
     assert [r["chosen"] for r in searched] == [r is chosen for r in searched]
     assert load_policy(run).config.braking == float(chosen["braking"]), "the chosen braking is the run's"
