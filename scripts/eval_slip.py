@@ -37,7 +37,7 @@ RUNS = {"dpm": None, "dpm_static": {"dynamic": "false"}}  # name -> `--where` of
 SMOKE = {"episodes": 1, "steps": 3, "trials": 1, "search_trials": 1}
 SMOKE_LOOKAHEADS = (0, 19)
 SMOKE_TRIAL = {"loosening_units": 30}
-SMOKE_TRAINING = {"tune_brakings": "[0, 3000]"}
+SMOKE_TRAINING = {"tune_brakings": "[3000]", "tune_braking_force_exponents": "[0]"}
 
 
 def collect_data(root: Path, episodes: int) -> Path:
@@ -71,22 +71,24 @@ def lookahead_curve(run: Path, trials: int, lookaheads: tuple[int, ...], trial: 
     return int(curve[best]["lookahead"]), curve
 
 
-def _plot_curve(curve: list[dict], key: str, chosen: str, label: str, path: Path) -> None:
+def _plot_curve(curves: dict[str, list[dict]], key: str, chosen: float, label: str, path: Path) -> None:
+    """Mean and mean |offset| against `key`, one pair of lines per labelled curve."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     figure, axis = plt.subplots(figsize=(6, 3.5))
-    xs = [float(c[key]) for c in curve]
-    axis.plot(xs, [c["mean_offset_deg"] for c in curve], marker="o", label="mean offset")
-    axis.plot(xs, [c["mean_abs_offset_deg"] for c in curve], marker="s", label="mean |offset|")
+    for name, curve in curves.items():
+        xs = [float(c[key]) for c in curve]
+        axis.plot(xs, [c["mean_offset_deg"] for c in curve], marker="o", label=f"mean offset{name}")
+        axis.plot(xs, [c["mean_abs_offset_deg"] for c in curve], marker="s", label=f"mean |offset|{name}")
     axis.axhline(0, color="grey", lw=0.8)
-    axis.axvline(float(chosen), color="tab:green", ls="--", label=f"{key} = {chosen}")
+    axis.axvline(chosen, color="tab:green", ls="--", label=f"chosen {key} = {chosen:g}")
     axis.set_xlabel(label)
     axis.set_ylabel("final angle - 90 (deg)")
     axis.set_title("training objects 1 and 2, static and dynamic (tuning seeds)")
-    axis.legend()
+    axis.legend(fontsize=7)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
@@ -127,17 +129,26 @@ def main() -> None:
     else:
         best, curve = lookahead_curve(runs["dpm"], args.search_trials, lookaheads, trial)
         curve_file.write_text(json.dumps({"chosen": best, "curve": curve}, indent=2))
-    _plot_curve(curve, "lookahead", str(best), "lookahead l (steps of 10 ms)", out / "lookahead.png")
+    _plot_curve({"": curve}, "lookahead", best, "lookahead l (steps of 10 ms)", out / "lookahead.png")
     braking = [r for r in read_metrics(runs["dpm"]) if r.get("split") == "controller"]
     if braking:
-        chosen = next(r["braking"] for r in braking if r["chosen"])
-        _plot_curve(braking, "braking", chosen, "braking (deg/s^2; 0 = not modelled)", out / "braking.png")
+        chosen = float(next(r["braking"] for r in braking if r["chosen"]))
+        exponents = sorted({r["braking_force_exponent"] for r in braking if float(r["braking"]) > 0})
+        curves = {
+            f", force exponent {e}": [
+                r for r in braking if r["braking_force_exponent"] == e or r["braking"] == "0"
+            ]
+            for e in exponents
+        }
+        _plot_curve(
+            curves, "braking", chosen, "braking at 10 N (deg/s^2; 0 = not modelled)", out / "braking.png"
+        )
 
     if args.smoke:  # the suite runs every object unless one is named
         trial = {**trial, "object": TRAINING_OBJECTS[0]}
     for name, run in runs.items():
         for variant, options in VARIANTS.items():
-            target = out / f"{name}_{variant}"
+            target = out / "objects" / name / variant
             if not (args.resume and (target / "metrics.json").exists()):
                 evaluate(
                     run,
@@ -183,10 +194,14 @@ def _summary(out: Path, runs: dict, best: int, curve: list[dict], braking: list[
     ]
     if braking:
         lines += ["", "## Braking search (`mmhub train dpm`, training conditions)", ""]
-        lines += ["| braking (deg/s^2) | trials | mean offset | mean abs offset | within 8 deg |"]
-        lines += ["|---|---|---|---|---|"]
         lines += [
-            f"| {c['braking']}{' (chosen)' if c['chosen'] else ''} | {c['trials']} | "
+            "| braking at 10 N (deg/s^2) | force exponent | trials | mean offset | mean abs offset "
+            "| within 8 deg |"
+        ]
+        lines += ["|---|---|---|---|---|---|"]
+        lines += [
+            f"| {c['braking']}{' (chosen)' if c['chosen'] else ''} | {c['braking_force_exponent']} | "
+            f"{c['trials']} | "
             f"{c['mean_offset_deg']:+.1f} | {c['mean_abs_offset_deg']:.1f} | "
             f"{100 * c['within_tolerance']:.0f}% |"
             for c in braking
@@ -202,9 +217,15 @@ def _summary(out: Path, runs: dict, best: int, curve: list[dict], braking: list[
     for name in runs:
         config = load_config(runs[name])
         trained_on = "static and dynamic slips" if name == "dpm" else "static slips only (the research)"
-        lines += ["", f"## `{name}`: trained on {trained_on}, braking {config.braking:g} deg/s^2"]
+        lines += [
+            "",
+            f"## `{name}`: trained on {trained_on}; braking {config.braking:g} deg/s^2 at 10 N, "
+            f"force exponent {config.braking_force_exponent:g}",
+        ]
         for variant in VARIANTS:
-            per_object = json.loads((out / f"{name}_{variant}" / "metrics.json").read_text())["per_object"]
+            per_object = json.loads((out / "objects" / name / variant / "metrics.json").read_text())[
+                "per_object"
+            ]
             ok = [int(i) for i, m in per_object.items() if abs(m["mean_offset_deg"]) <= 5.0]
             unseen = [i for i in ok if i not in TRAINING_OBJECTS]
             within = sum(m["successes"] for m in per_object.values())

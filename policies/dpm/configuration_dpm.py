@@ -9,6 +9,7 @@ from mmhub.policy import PolicyConfig, config_field, one_of
 
 TACTILE, ANGLE = "observation.tactile", "annotation.object_angle"
 STEP_SECONDS = 0.01  # one predicted step: the slip suite's 100 Hz
+REFERENCE_FORCE = 10.0  # N on both pads together, where `braking` holds as set
 
 
 @dataclass
@@ -44,16 +45,21 @@ class DPMConfig(PolicyConfig):
     # (training objects, tuning seeds) found 0 best (README: the slip numbers)
     lookahead: int = 0
     # the object turns on while the grip force rises after the close, the faster it turned the
-    # further: the controller closes once the predicted angle plus v^2 / (2 braking) reaches the
-    # target, v the angular velocity the model predicts (deg/s, over `velocity_steps`); 0 = not
-    # modelled. `mmhub train dpm` picks it from `tune_brakings` (below)
+    # further: the controller closes once the predicted angle plus v^2 / (2 b) reaches the target,
+    # v the angular velocity the model predicts (deg/s, over `velocity_steps`). A heavier object
+    # brakes more slowly and was calibrated to slip under a firmer squeeze, so b is `braking` at
+    # 10 N on the pads, scaled by (pad force / 10 N)^-braking_force_exponent. braking 0 = not
+    # modelled. `mmhub train dpm` picks both (below)
     braking: float = config_field(0.0, minimum=0)  # deg/s^2
+    braking_force_exponent: float = config_field(0.0, minimum=0)
     velocity_steps: int = config_field(5, minimum=1)
-    # after training: `tune_trials` rollouts to `target_angle` per training object (the objects of
-    # the training split) and candidate, on tuning seeds; the least mean |offset| is written to the
-    # run's config and every candidate to its metrics. 0 keeps `braking` as set
+    # after training: `tune_trials` rollouts to `target_angle` per training condition (the objects
+    # of the training split, static or dynamic as recorded) and candidate, on tuning seeds: no
+    # braking, then every braking x exponent. The least mean |offset| is written to the run's config
+    # and every candidate to its metrics. 0 keeps `braking` and its exponent as set
     tune_trials: int = config_field(5, minimum=0)
-    tune_brakings: list[float] = field(default_factory=lambda: [0.0, 2000.0, 3000.0, 4500.0, 7000.0])
+    tune_brakings: list[float] = field(default_factory=lambda: [2000.0, 3000.0, 4500.0, 7000.0])
+    tune_braking_force_exponents: list[float] = field(default_factory=lambda: [0.0, 0.5])
     confirm_steps: int = 5  # grasp validated: predictions below the target for this many steps
     eval_targets: list[float] = field(default_factory=lambda: [20.0 * i for i in range(1, 9)])  # 20..160
 

@@ -22,8 +22,8 @@ from torch import nn
 from mmhub.datasets.loading import iterate_batches
 from mmhub.policy import Policy, Prediction
 
-from .configuration_dpm import ANGLE, STEP_SECONDS, TACTILE, DPMConfig
-from .processor_dpm import DPMProcessor
+from .configuration_dpm import ANGLE, REFERENCE_FORCE, STEP_SECONDS, TACTILE, DPMConfig
+from .processor_dpm import PADS, TAXELS, DPMProcessor
 
 CLOSE = 255.0  # gripper command of a full grasp
 
@@ -92,15 +92,17 @@ class DPMPolicy(Policy):
         self._closed = False
         self.last_prediction: np.ndarray | None = None
 
-    def stopping_angle(self, predicted: np.ndarray) -> float:
+    def stopping_angle(self, predicted: np.ndarray, pad_force: float = REFERENCE_FORCE) -> float:
         """Where the object would come to rest if the gripper closed now: the angle predicted
-        `lookahead` steps ahead plus v^2 / (2 braking), v the predicted angular velocity (deg/s)."""
+        `lookahead` steps ahead plus v^2 / (2 b), v the predicted angular velocity (deg/s) and b the
+        braking at this total `pad_force` (N)."""
         ahead = float(predicted[self.config.lookahead])
         if self.config.braking <= 0:
             return ahead
         k = self.config.velocity_steps
         velocity = max(0.0, float(predicted[k] - predicted[0]) / (k * STEP_SECONDS))
-        return ahead + velocity**2 / (2 * self.config.braking)
+        scale = (max(pad_force, 0.1) / REFERENCE_FORCE) ** -self.config.braking_force_exponent
+        return ahead + velocity**2 / (2 * self.config.braking * scale)
 
     @torch.no_grad()
     def select_action(self, observation: dict[str, Any]) -> np.ndarray:
@@ -112,7 +114,8 @@ class DPMPolicy(Policy):
         target = float(observation.get("goal.angle", self.config.target_angle))
         if not self._closed and len(self._window) == self._window.maxlen:
             self.last_prediction = self.predict({TACTILE: np.stack(self._window)}).mean.numpy()
-            stopping = self.stopping_angle(self.last_prediction)
+            pad_force = float(self._window[-1][: PADS * TAXELS].sum())
+            stopping = self.stopping_angle(self.last_prediction, pad_force)
             if self._confirmed < self.config.confirm_steps:  # the grasp is validated first
                 self._confirmed = self._confirmed + 1 if stopping < target else 0
             elif stopping >= target:
@@ -120,9 +123,10 @@ class DPMPolicy(Policy):
         return np.array([CLOSE if self._closed else float(observation["grip.loosened"])], dtype=np.float32)
 
     def tune(self, run: Path, train_episodes: list[dict], progress: bool = True) -> None:
-        """Pick `braking` from `tune_brakings` by rollouts in the training split's conditions (each
-        object, static or dynamic as recorded; `controller_search`, tuning seeds); write it to the
-        run's config, every candidate to its metrics (split "controller")."""
+        """Pick `braking` and its force exponent (no braking, or `tune_brakings` x
+        `tune_braking_force_exponents`) by rollouts in the training split's conditions (each object,
+        static or dynamic as recorded; `controller_search`, tuning seeds); write them to the run's
+        config, every candidate to its metrics (split "controller")."""
         from mmhub.runs import log_metrics
 
         from .controller_search import TARGET_KEY, search
@@ -135,7 +139,11 @@ class DPMPolicy(Policy):
         if not recorded:
             raise ValueError(f"{run}: the training episodes name no slip object to tune the controller on")
         conditions = [{"object": obj, "dynamic": dynamic} for obj, dynamic in sorted(recorded)]
-        candidates = [{"braking": str(b)} for b in self.config.tune_brakings]
+        candidates = [{"braking": "0", "braking_force_exponent": "0"}] + [
+            {"braking": str(b), "braking_force_exponent": str(e)}
+            for b in self.config.tune_brakings
+            for e in self.config.tune_braking_force_exponents
+        ]
         best, curve = search(
             run, candidates, conditions, self.config.tune_trials, self.config.target_angle, progress=progress
         )
@@ -143,11 +151,13 @@ class DPMPolicy(Policy):
             log_metrics(
                 run, {"split": "controller", "conditions": conditions, "chosen": i == best, **outcome}
             )
-        self.config = dataclasses.replace(self.config, braking=float(curve[best]["braking"]))
+        chosen = {k: float(curve[best][k]) for k in candidates[0]}
+        self.config = dataclasses.replace(self.config, **chosen)
         self.save_pretrained(run)
         if progress:
             print(
-                f"controller: braking {self.config.braking:g} deg/s^2 ({TARGET_KEY} "
+                f"controller: braking {self.config.braking:g} deg/s^2 at {REFERENCE_FORCE:g} N, force "
+                f"exponent {self.config.braking_force_exponent:g} ({TARGET_KEY} "
                 f"{curve[best][TARGET_KEY]:.1f} over {conditions}, tuning seeds)"
             )
 

@@ -252,10 +252,12 @@ def test_eval_slip(smoke_runs):
         config = json.loads((out / run / "config.json").read_text())
         assert config["lookahead"] == DPMConfig().lookahead, "the curve must not rewrite the run's config"
         searched = [json.loads(line) for line in (out / run / "metrics.jsonl").read_text().splitlines()]
-        chosen = [r["braking"] for r in searched if r["split"] == "controller" and r["chosen"]]
-        assert [float(b) for b in chosen] == [config["braking"]], "training chose the run's braking"
+        chosen = [r for r in searched if r["split"] == "controller" and r["chosen"]]
+        assert [(float(r["braking"]), float(r["braking_force_exponent"])) for r in chosen] == [
+            (config["braking"], config["braking_force_exponent"])
+        ], "training chose the run's braking"
         for variant in ("static", "dynamic"):
-            final = json.loads((out / f"{run}_{variant}" / "metrics.json").read_text())
+            final = json.loads((out / "objects" / run / variant / "metrics.json").read_text())
             assert final["config_overrides"] == {} and list(final["per_object"]) == ["1"]
             assert final["env_options"].get("dynamic", False) == (variant == "dynamic")
     conditions = {json.dumps(c, sort_keys=True) for c in searched[-1]["conditions"]}

@@ -123,6 +123,16 @@ def test_braking_closes_earlier_the_faster_the_object_is_predicted_to_turn(dpm_r
     assert closing_angle(200.0) == 80 and closing_angle(20.0) == 90
 
 
+def test_braking_is_slower_under_the_firmer_squeeze_of_a_heavier_object(dpm_run):
+    policy = load_policy(dpm_run)
+    policy.config.braking, policy.config.braking_force_exponent = 2000.0, 0.5
+    turning = 40 + 4.0 * torch.arange(21.0)  # 400 deg/s: 40 degrees to stop at 10 N
+    assert policy.stopping_angle(turning.numpy(), pad_force=10.0) == pytest.approx(80.0)
+    assert policy.stopping_angle(turning.numpy(), pad_force=40.0) == pytest.approx(120.0), "b / 2 at 4x"
+    policy.config.braking_force_exponent = 0.0
+    assert policy.stopping_angle(turning.numpy(), pad_force=40.0) == pytest.approx(80.0)
+
+
 def test_per_pad_input_sees_the_contact_shape_whatever_the_squeeze():
     rng = np.random.default_rng(0)
     window = torch.from_numpy(rng.uniform(0, 2, (6, 58))).float()
@@ -148,7 +158,14 @@ def test_offline_report_has_error_boxes_and_monte_carlo_spread_per_target(dpm_ru
 def test_cli_collects_trains_and_evaluates_on_the_slip_suite(tmp_path, capsys):
     data, run, out = tmp_path / "slip", tmp_path / "dpm", tmp_path / "eval"
     assert main(["collect", "slip", "--episodes", "2", "--object", "5", "--root", str(data)]) == 0
-    tuning = ["--set", "tune_trials=1", "--set", "tune_brakings=[0, 3000]"]
+    tuning = [
+        "--set",
+        "tune_trials=1",
+        "--set",
+        "tune_brakings=[3000]",
+        "--set",
+        "tune_braking_force_exponents=[0]",
+    ]
     assert (
         main(["train", "dpm", "--dataset", str(data), "--out", str(run), "--set", "steps=20", *tuning]) == 0
     )
