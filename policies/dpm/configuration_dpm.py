@@ -49,9 +49,10 @@ class DPMConfig(PolicyConfig):
     # v the angular velocity the model predicts (deg/s, over `velocity_steps`). A heavier object
     # brakes more slowly and was calibrated to slip under a firmer squeeze, so b is `braking` at
     # 10 N on the pads, scaled by (pad force / 10 N)^-braking_force_exponent. braking 0 = not
-    # modelled. `mmhub train dpm` picks both (below)
-    braking: float = config_field(0.0, minimum=0)  # deg/s^2
-    braking_force_exponent: float = config_field(0.0, minimum=0)
+    # modelled. `mmhub train dpm` picks both (below); the defaults are what it picked for the
+    # README's data (mean |offset| 1.5 deg on the training conditions; README: the slip numbers)
+    braking: float = config_field(4500.0, minimum=0)  # deg/s^2
+    braking_force_exponent: float = config_field(0.5, minimum=0)
     velocity_steps: int = config_field(5, minimum=1)
     # after training: `tune_trials` rollouts to `target_angle` per training condition (the objects
     # of the training split, static or dynamic as recorded) and candidate, on tuning seeds: no

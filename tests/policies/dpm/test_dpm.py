@@ -97,7 +97,7 @@ def test_controller_closes_when_the_lookahead_prediction_reaches_the_target(dpm_
 
 def test_braking_closes_earlier_the_faster_the_object_is_predicted_to_turn(dpm_run, monkeypatch):
     policy = load_policy(dpm_run)
-    policy.config.confirm_steps, policy.config.braking = 1, 2000.0
+    policy.config.confirm_steps, policy.config.braking, policy.config.braking_force_exponent = 1, 2000.0, 0.0
 
     def closing_angle(speed: float) -> float:
         """The current predicted angle at which the gripper closes, when it is one degree more at
@@ -174,7 +174,7 @@ def test_cli_collects_trains_and_evaluates_on_the_slip_suite(tmp_path, capsys):
         for r in map(json.loads, (run / "metrics.jsonl").read_text().splitlines())
         if r["split"] == "controller"
     ]
-    assert [r["braking"] for r in searched] == ["0", "3000"] and all(
+    assert [float(r["braking"]) for r in searched] == [0, 3000] and all(
         r["conditions"] == [{"object": 5, "dynamic": False}] for r in searched
     )
     chosen = min(searched, key=lambda r: r["mean_abs_offset_deg"])
