@@ -164,34 +164,31 @@ class SlipSuite(Suite):
         by_object: dict[int, list] = {}
         for r in results:
             by_object.setdefault(int(r.info["object"]), []).append(r)
-        rows, offsets = [], {}
+        rows, offsets, per_object = [], {}, {}
         for index in sorted(by_object):
             runs = by_object[index]
-            offsets[index] = np.array([r.info["angle"] - r.info["target"] for r in runs])
-            obj = get_object(index)
-            o = offsets[index]
+            offsets[index] = o = np.array([r.info["angle"] - r.info["target"] for r in runs])
+            successes = sum(r.success for r in runs)
+            per_object[str(index)] = m = {
+                "mean_offset_deg": float(o.mean()),
+                "std_deg": float(o.std()),
+                "mean_abs_offset_deg": float(np.abs(o).mean()),
+                "trials": len(runs),
+                "successes": successes,
+            }
             rows.append(
                 [
                     index,
-                    obj.name + (" (training)" if index in TRAINING_OBJECTS else ""),
+                    get_object(index).name + (" (training)" if index in TRAINING_OBJECTS else ""),
                     len(runs),
-                    float(o.mean()),
-                    float(o.std()),
-                    float(np.abs(o).mean()),
-                    f"{sum(r.success for r in runs)}/{len(runs)}",
-                    "yes" if abs(o.mean()) <= TOLERANCE else "no",
+                    m["mean_offset_deg"],
+                    m["std_deg"],
+                    m["mean_abs_offset_deg"],
+                    f"{successes}/{len(runs)}",
+                    "yes" if abs(m["mean_offset_deg"]) <= TOLERANCE else "no",
                 ]
             )
-        report.metrics["per_object"] = {
-            str(row[0]): {
-                "mean_offset_deg": row[3],
-                "std_deg": row[4],
-                "mean_abs_offset_deg": row[5],
-                "trials": row[2],
-                "successes": sum(r.success for r in by_object[row[0]]),
-            }
-            for row in rows
-        }
+        report.metrics["per_object"] = per_object
         report.tables.append(
             Table(
                 f"Final angle minus target per object ({TOLERANCE:.0f}-degree tolerance)",
