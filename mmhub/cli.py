@@ -263,7 +263,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="run folder")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config field")
     p.add_argument(
-        "--where", action="append", metavar="KEY=VALUE", help="train on episodes whose metadata match"
+        "--where",
+        action="append",
+        metavar="KEY=VALUE",
+        help="train on episodes whose metadata match (VALUE may list alternatives: object=1,2)",
     )
     p.add_argument(
         "--resume",

@@ -1,16 +1,19 @@
 """The research's slip-control evaluation, end to end, on this machine.
 
-1. data: N demonstrations of a 180-degree slip with each training object (1 and 2), as the static
-   slip and as the dynamic variant (the README's commands at N = 100);
-2. `mmhub train dpm` on all of them (`dpm`: braking searched by training, on the four training
-   conditions) and on the static ones alone (`dpm_static`: the research's training data);
+1. data: N demonstrations of a 180-degree slip with each of the research's training objects (1
+   and 2), static and dynamic variant, then with our two extra training objects (9 and 10) (the
+   README's commands at N = 100);
+2. `mmhub train dpm` (braking searched by training, in each run's training conditions) on all of
+   them (`dpm`, the README's run), on objects 1 and 2 alone (`dpm_two`: the research's objects,
+   the result the extra objects are judged against) and on their static slips alone
+   (`dpm_static`: the research's training data);
 3. offline: prediction error per target angle and Monte Carlo dropout spread (`mmhub eval --dataset`);
-4. the lookahead curve: rollouts to 90 degrees in the four training conditions for each lookahead l
+4. the lookahead curve: rollouts to 90 degrees in `dpm`'s training conditions for each lookahead l
    (a config override; the run folder is left as trained), on tuning seeds;
-5. `mmhub eval RUN --env slip --target 90 --trials 10`: every object, static and dynamic variant,
-   both runs as trained (what the README's commands give), on reporting seeds.
+5. `mmhub eval RUN --env slip --target 90 --trials 10`: the research's eight objects, static and
+   dynamic variant, every run as trained (what the README's commands give), on reporting seeds.
 
-    python scripts/eval_slip.py --resume --out outputs/slip   # about 40 min on 2 cores
+    python scripts/eval_slip.py --resume --out outputs/slip   # about 90 min on 2 cores
     python scripts/eval_slip.py --smoke --out /tmp/s          # the same steps on tiny data, minutes
 """
 
@@ -25,12 +28,23 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
+from mmhub.envs.slip.objects import EXTRA_TRAINING_OBJECTS, TRAINING_OBJECTS  # noqa: E402
+
 from mmhub.evaluation import EVAL_SEED, TUNING_SEED, seed_range  # noqa: E402 - after the GL backend
 
 LOOKAHEADS = (0, 2, 5, 10, 19)
 TARGET = 90.0
 VARIANTS = {"static": {}, "dynamic": {"dynamic": True}}
-RUNS = {"dpm": None, "dpm_static": {"dynamic": "false"}}  # name -> `--where` of its training data
+ALL_TRAINING = (*TRAINING_OBJECTS, *EXTRA_TRAINING_OBJECTS)
+RESEARCH_OBJECTS = {"object": ",".join(map(str, TRAINING_OBJECTS))}
+# name -> `--where` of its training data
+RUNS = {"dpm": None, "dpm_two": RESEARCH_OBJECTS, "dpm_static": {**RESEARCH_OBJECTS, "dynamic": "false"}}
+TRAINED_ON = {
+    "dpm": f"objects {', '.join(map(str, ALL_TRAINING))}, static and dynamic slips (the README's run)",
+    "dpm_two": f"the research's objects {' and '.join(map(str, TRAINING_OBJECTS))}, static and dynamic slips",
+    "dpm_static": f"the research's objects {' and '.join(map(str, TRAINING_OBJECTS))}, static slips only "
+    "(the research's data)",
+}
 # --smoke: 1 demo per object and variant, 3 training steps, 1 trial per search cell, two
 # lookaheads and two brakings, the final evaluation on the first training object only, and trials
 # that end within a second (grip opened wide: the object drops), so every step runs in minutes
@@ -42,12 +56,15 @@ SMOKE_TRAINING = {"tune_brakings": "[3000]", "tune_braking_force_exponents": "[0
 
 def collect_data(root: Path, episodes: int) -> Path:
     """`episodes` demonstrations of each training object, static then dynamic, one batch each
-    (resumable)."""
-    from mmhub.envs.slip.objects import TRAINING_OBJECTS
-
+    (resumable): the research's objects first, then ours."""
     from mmhub.collect import collect_batches
 
-    conditions = [{"object": o, "dynamic": d} for d in (False, True) for o in TRAINING_OBJECTS]
+    conditions = [
+        {"object": o, "dynamic": d}
+        for objects in (TRAINING_OBJECTS, EXTRA_TRAINING_OBJECTS)
+        for d in (False, True)
+        for o in objects
+    ]
     return collect_batches("slip", root, [(episodes * (i + 1), c) for i, c in enumerate(conditions)])
 
 
@@ -63,10 +80,9 @@ def train_runs(data: Path, out: Path, steps: int, training: dict[str, str]) -> d
 
 
 def lookahead_curve(run: Path, trials: int, lookaheads: tuple[int, ...], trial: dict) -> tuple[int, list]:
-    from mmhub.envs.slip.objects import TRAINING_OBJECTS
     from mmhub.policies.dpm.controller_search import search
 
-    conditions = [{"object": o, **v, **trial} for o in TRAINING_OBJECTS for v in VARIANTS.values()]
+    conditions = [{"object": o, **v, **trial} for o in ALL_TRAINING for v in VARIANTS.values()]
     best, curve = search(run, [{"lookahead": str(la)} for la in lookaheads], conditions, trials, TARGET)
     return int(curve[best]["lookahead"]), curve
 
@@ -87,7 +103,7 @@ def _plot_curve(curves: dict[str, list[dict]], key: str, chosen: float, label: s
     axis.axvline(chosen, color="tab:green", ls="--", label=f"chosen {key} = {chosen:g}")
     axis.set_xlabel(label)
     axis.set_ylabel("final angle - 90 (deg)")
-    axis.set_title("training objects 1 and 2, static and dynamic (tuning seeds)")
+    axis.set_title(f"`dpm`'s training objects {ALL_TRAINING}, static and dynamic (tuning seeds)", fontsize=9)
     axis.legend(fontsize=7)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
@@ -95,8 +111,6 @@ def _plot_curve(curves: dict[str, list[dict]], key: str, chosen: float, label: s
 
 
 def main() -> None:
-    from mmhub.envs.slip.objects import TRAINING_OBJECTS
-
     from mmhub.evaluation import evaluate
     from mmhub.runs import read_metrics
 
@@ -171,8 +185,31 @@ def _offset_table(per_object: dict) -> list[str]:
     return lines
 
 
+def _overview(per_run: dict[tuple[str, str], dict]) -> list[str]:
+    """One row per run and variant: every object's mean offset (std), and the three goals' counts."""
+    from mmhub.envs.slip.suite import TOLERANCE
+
+    objects = list(next(iter(per_run.values())))
+    lines = [
+        "| run, variant | " + " | ".join(objects) + f" | objects within +-5 (unseen) | trials within "
+        f"+-{TOLERANCE:.0f} |",
+        "|---" * (len(objects) + 3) + "|",
+    ]
+    for (name, variant), per_object in per_run.items():
+        ok = [i for i, m in per_object.items() if abs(m["mean_offset_deg"]) <= 5.0]
+        unseen = [i for i in ok if int(i) not in TRAINING_OBJECTS]
+        cells = [f"{m['mean_offset_deg']:+.1f} ({m['std_deg']:.1f})" for m in per_object.values()]
+        within = sum(m["successes"] for m in per_object.values())
+        total = sum(m["trials"] for m in per_object.values())
+        lines.append(
+            f"| `{name}`, {variant} | "
+            + " | ".join(cells)
+            + f" | {len(ok)} ({len(unseen)}) | {within}/{total} |"
+        )
+    return lines
+
+
 def _summary(out: Path, runs: dict, best: int, curve: list[dict], braking: list[dict], trials: int) -> None:
-    from mmhub.envs.slip.objects import TRAINING_OBJECTS
     from mmhub.envs.slip.suite import TOLERANCE
 
     from mmhub.policy import load_config
@@ -183,6 +220,22 @@ def _summary(out: Path, runs: dict, best: int, curve: list[dict], braking: list[
         f"Tuning (the braking search inside `mmhub train dpm`, the lookahead curve) ran on seeds "
         f"{TUNING_SEED:,}+ ({seed_range(TUNING_SEED)} range); every table of final angles on "
         f"{EVAL_SEED:,}-{EVAL_SEED + trials - 1:,} per object ({seed_range(EVAL_SEED)} range).",
+        "",
+    ]
+    per_run = {
+        (name, variant): json.loads((out / "objects" / name / variant / "metrics.json").read_text())[
+            "per_object"
+        ]
+        for name in runs
+        for variant in VARIANTS
+    }
+    lines += [
+        "",
+        "## Final angle - 90 per object: mean (std), deg",
+        "",
+        *_overview(per_run),
+        "",
+        *[f"- `{name}`: trained on {TRAINED_ON[name]}" for name in runs],
         "",
         "## Offline (test split of `dpm`)",
         "",
@@ -216,16 +269,13 @@ def _summary(out: Path, runs: dict, best: int, curve: list[dict], braking: list[
     ]
     for name in runs:
         config = load_config(runs[name])
-        trained_on = "static and dynamic slips" if name == "dpm" else "static slips only (the research)"
         lines += [
             "",
-            f"## `{name}`: trained on {trained_on}; braking {config.braking:g} deg/s^2 at 10 N, "
+            f"## `{name}`: trained on {TRAINED_ON[name]}; braking {config.braking:g} deg/s^2 at 10 N, "
             f"force exponent {config.braking_force_exponent:g}",
         ]
         for variant in VARIANTS:
-            per_object = json.loads((out / "objects" / name / variant / "metrics.json").read_text())[
-                "per_object"
-            ]
+            per_object = per_run[name, variant]
             ok = [int(i) for i, m in per_object.items() if abs(m["mean_offset_deg"]) <= 5.0]
             unseen = [i for i in ok if i not in TRAINING_OBJECTS]
             within = sum(m["successes"] for m in per_object.values())

@@ -1,11 +1,16 @@
-"""The eight objects of the slip suite (the research's table) and each one's calibrated loosening.
+"""The slip suite's objects and each one's calibrated loosening.
 
-Mass, radius and deformability follow the research's Table 2.1; the first two are the training
-objects. Every object is held across two ridges 2 x its radius apart, with its centre of mass
-above the grip, so gravity turns it about the grip axis once the grip is loose enough.
-The loosening (how many gripper units to open after a full grasp) is measured by the grid search
-of `mmhub.envs.slip.env.calibrate_loosening` and stored in `calibration.json`
-(`python scripts/calibrate_slip.py` rewrites it).
+Objects 1-8 are the research's table (mass, radius and deformability of its Table 2.1); 1 and 2 are
+its training objects, and every evaluation runs on these eight. Objects 9 and 10 are ours, training
+objects beyond the table: a light soft one and a firm heavy one, so that training spans the
+softness and squeeze of the unseen objects (with only 1 and 2, the soft unseen objects read 5-7
+degrees ahead of their true angle and the firm ones behind).
+
+Every object is held across two ridges 2 x its radius apart, with its centre of mass above the grip,
+so gravity turns it about the grip axis once the grip is loose enough. The loosening (how many
+gripper units to open after a full grasp) is measured by the grid search of
+`mmhub.envs.slip.env.calibrate_loosening` and stored in `calibration.json` (`python
+scripts/calibrate_slip.py` rewrites it).
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ CALIBRATION_FILE = Path(__file__).with_name("calibration.json")
 
 @dataclass(frozen=True)
 class SlipObject:
-    index: int  # 1..8, the research's numbering
+    index: int  # 1..8 the research's numbering, 9 and 10 ours
     name: str
     mass_g: float
     radius_cm: float
@@ -44,8 +49,12 @@ OBJECTS = (
     SlipObject(6, "sponge roll", 121, 3.8, True, (0.95, 0.55, 0.7, 1)),
     SlipObject(7, "heavy pen", 194, 2.1, False, (0.4, 0.4, 0.45, 1)),
     SlipObject(8, "bottle", 104, 2.5, False, (0.3, 0.75, 0.8, 1)),
+    SlipObject(9, "light sponge", 150, 3.0, True, (0.9, 0.6, 0.3, 1)),
+    SlipObject(10, "firm rod", 250, 2.8, False, (0.3, 0.3, 0.6, 1)),
 )
-TRAINING_OBJECTS = (1, 2)  # "Training A" and "Training B"
+TRAINING_OBJECTS = (1, 2)  # the research's "Training A" and "Training B"
+EXTRA_TRAINING_OBJECTS = (9, 10)  # ours, for training only
+BENCHMARK_OBJECTS = tuple(o.index for o in OBJECTS if o.index not in EXTRA_TRAINING_OBJECTS)
 
 
 def get_object(index: int | str) -> SlipObject:

@@ -21,7 +21,7 @@ from mmhub.envs.common.features import WRENCH, joint_features, tactile_feature
 from mmhub.schema import Feature, SuiteSchema
 from mmhub.suite import Episode, Suite, SuiteOptions, option
 
-from .objects import OBJECTS, TRAINING_OBJECTS, get_object
+from .objects import BENCHMARK_OBJECTS, EXTRA_TRAINING_OBJECTS, OBJECTS, TRAINING_OBJECTS, get_object
 
 FPS = 100
 SLOPE_DEG, SLOPE_STEPS = 10.0, 20  # the initial slope, given over 0.2 s
@@ -74,7 +74,8 @@ SCHEMA = SuiteSchema(
     ),
     episode_metadata={
         "seed": "the episode's seed",
-        "object": "object number 1..8 (1 and 2 are the training objects)",
+        "object": "object number 1..10 (1 and 2 the research's training objects, 3-8 unseen, 9 and 10 "
+        "extra training objects)",
         "object_name": "a short name for the object",
         "mass_g": "object mass (g)",
         "radius_cm": "radius of the grasped section (cm)",
@@ -95,7 +96,11 @@ SCHEMA = SuiteSchema(
 @dataclass(frozen=True)
 class SlipOptions(SuiteOptions):
     suite = "slip"
-    object: int = option(TRAINING_OBJECTS[1], f"object number 1..{len(OBJECTS)} (1 and 2 are for training)")
+    object: int = option(
+        TRAINING_OBJECTS[1],
+        f"object number 1..{len(OBJECTS)} ({' and '.join(map(str, TRAINING_OBJECTS))} the research's "
+        f"training objects, {' and '.join(map(str, EXTRA_TRAINING_OBJECTS))} ours, for training only)",
+    )
     dynamic: bool = option(False, "the gripper jerks back after the slope, so acceleration starts the slip")
     grasp_camera: bool = option(
         False,
@@ -145,10 +150,11 @@ class SlipSuite(Suite):
         )
 
     def rollout_conditions(self, options: dict[str, Any]) -> list[dict[str, Any]]:
-        """Every object, unless one is named: the research's generalisation protocol."""
+        """The research's eight objects, unless one is named: its generalisation protocol (9 and 10
+        are training objects, not part of the benchmark)."""
         if "object" in options:
             return [dict(options)]
-        return [{**options, "object": obj.index} for obj in OBJECTS]
+        return [{**options, "object": index} for index in BENCHMARK_OBJECTS]
 
     def run_expert(self, seed: int, options: SlipOptions) -> Episode:
         from .env import record_demonstration

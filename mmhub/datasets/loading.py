@@ -61,7 +61,8 @@ def split_episodes(
 
 
 def select_episodes(root: Path, where: dict[str, str] | None) -> list[int]:
-    """Episodes whose per-episode metadata matches every `key=value` in `where`."""
+    """Episodes whose per-episode metadata matches every `key=value` in `where` (a value may list
+    alternatives, `object=1,2`: any of them)."""
     info = read_episode_info(root)
     if not where:
         return [e["episode_index"] for e in info]
@@ -69,7 +70,9 @@ def select_episodes(root: Path, where: dict[str, str] | None) -> list[int]:
         if info and key not in info[0]:
             raise DatasetError(f"episode metadata has no key {key!r}; it has {sorted(info[0])}")
     return [
-        e["episode_index"] for e in info if all(str(e.get(k)).lower() == v.lower() for k, v in where.items())
+        e["episode_index"]
+        for e in info
+        if all(str(e.get(k)).lower() in v.lower().split(",") for k, v in where.items())
     ]
 
 

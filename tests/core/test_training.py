@@ -61,6 +61,19 @@ def test_train_on_a_metadata_subset(mountaincar_dataset, tmp_path):
         train("bc", mountaincar_dataset, tmp_path / "none", where={"behaviour": "flying"}, progress=False)
 
 
+def test_a_where_value_may_list_alternatives(mountaincar_dataset):
+    from mmhub.datasets.loading import select_episodes
+    from mmhub.datasets.recorder import read_episode_info
+
+    behaviour = {e["episode_index"]: e["behaviour"] for e in read_episode_info(mountaincar_dataset)}
+    either = select_episodes(mountaincar_dataset, {"behaviour": "top,bottom"})
+    assert either and {behaviour[i] for i in either} <= {"top", "bottom"}
+    assert sorted(either) == sorted(
+        select_episodes(mountaincar_dataset, {"behaviour": "top"})
+        + select_episodes(mountaincar_dataset, {"behaviour": "bottom"})
+    )
+
+
 def test_a_suites_defaults_start_a_new_run_and_the_command_line_wins(
     mountaincar_dataset, tmp_path, monkeypatch
 ):

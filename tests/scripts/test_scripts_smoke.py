@@ -248,7 +248,7 @@ def test_eval_slip(smoke_runs):
     out, _ = smoke(smoke_runs, "eval_slip")
     lookahead = json.loads((out / "lookahead.json").read_text())
     assert [c["lookahead"] for c in lookahead["curve"]] == ["0", "19"]
-    for run in ("dpm", "dpm_static"):
+    for run in ("dpm", "dpm_two", "dpm_static"):
         config = json.loads((out / run / "config.json").read_text())
         assert config["lookahead"] == DPMConfig().lookahead, "the curve must not rewrite the run's config"
         searched = [json.loads(line) for line in (out / run / "metrics.jsonl").read_text().splitlines()]
@@ -260,11 +260,20 @@ def test_eval_slip(smoke_runs):
             final = json.loads((out / "objects" / run / variant / "metrics.json").read_text())
             assert final["config_overrides"] == {} and list(final["per_object"]) == ["1"]
             assert final["env_options"].get("dynamic", False) == (variant == "dynamic")
-    conditions = {json.dumps(c, sort_keys=True) for c in searched[-1]["conditions"]}
-    assert len(conditions) == 2, "dpm_static is tuned on the static training slips only"
+    tuned_on = {
+        run: {
+            (c["object"], c["dynamic"])
+            for c in json.loads((out / run / "metrics.jsonl").read_text().splitlines()[-1])["conditions"]
+        }
+        for run in ("dpm", "dpm_two", "dpm_static")
+    }
+    assert tuned_on["dpm_static"] == {(1, False), (2, False)}, "tuned on the research's static slips only"
+    assert tuned_on["dpm_two"] == {(o, d) for o in (1, 2) for d in (False, True)}
+    assert {o for o, _ in tuned_on["dpm"]} == {1, 2, 9, 10}, "the extra training objects are in `dpm`"
     assert json.loads((out / "offline" / "metrics.json").read_text())["offline"]["mae_deg"] >= 0
     report = (out / "report.md").read_text()
     assert "## Lookahead curve" in report and "## Braking search" in report and "### dynamic" in report
+    assert "| `dpm_two`, dynamic |" in report, "the two-object result beside the four-object one"
     assert (out / "braking.png").stat().st_size > 0
 
 

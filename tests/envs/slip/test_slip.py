@@ -123,7 +123,7 @@ def test_dynamic_variant_slips_from_accelerating_the_gripper():
 @pytest.mark.parametrize(
     "options, message",
     [
-        ({"object": 9}, "slip object must be 1..8"),
+        ({"object": 11}, "slip object must be 1..10"),
         ({"object": "rod"}, "must be a number"),
         ({"target": 190}, "between 0 and 180"),
         ({"dynamic": "sometimes"}, "dynamic must be true or false"),
@@ -147,7 +147,7 @@ def test_bad_action_is_refused():
         env.close()
 
 
-def test_rollout_conditions_cover_every_object_unless_one_is_named():
+def test_rollout_conditions_cover_the_research_objects_unless_one_is_named():
     suite = get_suite("slip")
     assert [c["object"] for c in suite.rollout_conditions({"target": 90})] == list(range(1, 9))
     assert suite.rollout_conditions({"object": "3"}) == [{"object": "3"}]
