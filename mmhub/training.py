@@ -49,6 +49,7 @@ from mmhub.runs import (
 )
 
 KEEP_CHECKPOINTS = 2
+TUNED = "tuned"  # metrics split: the policy of this step was tuned after training (`Policy.tune`)
 
 
 def learning_rate(config: PolicyConfig, step: int) -> float:
@@ -300,10 +301,34 @@ def train(
             f"{run}: no policy was written: the validation loss was never finite "
             f"(last: {last.get('loss')} at step {last.get('step')}); try a smaller lr"
         )
-    if main:  # the best policy on validation, as written
-        load_policy(run).tune(run, [table.episode_info[e] for e in splits["train"]], progress)
+    if main:
+        _tune_once(run, [table.episode_info[e] for e in splits["train"]], progress)
     accelerator.wait_for_everyone()
     return run
+
+
+def _tune_once(run: Path, train_episodes: list[dict], progress: bool) -> None:
+    """The run's policy tuned by its family's search, unless that very policy was tuned already: a
+    resumed run that found no better step keeps its search (and does not repeat minutes of
+    rollouts), one that crashed mid-search searches again."""
+    if _tuned(run):
+        return
+    load_policy(run).tune(run, train_episodes, progress)
+    log_metrics(run, {"split": TUNED, "step": _best_step(read_metrics(run))})
+
+
+def _best_step(records: list[dict]) -> int:
+    """The step whose policy the run holds: the first lowest finite validation loss, as saved."""
+    finite = [r for r in records if r.get("split") == "val" and math.isfinite(r.get("loss", math.nan))]
+    return min(finite, key=lambda r: r["loss"])["step"] if finite else 0
+
+
+def _tuned(run: Path) -> bool:
+    """Whether the run's policy was tuned after training, or its family tunes nothing."""
+    if POLICIES.get(load_config(run).type).tune is Policy.tune:
+        return True
+    records = read_metrics(run)
+    return any(r.get("split") == TUNED and r.get("step") == _best_step(records) for r in records)
 
 
 def _accelerator():
@@ -337,13 +362,14 @@ def _resumed_config(run: Path, config: PolicyConfig, overrides: dict[str, str], 
 
 
 def run_finished(run: str | Path) -> bool:
-    """Whether `run` holds a policy and has trained all the steps its config asks for."""
+    """Whether `run` holds a policy, has trained all the steps its config asks for and, where its
+    family tunes the trained policy, tuned it."""
     run = Path(run)
     checkpoint = latest_checkpoint(run)
     if checkpoint is None or not (run / WEIGHTS_NAME).exists():
         return load_config(run).closed_form if (run / CONFIG_NAME).exists() else False
-    records = read_metrics(run)
-    return bool(records) and records[-1]["step"] >= load_config(checkpoint).steps
+    steps = [r["step"] for r in read_metrics(run) if r.get("split") in ("train", "val")]
+    return bool(steps) and max(steps) >= load_config(checkpoint).steps and _tuned(run)
 
 
 def train_until_finished(

@@ -69,14 +69,27 @@ def collect_data(root: Path, episodes: int) -> Path:
 
 
 def train_runs(data: Path, out: Path, steps: int, training: dict[str, str]) -> dict[str, Path]:
-    from mmhub.training import train
+    """Each run trained and its braking searched, or resumed where it stopped."""
+    from mmhub.training import train_until_finished
 
-    runs = {}
-    for name, where in RUNS.items():
-        runs[name] = out / name
-        if not (runs[name] / "config.json").exists():
-            train("dpm", data, runs[name], {"steps": str(steps), **training}, where=where)
-    return runs
+    settings = {"steps": str(steps), **training}
+    return {n: train_until_finished("dpm", data, out / n, settings, where=w) for n, w in RUNS.items()}
+
+
+def latest_search(run: Path) -> list[dict]:
+    """The candidates of the run's latest braking search: the controller records logged just before
+    its last "tuned" mark (a resumed run that trained on to a better step searched again)."""
+    from mmhub.runs import read_metrics
+    from mmhub.training import TUNED
+
+    records = read_metrics(run)
+    marks = [i for i, r in enumerate(records) if r.get("split") == TUNED]
+    search = []
+    for record in reversed(records[: marks[-1]] if marks else []):
+        if record.get("split") != "controller":
+            break
+        search.append(record)
+    return search[::-1]
 
 
 def lookahead_curve(run: Path, trials: int, lookaheads: tuple[int, ...], trial: dict) -> tuple[int, list]:
@@ -112,7 +125,6 @@ def _plot_curve(curves: dict[str, list[dict]], key: str, chosen: float, label: s
 
 def main() -> None:
     from mmhub.evaluation import evaluate
-    from mmhub.runs import read_metrics
 
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -144,7 +156,7 @@ def main() -> None:
         best, curve = lookahead_curve(runs["dpm"], args.search_trials, lookaheads, trial)
         curve_file.write_text(json.dumps({"chosen": best, "curve": curve}, indent=2))
     _plot_curve({"": curve}, "lookahead", best, "lookahead l (steps of 10 ms)", out / "lookahead.png")
-    braking = [r for r in read_metrics(runs["dpm"]) if r.get("split") == "controller"]
+    braking = latest_search(runs["dpm"])
     if braking:
         chosen = float(next(r["braking"] for r in braking if r["chosen"]))
         exponents = sorted({r["braking_force_exponent"] for r in braking if float(r["braking"]) > 0})
