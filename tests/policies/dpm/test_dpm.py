@@ -180,6 +180,9 @@ def test_cli_collects_trains_and_evaluates_on_the_slip_suite(tmp_path, capsys):
     chosen = min(searched, key=lambda r: r["mean_abs_offset_deg"])
     assert [r["chosen"] for r in searched] == [r is chosen for r in searched]
     assert load_policy(run).config.braking == float(chosen["braking"]), "the chosen braking is the run's"
+    searched_once = (run / "metrics.jsonl").read_text()
+    assert main(["train", "dpm", "--dataset", str(data), "--out", str(run), "--resume"]) == 0
+    assert (run / "metrics.jsonl").read_text() == searched_once, "a finished run is not searched again"
     args = ["eval", str(run), "--env", "slip", "--target", "90", "--trials", "1", "--object", "5"]
     assert main([*args, "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
