@@ -252,6 +252,11 @@ class DualArmWorld(TwoArmEnv):
         else:
             self._pushes[name] = (body_id, wrench)
 
+    def base_xy(self, arm: str) -> np.ndarray:
+        """Where an arm stands, in the table plane."""
+        body = self.arm[arm].robot_model.root_body
+        return self.mj_data.xpos[mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, body)][:2].copy()
+
     def arm_joints(self, arm: str) -> np.ndarray:
         return self.mj_data.qpos[self.arm[arm]._ref_joint_pos_indexes].copy()
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import atexit
 from typing import Any
 
-import mujoco
 import numpy as np
 from mmhub.envs.common.features import ARMS, TACTILE
 from mmhub.envs.common.world import GRIPPER_CLOSED, GRIPPER_OPEN
@@ -13,7 +12,7 @@ from mmhub.envs.common.world import GRIPPER_CLOSED, GRIPPER_OPEN
 from mmhub.language import instruction_rng
 from mmhub.suite import Episode, StepResult, SuiteEnv
 
-from .expert import TabletopExpert, side_grasp_frame
+from .expert import TabletopExpert, ready_joints
 from .language import Instruction, feature_label, pick_instruction, pour_instruction
 from .objects import ScenePlan, sample_scene
 from .scene import NUM_BALLS
@@ -21,14 +20,12 @@ from .success import EpisodeEvents, PourOutcome, pick_success, pour_outcome
 from .suite import IMAGE_SIZE, SLOTS
 from .world import Placement, TabletopWorld
 
-READY_REACH, READY_HEIGHT = 0.5, 0.2  # the neutral start: in front of the base, above the table
 PICK_DONE_STEPS = 3  # a pick ends once the target has been held and lifted this many steps
 # A pour starts where the expert's pick of its scene ends. When that pick's grasp slips (about 1 in
 # 40 scenes), the pick is redrawn with the next style draws, so a pour is never judged from a cup
 # on the table; the pick episode keeps its own (failed) draw.
 PICK_DRAWS = 3
 POUR_TILTED_DEG, POUR_UPRIGHT_DEG = 60.0, 20.0  # a pour ends when the cup has tilted and is back up
-_READY_CACHE: dict[str, np.ndarray] = {}
 
 
 class TabletopEnv(SuiteEnv):
@@ -93,27 +90,7 @@ class TabletopEnv(SuiteEnv):
         return self.observation()
 
     def ready_joints(self) -> np.ndarray:
-        """The neutral start pose (tool horizontal, pointing at the table centre), solved once."""
-        arm = self.world.acting
-        if arm not in _READY_CACHE:
-            base = self.world.base_xy()
-            direction = -base / np.linalg.norm(base)
-            pos = np.array([*(base + READY_REACH * direction), 0.8 + READY_HEIGHT])
-            ik = self.world.ik[arm]
-            model = self.world.mj_model
-            bodies = [
-                mujoco.mj_name2id(
-                    model, mujoco.mjtObj.mjOBJ_BODY, f"{self.world.arm[arm].robot_model.naming_prefix}{n}"
-                )
-                for n in ("forearm_link", "wrist_1_link")
-            ]
-            q = ik.solve_global(
-                pos, side_grasp_frame(direction), lambda q: -sum(ik.body_height(q, b) for b in bodies)
-            )
-            if q is None:
-                raise RuntimeError(f"no IK solution for the {arm} arm's ready pose")
-            _READY_CACHE[arm] = q
-        return _READY_CACHE[arm].copy()
+        return ready_joints(self.world, self.world.acting)
 
     @property
     def instruction(self) -> Instruction:

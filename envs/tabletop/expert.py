@@ -13,10 +13,11 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN, TABLE_TOP
+from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN, TABLE_TOP, DualArmWorld
 from .objects import APPROACH, CUP_HEIGHT, ObjectKind
 from .world import TabletopWorld
 
@@ -68,18 +69,19 @@ def side_grasp_frame(direction_xy: np.ndarray) -> np.ndarray:
 class TabletopExpert:
     """Joint targets for the acting arm, one control step at a time (`pick`, then `pour`)."""
 
-    def __init__(self, world: TabletopWorld, rng: np.random.Generator | None) -> None:
+    def __init__(self, world: TabletopWorld, rng: np.random.Generator | None, arm: str | None = None) -> None:
         """`world` may be anything with the world's planning interface (the oracle passes what it
-        observed); without `rng` the motions have the nominal style."""
+        observed); without `rng` the motions have the nominal style. `arm`: the world's acting one
+        unless named (the describe suite's experts move both)."""
         self.world = world
-        self.arm = world.acting
+        self.arm = arm or world.acting
         self.ik = world.ik[self.arm]
         self.style = Style.sample(rng) if rng is not None else Style.nominal()
         self.joints = world.arm_joints(self.arm)
-        self.base_xy = world.base_xy()
+        self.base_xy = world.base_xy(self.arm)
 
     # --- motion primitives ------------------------------------------------------------------
-    def _move(self, pos: np.ndarray, mat: np.ndarray, seconds: float, grip: float) -> Iterator[tuple]:
+    def move(self, pos: np.ndarray, mat: np.ndarray, seconds: float, grip: float) -> Iterator[tuple]:
         """Smooth (cosine-profiled) straight-line motion with slerped orientation to a tool pose."""
         p0, m0 = self.ik.site_pose(self.joints)
         turn = Slerp([0, 1], Rotation.from_matrix([m0, mat]))
@@ -89,7 +91,7 @@ class TabletopExpert:
             self.joints = self.ik.solve(self.joints, p0 + (pos - p0) * s, turn(s).as_matrix(), iterations=5)
             yield self.joints.copy(), grip
 
-    def _hold(self, steps: int, grip: float) -> Iterator[tuple]:
+    def hold(self, steps: int, grip: float) -> Iterator[tuple]:
         for _ in range(steps):
             yield self.joints.copy(), grip
 
@@ -103,10 +105,10 @@ class TabletopExpert:
             [*(cup_xy + self.style.grasp_dy * across), TABLE_TOP[2] + GRASP_HEIGHT + self.style.grasp_dz]
         )
         pre = grasp - APPROACH * np.array([*direction, 0.0]) + np.array([*(self.style.via * across), 0.03])
-        yield from self._move(pre, frame, 1.8, GRIPPER_OPEN)
-        yield from self._move(grasp, frame, 1.0, GRIPPER_OPEN)
-        yield from self._hold(CLOSE_STEPS, GRIPPER_CLOSED)
-        yield from self._move(grasp + np.array([0, 0, LIFT]), frame, 1.0, GRIPPER_CLOSED)
+        yield from self.move(pre, frame, 1.8, GRIPPER_OPEN)
+        yield from self.move(grasp, frame, 1.0, GRIPPER_OPEN)
+        yield from self.hold(CLOSE_STEPS, GRIPPER_CLOSED)
+        yield from self.move(grasp + np.array([0, 0, LIFT]), frame, 1.0, GRIPPER_CLOSED)
 
     def _tilt_until_a_ball_leaves(self, cup: ObjectKind, tilt: float, tool_for) -> Iterator[tuple]:
         while self.world.balls_left(cup.name) == 0 and tilt < LITTLE_MAX_DEG:
@@ -128,15 +130,40 @@ class TabletopExpert:
             mat = frame @ Rotation.from_rotvec([0, 0, np.radians(tilt_deg)]).as_matrix()
             return mouth - np.array([0, 0, lower]) - mat @ mouth_in_tool, mat
 
-        yield from self._move(*tool_for(0.0), 1.8, GRIPPER_CLOSED)
+        yield from self.move(*tool_for(0.0), 1.8, GRIPPER_CLOSED)
         tilt = TILT_DEG[amount]
         steps = max(2, int(round(1.4 * self.style.speed * 20)))
         for i in range(1, steps + 1):  # turn about the mouth, lowering it a little toward the bowl
             s = 0.5 - 0.5 * np.cos(np.pi * i / steps)
             self.joints = self.ik.solve(self.joints, *tool_for(tilt * s, 0.03 * s), iterations=5)
             yield self.joints.copy(), GRIPPER_CLOSED
-        yield from self._hold(HOLD_STEPS, GRIPPER_CLOSED)
+        yield from self.hold(HOLD_STEPS, GRIPPER_CLOSED)
         if amount == "little":
             yield from self._tilt_until_a_ball_leaves(cup, tilt, tool_for)
-        yield from self._move(*tool_for(0.0), 1.0, GRIPPER_CLOSED)
-        yield from self._hold(5, GRIPPER_CLOSED)
+        yield from self.move(*tool_for(0.0), 1.0, GRIPPER_CLOSED)
+        yield from self.hold(5, GRIPPER_CLOSED)
+
+
+READY_REACH, READY_HEIGHT = 0.5, 0.2  # the neutral start: in front of the base, above the table
+_READY_CACHE: dict[str, np.ndarray] = {}
+
+
+def ready_joints(world: DualArmWorld, arm: str) -> np.ndarray:
+    """`arm`'s neutral start pose (tool horizontal, pointing at the table centre), solved once."""
+    if arm not in _READY_CACHE:
+        base = world.base_xy(arm)
+        direction = -base / np.linalg.norm(base)
+        pos = np.array([*(base + READY_REACH * direction), TABLE_TOP[2] + READY_HEIGHT])
+        ik = world.ik[arm]
+        prefix = world.arm[arm].robot_model.naming_prefix
+        bodies = [
+            mujoco.mj_name2id(world.mj_model, mujoco.mjtObj.mjOBJ_BODY, f"{prefix}{n}")
+            for n in ("forearm_link", "wrist_1_link")
+        ]
+        q = ik.solve_global(
+            pos, side_grasp_frame(direction), lambda q: -sum(ik.body_height(q, b) for b in bodies)
+        )
+        if q is None:
+            raise RuntimeError(f"no IK solution for the {arm} arm's ready pose")
+        _READY_CACHE[arm] = q
+    return _READY_CACHE[arm].copy()

@@ -23,16 +23,16 @@ BALL_RGBA = (0.55, 0.35, 0.2, 1.0)  # brown, like coffee beans
 FRICTION = (1.0, 0.005, 0.0001)
 
 
-def _staves(radius: float, height: float, count: int, z0: float) -> list[tuple[tuple, tuple, tuple]]:
+def staves(radius: float, height: float, count: int, z0: float) -> list[tuple[tuple, tuple, tuple]]:
     """Box staves (centre, half-size, quaternion wxyz) standing on a circle of `radius`."""
-    staves = []
+    walls = []
     half_length = radius * np.tan(np.pi / count) + WALL / 2  # neighbours overlap: no gap at the joints
     for k in range(count):
         angle = 2 * np.pi * k / count
         centre = (radius * np.cos(angle), radius * np.sin(angle), z0 + height / 2)
         quat = (np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2))
-        staves.append((centre, (WALL / 2, half_length, height / 2), quat))
-    return staves
+        walls.append((centre, (WALL / 2, half_length, height / 2), quat))
+    return walls
 
 
 def bowl_geoms(kind: ObjectKind) -> list[tuple[str, tuple, tuple, tuple]]:
@@ -41,7 +41,7 @@ def bowl_geoms(kind: ObjectKind) -> list[tuple[str, tuple, tuple, tuple]]:
     geoms = []
     if kind.shape == "round":
         geoms.append(("cylinder", (0.0, 0.0, WALL / 2), (r, WALL / 2), (1.0, 0, 0, 0)))
-        geoms += [("box", c, s, q) for c, s, q in _staves(r - WALL / 2, h, ROUND_STAVES, WALL)]
+        geoms += [("box", c, s, q) for c, s, q in staves(r - WALL / 2, h, ROUND_STAVES, WALL)]
     else:
         geoms.append(("box", (0.0, 0.0, WALL / 2), (r, r, WALL / 2), (1.0, 0, 0, 0)))
         for axis in (0, 1):
@@ -54,17 +54,19 @@ def bowl_geoms(kind: ObjectKind) -> list[tuple[str, tuple, tuple, tuple]]:
     return geoms
 
 
-def _composite(kind: ObjectKind, geoms: list, total_size: tuple, friction: tuple, **extra) -> CompositeObject:
-    """One object of the scene from (type, centre, size, quaternion) geoms in its class colour."""
+def composite(
+    name: str, geoms: list, total_size: tuple, friction: tuple, rgba: tuple, **extra
+) -> CompositeObject:
+    """One object from (type, centre, size, quaternion) geoms, all in one colour."""
     return CompositeObject(
-        name=kind.name,
+        name=name,
         total_size=total_size,
         geom_types=[g[0] for g in geoms],
         geom_sizes=[g[2] for g in geoms],
         geom_locations=[g[1] for g in geoms],
         geom_quats=[g[3] for g in geoms],
         geom_names=[f"part{i}" for i in range(len(geoms))],
-        geom_rgbas=[RGBA[kind.colour]] * len(geoms),
+        geom_rgbas=[rgba] * len(geoms),
         geom_frictions=[friction] * len(geoms),
         locations_relative_to_center=True,
         **extra,
@@ -73,24 +75,31 @@ def _composite(kind: ObjectKind, geoms: list, total_size: tuple, friction: tuple
 
 def make_bowl(kind: ObjectKind) -> CompositeObject:
     size = (kind.half_width, kind.half_width, kind.height / 2 + WALL)
-    return _composite(kind, bowl_geoms(kind), size, FRICTION, joints=None)
+    return composite(kind.name, bowl_geoms(kind), size, FRICTION, RGBA[kind.colour], joints=None)
 
 
 def make_cup(kind: ObjectKind) -> CompositeObject:
-    staves = _staves(CUP_RADIUS - WALL / 2, CUP_HEIGHT - WALL, CUP_STAVES, WALL - CUP_HEIGHT / 2)
+    walls = staves(CUP_RADIUS - WALL / 2, CUP_HEIGHT - WALL, CUP_STAVES, WALL - CUP_HEIGHT / 2)
     geoms = [("cylinder", (0.0, 0.0, WALL / 2 - CUP_HEIGHT / 2), (CUP_RADIUS, WALL / 2), (1.0, 0, 0, 0))]
-    geoms += [("box", c, s, q) for c, s, q in staves]
+    geoms += [("box", c, s, q) for c, s, q in walls]
     volume = sum(np.pi * s[0] ** 2 * 2 * s[1] if t == "cylinder" else 8 * np.prod(s) for t, _, s, _ in geoms)
     size = (CUP_RADIUS, CUP_RADIUS, CUP_HEIGHT / 2)
-    return _composite(
-        kind, geoms, size, (1.5, 0.01, 0.001), density=float(CUP_MASS / volume), joints="default"
+    return composite(
+        kind.name,
+        geoms,
+        size,
+        (1.5, 0.01, 0.001),
+        RGBA[kind.colour],
+        density=float(CUP_MASS / volume),
+        joints="default",
     )
 
 
-def make_balls(cup: ObjectKind, count: int = NUM_BALLS) -> list[BallObject]:
+def make_balls(container: str, count: int = NUM_BALLS) -> list[BallObject]:
+    """`count` pouring balls named after the body they start in."""
     return [
         BallObject(
-            name=f"{cup.name}_ball{i}",
+            name=f"{container}_ball{i}",
             size=[BALL_RADIUS],
             rgba=BALL_RGBA,
             density=BALL_MASS / (4 / 3 * np.pi * BALL_RADIUS**3),
@@ -107,5 +116,5 @@ def scene_objects(balls_per_cup: int = NUM_BALLS) -> tuple[dict, dict, dict[str,
     """All 20 bowls, all 3 cups and their balls, keyed by class name."""
     bowls = {k.name: make_bowl(k) for k in BOWLS}
     cups = {k.name: make_cup(k) for k in CUPS}
-    balls = {k.name: make_balls(k, balls_per_cup) for k in CUPS}
+    balls = {k.name: make_balls(k.name, balls_per_cup) for k in CUPS}
     return bowls, cups, balls

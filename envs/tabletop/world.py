@@ -147,8 +147,7 @@ class TabletopWorld(DualArmWorld):
 
     def base_xy(self, arm: str | None = None) -> np.ndarray:
         """Where an arm (the acting one by default) stands, in the table plane."""
-        body = self.arm[arm or self.acting].robot_model.root_body
-        return self.mj_data.xpos[mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, body)][:2].copy()
+        return super().base_xy(arm or self.acting)
 
     def park_other_arm(self) -> None:
         other = next(a for a in ARMS if a != self.acting)

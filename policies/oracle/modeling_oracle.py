@@ -64,8 +64,8 @@ class ObservedScene:
     def arm_joints(self, arm: str) -> np.ndarray:
         return self.state[:6].copy()
 
-    def base_xy(self) -> np.ndarray:
-        return self.kinematics.base_xy()
+    def base_xy(self, arm: str | None = None) -> np.ndarray:
+        return self.kinematics.base_xy(arm)
 
     def object_position(self, name: str) -> np.ndarray:
         return self.slots[name][1][:3].copy()

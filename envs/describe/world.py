@@ -1,0 +1,194 @@
+"""The dual-UR5e world with the describe objects: both arms may act, scenes paint and place the
+objects, the jar's lid unscrews, and the ground truth the experts and the success predicates read.
+
+All ten objects (and the saucepan's lid and the pouring balls) are in the model; a scene places the
+ones it uses and parks the rest under the table, out of the physics and out of sight, as the
+tabletop world does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ..common.features import ARMS
+from ..common.world import TABLE_TOP, DualArmWorld
+from ..tabletop.expert import ready_joints
+from ..tabletop.scene import NUM_BALLS, make_balls
+from ..tabletop.world import HIDDEN_GROUP, OVERVIEW_CAMERA, PARKED_HEIGHT
+from .language import OBJECTS
+from .models import (
+    SAUCEPAN_LID,
+    THREAD_LENGTH,
+    add_jar_lid,
+    make_object,
+    make_saucepan_lid,
+)
+from .objects import RGBA, SHAPES
+
+LID_RGBA = (0.75, 0.75, 0.78, 1.0)  # metal, whatever the jar's colour
+STATIC = ("round bowl", "square bowl", "saucepan")  # no joint: placed by moving the body
+
+
+@dataclass(frozen=True)
+class Placement:
+    kind: str  # one of OBJECTS
+    colour: str
+    xy: tuple[float, float]
+    yaw: float = 0.0
+
+
+class DescribeWorld(DualArmWorld):
+    extra_cameras = OVERVIEW_CAMERA
+
+    def __init__(self, **world_options) -> None:
+        self.placements: list[Placement] = []
+        super().__init__(**world_options)
+
+    # --- model ------------------------------------------------------------------------------
+    def _scene_objects(self) -> list:
+        self.object_models = {kind: make_object(kind) for kind in OBJECTS}
+        self.saucepan_lid_model = make_saucepan_lid()
+        self.ball_models = make_balls("pour", NUM_BALLS)  # moved into whichever object pours
+        return [*self.object_models.values(), self.saucepan_lid_model, *self.ball_models]
+
+    def _load_model(self) -> None:
+        super()._load_model()
+        worldbody = self.model.worldbody
+        add_jar_lid(worldbody, self.model.equality, self.object_models["jar"].root_body, LID_RGBA)
+        # MuJoCo applies `body_gravcomp` only if some body had it when compiled: a static bowl
+        # (where it does nothing) gets it, so that parked objects can float out of the physics
+        name = self.object_models["round bowl"].root_body
+        worldbody.find(f".//body[@name='{name}']").set("gravcomp", "1")
+
+    def _setup_references(self) -> None:
+        super()._setup_references()
+        m = self.mj_model
+        bodies = {kind: model.root_body for kind, model in self.object_models.items()}
+        bodies["saucepan_lid"] = self.saucepan_lid_model.root_body
+        self.body_id = {k: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for k, b in bodies.items()}
+        self.body_id["jar_lid"] = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "jar_lid")
+        self.free_qpos = {
+            k: self._joint_address(model.joints[0])
+            for k, model in [*self.object_models.items(), ("saucepan_lid", self.saucepan_lid_model)]
+            if k not in STATIC
+        }
+        self.ball_ids = np.array(
+            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b.root_body) for b in self.ball_models]
+        )
+        self.ball_qpos = [self._joint_address(b.joints[0]) for b in self.ball_models]
+        self.lid_turn = self._joint_address("jar_lid_turn")
+        self.lid_rise = self._joint_address("jar_lid_rise")
+        self.thread = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, "thread")
+        self.object_geoms = {k: np.flatnonzero(m.geom_bodyid == b) for k, b in self.body_id.items()}
+        if not hasattr(self, "contact_bits"):  # robosuite calls this on every reset: keep the compiled ones
+            self.contact_bits = (m.geom_contype.copy(), m.geom_conaffinity.copy())
+            self.geom_groups = m.geom_group.copy()
+
+    def _joint_address(self, joint: str) -> tuple[int, int]:
+        j = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_JOINT, joint)
+        return int(self.mj_model.jnt_qposadr[j]), int(self.mj_model.jnt_dofadr[j])
+
+    # --- scene ------------------------------------------------------------------------------
+    def set_scene(self, placements: list[Placement], pour_from: str | None = None) -> None:
+        """Paint and place the scene's objects (the jar's lid screwed on, the saucepan's on its rim),
+        park the rest under the table; with `pour_from`, the balls start in that object."""
+        m, d = self.mj_model, self.mj_data
+        self.placements = list(placements)
+        used = {p.kind: p for p in placements}
+        for i, kind in enumerate(OBJECTS):
+            p = used.get(kind)
+            parked = (-0.3 + 0.1 * (i % 4), -0.3 + 0.2 * (i // 4), PARKED_HEIGHT)
+            if kind in STATIC:
+                m.body_pos[self.body_id[kind]] = (*p.xy, TABLE_TOP[2]) if p else parked
+                m.body_quat[self.body_id[kind]] = _yaw_quat(p.yaw if p else 0.0)
+            else:
+                z = TABLE_TOP[2] + SHAPES[kind].height / 2
+                self._set_free(kind, (*p.xy, z) if p else parked, p.yaw if p else 0.0)
+            if p:
+                m.geom_rgba[self.object_geoms[kind]] = RGBA[p.colour]
+            self._park(kind, p is None)
+        saucepan = used.get("saucepan")
+        lid_z = TABLE_TOP[2] + SHAPES["saucepan"].height + SAUCEPAN_LID["thickness"] / 2
+        self._set_free("saucepan_lid", (*saucepan.xy, lid_z) if saucepan else (0.3, 0.3, PARKED_HEIGHT), 0.0)
+        self._park("saucepan_lid", saucepan is None)
+        d.qpos[self.lid_turn[0]] = d.qpos[self.lid_rise[0]] = 0.0
+        d.qvel[self.lid_turn[1]] = d.qvel[self.lid_rise[1]] = 0.0
+        d.eq_active[self.thread] = 1
+        self._park("jar_lid", "jar" not in used)
+        self._place_balls(pour_from)
+        mujoco.mj_forward(m, d)
+
+    def _set_free(self, name: str, xyz: tuple, yaw: float) -> None:
+        qpos, qvel = self.free_qpos[name]
+        self.mj_data.qpos[qpos : qpos + 7] = (*xyz, *_yaw_quat(yaw))
+        self.mj_data.qvel[qvel : qvel + 6] = 0
+
+    def _place_balls(self, container: str | None) -> None:
+        """The pouring balls in a loose pile inside `container` (which stands upright), or parked."""
+        d = self.mj_data
+        for k, (qpos, qvel) in enumerate(self.ball_qpos):
+            if container is None:
+                d.qpos[qpos : qpos + 3] = (0.35, -0.3 + 0.04 * k, PARKED_HEIGHT)
+            else:
+                layer, slot = divmod(k, 3)
+                angle = 2 * np.pi * slot / 3 + layer * np.pi / 3
+                base = d.qpos[self.free_qpos[container][0] : self.free_qpos[container][0] + 3]
+                offset = 0.35 * SHAPES[container].radius
+                d.qpos[qpos : qpos + 3] = base + (
+                    offset * np.cos(angle),
+                    offset * np.sin(angle),
+                    -SHAPES[container].height / 2 + 0.02 + 0.018 * layer,
+                )
+            d.qpos[qpos + 3 : qpos + 7] = (1.0, 0, 0, 0)
+            d.qvel[qvel : qvel + 6] = 0
+        balls_geoms = np.flatnonzero(np.isin(self.mj_model.geom_bodyid, self.ball_ids))
+        self._freeze(self.ball_ids, balls_geoms, container is None)
+
+    def _park(self, name: str, parked: bool) -> None:
+        self._freeze([self.body_id[name]], self.object_geoms[name], parked)
+
+    def _freeze(self, bodies, geoms: np.ndarray, frozen: bool) -> None:
+        """Out of the physics (no gravity, no contacts) and out of sight, or back in."""
+        m = self.mj_model
+        m.body_gravcomp[bodies] = 1.0 if frozen else 0.0
+        contype, conaffinity = self.contact_bits
+        m.geom_contype[geoms] = 0 if frozen else contype[geoms]
+        m.geom_conaffinity[geoms] = 0 if frozen else conaffinity[geoms]
+        m.geom_group[geoms] = HIDDEN_GROUP if frozen else self.geom_groups[geoms]
+
+    def set_ready(self) -> None:
+        """Both arms at the tabletop suite's neutral start: tool horizontal over their own half."""
+        for arm in ARMS:
+            self.set_arm_joints(arm, ready_joints(self, arm))
+
+    # --- stepping ---------------------------------------------------------------------------
+    def act(self, joints: np.ndarray, grippers: np.ndarray) -> None:
+        super().act(joints, grippers)
+        if self.mj_data.eq_active[self.thread] and self.lid_height() > THREAD_LENGTH:
+            self.mj_data.eq_active[self.thread] = 0  # the thread has run out: the lid lifts off
+
+    # --- ground truth -----------------------------------------------------------------------
+    def object_position(self, name: str) -> np.ndarray:
+        return self.mj_data.xpos[self.body_id[name]].copy()
+
+    def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        body = self.body_id[name]
+        return self.mj_data.xpos[body].copy(), self.mj_data.xmat[body].reshape(3, 3).copy()
+
+    def lid_turned(self) -> float:
+        """How far the jar's lid has turned on its thread (rad, unscrewing positive)."""
+        return float(self.mj_data.qpos[self.lid_turn[0]])
+
+    def lid_height(self) -> float:
+        """How far the jar's lid has risen off its seat (m)."""
+        return float(self.mj_data.qpos[self.lid_rise[0]])
+
+    def thread_engaged(self) -> bool:
+        return bool(self.mj_data.eq_active[self.thread])
+
+
+def _yaw_quat(yaw: float) -> tuple[float, float, float, float]:
+    return (float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2)))

@@ -1,0 +1,70 @@
+"""The describe world: scenes paint and place the objects, the jar's lid unscrews and only then
+lifts off, the twist expert does it with either arm."""
+
+import numpy as np
+import pytest
+from mmhub.envs.common.world import TABLE_TOP
+from mmhub.envs.describe.expert import DescribeExpert
+from mmhub.envs.describe.models import THREAD_LENGTH
+from mmhub.envs.describe.objects import RGBA, SHAPES
+from mmhub.envs.describe.world import DescribeWorld, Placement
+from mmhub.envs.tabletop.world import HIDDEN_GROUP
+
+
+@pytest.fixture(scope="module")
+def world():
+    world = DescribeWorld()
+    yield world
+    world.close()
+
+
+def jar_scene(world, seed=0):
+    world.start(seed)
+    world.set_scene([Placement("jar", "green", (0.0, 0.0)), Placement("mug", "orange", (0.1, 0.2))], "mug")
+    world.set_ready()
+
+
+def settle(world, steps):
+    joints = np.concatenate([world.arm_joints(a) for a in ("left", "right")])
+    for _ in range(steps):
+        world.act(joints, np.array([-1.0, -1.0]))
+
+
+def test_a_scene_paints_its_objects_and_parks_the_rest(world):
+    jar_scene(world)
+    m = world.mj_model
+    assert np.allclose(m.geom_rgba[world.object_geoms["mug"]], RGBA["orange"])
+    assert np.allclose(m.geom_rgba[world.object_geoms["jar"]], RGBA["green"])
+    for parked in ("cup", "saucepan", "saucepan_lid"):
+        geoms = world.object_geoms[parked]
+        assert (m.geom_group[geoms] == HIDDEN_GROUP).all() and (m.geom_contype[geoms] == 0).all(), parked
+        assert world.object_position(parked)[2] < TABLE_TOP[2]
+    settle(world, 10)
+    mug = world.object_position("mug")
+    assert abs(mug[2] - (TABLE_TOP[2] + SHAPES["mug"].height / 2)) < 0.01, "upright on the table"
+    balls = world.mj_data.xpos[world.ball_ids]
+    assert (np.linalg.norm(balls[:, :2] - mug[:2], axis=1) < SHAPES["mug"].radius).all(), (
+        "poured from the mug"
+    )
+
+
+def test_the_thread_holds_the_lid_until_it_is_turned(world):
+    jar_scene(world)
+    lid = world.body_id["jar_lid"]
+    world.push("pull", lid, lambda m, d: np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0]))  # 4x the lid's weight
+    settle(world, 20)
+    world.push("pull", lid, None)
+    assert world.lid_height() < 0.001 and world.thread_engaged(), "a screwed lid does not pull off"
+
+
+@pytest.mark.parametrize("holder", ["left", "right"])
+def test_the_twist_expert_unscrews_the_lid_and_lifts_it_off(world, holder):
+    jar_scene(world)
+    start = world.object_position("jar")
+    for joints, grips in DescribeExpert(world, np.random.default_rng(1)).twist(holder):
+        world.act(joints, grips)
+    assert world.lid_turned() > 2 * np.pi and not world.thread_engaged()
+    assert world.lid_height() > THREAD_LENGTH + 0.05, "lifted off"
+    jar_pos, jar_mat = world.object_pose("jar")
+    assert np.linalg.norm(jar_pos - start) < 0.02, "the holder kept the jar where it stood"
+    assert abs(np.degrees(np.arctan2(jar_mat[1, 0], jar_mat[0, 0]))) < 10, "and did not let it turn"
