@@ -17,7 +17,7 @@ from ..common.features import ARMS
 from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN, TABLE_TOP, TOOL_DOWN
 from ..tabletop.expert import CLOSE_STEPS, TabletopExpert, side_grasp_frame
 from ..tabletop.objects import APPROACH
-from .models import JAR_LID, THREAD_LENGTH, THREAD_PITCH
+from .models import JAR_LID, SAUCEPAN_LID, THREAD_LENGTH, THREAD_PITCH
 from .objects import SHAPES
 from .world import DescribeWorld
 
@@ -26,6 +26,8 @@ TWIST_TURNS = 1.25  # the thread frees the lid after one turn; a person turns on
 TWIST_SECONDS = 3.0
 LID_LIFT = 0.12
 LID_GRIP_DEPTH = 0.012  # tool centre below the lid's top: the pads close on its rim
+KNOB_GRIP_DEPTH = 0.012  # tool centre below the saucepan lid's knob top
+LID_SET_DOWN = 0.2  # m from the pan's centre towards the arm: where the saucepan's lid goes down
 
 
 class DescribeExpert:
@@ -62,6 +64,33 @@ class DescribeExpert:
         twister = next(a for a in ARMS if a != holder)
         yield from self._steps(holder, self._side_grasp(holder, "jar", 0.5 * SHAPES["jar"].height))
         yield from self._steps(twister, self._unscrew(twister))
+
+    def open(self, arm: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """`arm` lifts the saucepan's lid off by its knob and puts it down beside the pan, on its
+        own side of the table."""
+        yield from self._steps(arm, self._lift_lid_off(arm))
+
+    def _lift_lid_off(self, arm: str) -> Iterator[tuple]:
+        expert = self.arms[arm]
+        knob = self.world.object_position("saucepan_lid")[:2]
+        lid_top = self.world.object_position("saucepan_lid")[2] + SAUCEPAN_LID["thickness"] / 2
+        grasp = np.array([*knob, lid_top + SAUCEPAN_LID["knob_height"] - KNOB_GRIP_DEPTH])
+        down = _yawed(arm, 0.0)
+        yield from expert.move(grasp + [0.0, 0.0, 0.1], down, 1.8, GRIPPER_OPEN)
+        yield from expert.move(grasp, down, 1.0, GRIPPER_OPEN)
+        yield from expert.hold(CLOSE_STEPS, GRIPPER_CLOSED)
+        yield from expert.move(grasp + [0.0, 0.0, LID_LIFT], down, 1.2, GRIPPER_CLOSED)
+        towards = (expert.base_xy - knob) / np.linalg.norm(expert.base_xy - knob)
+        beside = np.array([*(knob + LID_SET_DOWN * towards), grasp[2] + LID_LIFT])
+        yield from expert.move(beside, down, 1.5, GRIPPER_CLOSED)
+        rim_height = (
+            grasp[2] - TABLE_TOP[2] - SAUCEPAN_LID["thickness"] / 2
+        )  # the lid's bottom above the table
+        yield from expert.move(beside - [0.0, 0.0, LID_LIFT + rim_height - 0.005], down, 1.2, GRIPPER_CLOSED)
+        yield from expert.hold(CLOSE_STEPS, GRIPPER_OPEN)
+        yield from expert.move(
+            expert.ik.site_pose(expert.joints)[0] + [0.0, 0.0, 0.1], down, 1.0, GRIPPER_OPEN
+        )
 
     def _unscrew(self, arm: str) -> Iterator[tuple]:
         expert = self.arms[arm]

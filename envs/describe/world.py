@@ -29,6 +29,7 @@ from .models import (
 from .objects import RGBA, SHAPES
 
 LID_RGBA = (0.75, 0.75, 0.78, 1.0)  # metal, whatever the jar's colour
+READY_REACH = 0.4  # m from the base: the tools wait 32 cm apart (at 0.35 the tool cannot point level)
 STATIC = ("round bowl", "square bowl", "saucepan")  # no joint: placed by moving the body
 
 
@@ -160,9 +161,10 @@ class DescribeWorld(DualArmWorld):
         m.geom_group[geoms] = HIDDEN_GROUP if frozen else self.geom_groups[geoms]
 
     def set_ready(self) -> None:
-        """Both arms at the tabletop suite's neutral start: tool horizontal over their own half."""
+        """Both arms at the tabletop suite's neutral start, drawn back over their own side of the
+        table: at the tabletop's reach the two tools meet 12 cm apart over its centre."""
         for arm in ARMS:
-            self.set_arm_joints(arm, ready_joints(self, arm))
+            self.set_arm_joints(arm, ready_joints(self, arm, READY_REACH))
 
     # --- stepping ---------------------------------------------------------------------------
     def act(self, joints: np.ndarray, grippers: np.ndarray) -> None:

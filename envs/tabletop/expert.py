@@ -145,15 +145,16 @@ class TabletopExpert:
 
 
 READY_REACH, READY_HEIGHT = 0.5, 0.2  # the neutral start: in front of the base, above the table
-_READY_CACHE: dict[str, np.ndarray] = {}
+_READY_CACHE: dict[tuple[str, float], np.ndarray] = {}
 
 
-def ready_joints(world: DualArmWorld, arm: str) -> np.ndarray:
-    """`arm`'s neutral start pose (tool horizontal, pointing at the table centre), solved once."""
-    if arm not in _READY_CACHE:
+def ready_joints(world: DualArmWorld, arm: str, reach: float = READY_REACH) -> np.ndarray:
+    """`arm`'s neutral start pose (tool horizontal, pointing at the table centre, `reach` from the
+    base), solved once."""
+    if (arm, reach) not in _READY_CACHE:
         base = world.base_xy(arm)
         direction = -base / np.linalg.norm(base)
-        pos = np.array([*(base + READY_REACH * direction), TABLE_TOP[2] + READY_HEIGHT])
+        pos = np.array([*(base + reach * direction), TABLE_TOP[2] + READY_HEIGHT])
         ik = world.ik[arm]
         prefix = world.arm[arm].robot_model.naming_prefix
         bodies = [
@@ -165,5 +166,5 @@ def ready_joints(world: DualArmWorld, arm: str) -> np.ndarray:
         )
         if q is None:
             raise RuntimeError(f"no IK solution for the {arm} arm's ready pose")
-        _READY_CACHE[arm] = q
-    return _READY_CACHE[arm].copy()
+        _READY_CACHE[arm, reach] = q
+    return _READY_CACHE[arm, reach].copy()

@@ -68,3 +68,20 @@ def test_the_twist_expert_unscrews_the_lid_and_lifts_it_off(world, holder):
     jar_pos, jar_mat = world.object_pose("jar")
     assert np.linalg.norm(jar_pos - start) < 0.02, "the holder kept the jar where it stood"
     assert abs(np.degrees(np.arctan2(jar_mat[1, 0], jar_mat[0, 0]))) < 10, "and did not let it turn"
+
+
+@pytest.mark.parametrize("arm, xy", [("left", (0.0, 0.05)), ("right", (0.05, 0.0))])
+def test_the_open_expert_puts_the_saucepan_lid_down_beside_the_pan(world, arm, xy):
+    world.start(0)
+    world.set_scene([Placement("saucepan", "blue", xy)])
+    world.set_ready()
+    for joints, grips in DescribeExpert(world, np.random.default_rng(2)).open(arm):
+        world.act(joints, grips)
+    settle(world, 10)
+    lid, pan = world.object_position("saucepan_lid"), world.object_position("saucepan")
+    assert np.linalg.norm(lid[:2] - pan[:2]) > 0.15, "off the pan"
+    assert np.linalg.norm(lid[:2] - world.base_xy(arm)) < np.linalg.norm(pan[:2] - world.base_xy(arm)), (
+        "its side"
+    )
+    assert lid[2] < TABLE_TOP[2] + 0.01, "down on the table"
+    assert world.object_pose("saucepan_lid")[1][2, 2] > 0.99, "flat, knob up"
