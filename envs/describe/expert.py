@@ -27,6 +27,8 @@ TWIST_SECONDS = 3.0
 LID_LIFT = 0.12
 LID_GRIP_DEPTH = 0.012  # tool centre below the lid's top: the pads close on its rim
 KNOB_GRIP_DEPTH = 0.012  # tool centre below the saucepan lid's knob top
+TOP_GRIP_DEPTH = 0.025  # tool centre below a held object's top in a grasp from above
+PICK_LIFT = 0.15
 LID_SET_DOWN = 0.2  # m from the pan's centre towards the arm: where the saucepan's lid goes down
 
 
@@ -64,6 +66,23 @@ class DescribeExpert:
         twister = next(a for a in ARMS if a != holder)
         yield from self._steps(holder, self._side_grasp(holder, "jar", 0.5 * SHAPES["jar"].height))
         yield from self._steps(twister, self._unscrew(twister))
+
+    def pick(self, arm: str, kind: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """`arm` grasps `kind` from above, fingers across its narrow side, and lifts it."""
+        yield from self._steps(arm, self._pick(arm, kind))
+
+    def _pick(self, arm: str, kind: str) -> Iterator[tuple]:
+        expert = self.arms[arm]
+        pos, mat = self.world.object_pose(kind)
+        top = pos[2] + SHAPES[kind].height / 2
+        grasp = np.array([pos[0], pos[1], top - TOP_GRIP_DEPTH + expert.style.grasp_dz])
+        # the fingers close along the tool's x: across a box's narrow side (its local y)
+        yaw = np.arctan2(mat[1, 0], mat[0, 0]) + np.pi / 2 if kind == "box" else 0.0
+        frame = _yawed(arm, _nearest_turn(yaw))
+        yield from expert.move(grasp + [0.0, 0.0, 0.1], frame, 1.8, GRIPPER_OPEN)
+        yield from expert.move(grasp, frame, 1.0, GRIPPER_OPEN)
+        yield from expert.hold(CLOSE_STEPS, GRIPPER_CLOSED)
+        yield from expert.move(grasp + [0.0, 0.0, PICK_LIFT], frame, 1.2, GRIPPER_CLOSED)
 
     def open(self, arm: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
         """`arm` lifts the saucepan's lid off by its knob and puts it down beside the pan, on its
@@ -143,3 +162,8 @@ class DescribeExpert:
 def _yawed(arm: str, yaw: float) -> np.ndarray:
     """The tool pointing down, turned by `yaw` about the world's vertical."""
     return Rotation.from_rotvec([0.0, 0.0, yaw]).as_matrix() @ TOOL_DOWN[arm]
+
+
+def _nearest_turn(yaw: float) -> float:
+    """The same grasp turned by half a turn is the same grasp: the one within +-90 degrees."""
+    return float((yaw + np.pi / 2) % np.pi - np.pi / 2)
