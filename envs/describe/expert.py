@@ -15,12 +15,13 @@ from scipy.spatial.transform import Rotation
 
 from ..common.features import ARMS
 from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN, TABLE_TOP, TOOL_DOWN
-from ..tabletop.expert import CLOSE_STEPS, TabletopExpert, side_grasp_frame
+from ..tabletop.expert import CLOSE_STEPS, TabletopExpert, raised_elbow, side_grasp_frame
 from ..tabletop.objects import APPROACH
 from .models import JAR_LID, SAUCEPAN_LID, THREAD_LENGTH, THREAD_PITCH
 from .objects import SHAPES
 from .world import DescribeWorld
 
+APPROACH_SECONDS = 1.8
 WRIST_LIMIT = 2 * np.pi  # the UR5e's wrist 3 turns +-360 degrees
 TWIST_TURNS = 1.25  # the thread frees the lid after one turn; a person turns on a little
 TWIST_SECONDS = 3.0
@@ -29,6 +30,9 @@ LID_GRIP_DEPTH = 0.012  # tool centre below the lid's top: the pads close on its
 KNOB_GRIP_DEPTH = 0.012  # tool centre below the saucepan lid's knob top
 TOP_GRIP_DEPTH = 0.025  # tool centre below a held object's top in a grasp from above
 PICK_LIFT = 0.15
+HAND_OVER_HEIGHT = 0.25  # m above the table: the held object's centre where it changes hands
+TAKE_BELOW = 0.25  # the taker closes this share of the object's height below its centre
+TAKE_BACK = 0.12  # m the taker draws the object back towards itself
 LID_SET_DOWN = 0.2  # m from the pan's centre towards the arm: where the saucepan's lid goes down
 
 
@@ -49,17 +53,29 @@ class DescribeExpert:
                 np.array([self.grips[a] for a in ARMS]),
             )
 
+    def _approach(self, arm: str, pos: np.ndarray, mat: np.ndarray, grip: float, wrist: float | None = None):
+        """To the tool pose (`pos`, `mat`) through joint space, elbow up, wrist 3 on the turn nearest
+        where it is, or at `wrist` (the tool then turned about its axis: for a grasp whose yaw does
+        not matter). An arm starting anywhere reaches the same configuration, from which the task's
+        Cartesian moves are short and well-conditioned."""
+        expert = self.arms[arm]
+        prefer = raised_elbow(self.world, arm)
+        q = expert.ik.solve_global(
+            pos, mat, lambda q: prefer(q) + 0.1 * np.abs(q[:5] - expert.joints[:5]).sum()
+        )
+        if q is None:
+            raise RuntimeError(f"the {arm} arm cannot reach {np.round(pos, 3)} with the tool as asked")
+        if wrist is None:
+            q[5] += 2 * np.pi * np.round((expert.joints[5] - q[5]) / (2 * np.pi))  # a whole turn apart
+        else:
+            q[5] = wrist
+        yield from expert.move_joints(q, APPROACH_SECONDS, grip)
+
     def _side_grasp(self, arm: str, kind: str, height: float) -> Iterator[tuple]:
         """Approach `kind` horizontally from `arm`'s base and close on it at `height` above the table."""
-        expert = self.arms[arm]
-        xy = self.world.object_position(kind)[:2]
-        direction = (xy - expert.base_xy) / np.linalg.norm(xy - expert.base_xy)
-        frame = side_grasp_frame(direction)
-        grasp = np.array([*xy, TABLE_TOP[2] + height])
-        pre = grasp - APPROACH * np.array([*direction, 0.0]) + np.array([0.0, 0.0, 0.03])
-        yield from expert.move(pre, frame, 1.8, GRIPPER_OPEN)
-        yield from expert.move(grasp, frame, 1.0, GRIPPER_OPEN)
-        yield from expert.hold(CLOSE_STEPS, GRIPPER_CLOSED)
+        yield from self._side_grasp_at(
+            arm, np.array([*self.world.object_position(kind)[:2], TABLE_TOP[2] + height])
+        )
 
     def twist(self, holder: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
         """`holder` holds the jar; the other arm unscrews its lid and lifts it off."""
@@ -79,10 +95,45 @@ class DescribeExpert:
         # the fingers close along the tool's x: across a box's narrow side (its local y)
         yaw = np.arctan2(mat[1, 0], mat[0, 0]) + np.pi / 2 if kind == "box" else 0.0
         frame = _yawed(arm, _nearest_turn(yaw))
-        yield from expert.move(grasp + [0.0, 0.0, 0.1], frame, 1.8, GRIPPER_OPEN)
+        yield from self._approach(arm, grasp + [0.0, 0.0, 0.1], frame, GRIPPER_OPEN)
         yield from expert.move(grasp, frame, 1.0, GRIPPER_OPEN)
         yield from expert.hold(CLOSE_STEPS, GRIPPER_CLOSED)
         yield from expert.move(grasp + [0.0, 0.0, PICK_LIFT], frame, 1.2, GRIPPER_CLOSED)
+
+    def exchange(self, giver: str, kind: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """`giver` picks `kind` up and holds it out over the table's centre; the other arm takes it
+        with a side grasp below the giver's fingers, the giver lets go and draws back."""
+        taker = next(a for a in ARMS if a != giver)
+        yield from self._steps(giver, self._pick(giver, kind))
+        given = self.arms[giver]
+        hand_over = np.array([0.0, 0.0, TABLE_TOP[2] + HAND_OVER_HEIGHT])
+        frame = given.ik.site_pose(given.joints)[1]
+        tool_above_centre = hand_over + [0.0, 0.0, SHAPES[kind].height / 2 - TOP_GRIP_DEPTH]
+        yield from self._steps(giver, given.move(tool_above_centre, frame, 1.5, GRIPPER_CLOSED))
+        low = hand_over - [0.0, 0.0, TAKE_BELOW * SHAPES[kind].height]
+        yield from self._steps(taker, self._side_grasp_at(taker, low))
+        yield from self._steps(giver, given.hold(CLOSE_STEPS, GRIPPER_OPEN))
+        yield from self._steps(
+            giver, given.move(tool_above_centre + [0.0, 0.0, 0.08], frame, 1.0, GRIPPER_OPEN)
+        )
+        taken = self.arms[taker]
+        back = (taken.base_xy - low[:2]) / np.linalg.norm(taken.base_xy - low[:2])
+        yield from self._steps(
+            taker,
+            taken.move(
+                low + [*(TAKE_BACK * back), 0.0], taken.ik.site_pose(taken.joints)[1], 1.2, GRIPPER_CLOSED
+            ),
+        )
+
+    def _side_grasp_at(self, arm: str, grasp: np.ndarray) -> Iterator[tuple]:
+        """Approach the point `grasp` horizontally from `arm`'s base and close there."""
+        expert = self.arms[arm]
+        direction = (grasp[:2] - expert.base_xy) / np.linalg.norm(grasp[:2] - expert.base_xy)
+        frame = side_grasp_frame(direction)
+        pre = grasp - APPROACH * np.array([*direction, 0.0])
+        yield from self._approach(arm, pre, frame, GRIPPER_OPEN)
+        yield from expert.move(grasp, frame, 1.0, GRIPPER_OPEN)
+        yield from expert.hold(CLOSE_STEPS, GRIPPER_CLOSED)
 
     def open(self, arm: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
         """`arm` lifts the saucepan's lid off by its knob and puts it down beside the pan, on its
@@ -95,7 +146,7 @@ class DescribeExpert:
         lid_top = self.world.object_position("saucepan_lid")[2] + SAUCEPAN_LID["thickness"] / 2
         grasp = np.array([*knob, lid_top + SAUCEPAN_LID["knob_height"] - KNOB_GRIP_DEPTH])
         down = _yawed(arm, 0.0)
-        yield from expert.move(grasp + [0.0, 0.0, 0.1], down, 1.8, GRIPPER_OPEN)
+        yield from self._approach(arm, grasp + [0.0, 0.0, 0.1], down, GRIPPER_OPEN)
         yield from expert.move(grasp, down, 1.0, GRIPPER_OPEN)
         yield from expert.hold(CLOSE_STEPS, GRIPPER_CLOSED)
         yield from expert.move(grasp + [0.0, 0.0, LID_LIFT], down, 1.2, GRIPPER_CLOSED)
@@ -118,11 +169,12 @@ class DescribeExpert:
         grasp = np.array([jar[0], jar[1], top - LID_GRIP_DEPTH])
         above = grasp + [0.0, 0.0, 0.1]
         turn = 2 * np.pi * TWIST_TURNS
-        yield from expert.move(above, _yawed(arm, 0.0), 1.8, GRIPPER_OPEN)
-        # wind the wrist up first, as a person turns the hand back before gripping: wrist 3's
-        # +-360 degrees would not hold a turn and a quarter from wherever it happens to stand
-        wound = self._wound_yaw(arm, turn)
-        yield from self._turn(arm, lambda _: above, 0.0, wound, 1.5, GRIPPER_OPEN)
+        # the wrist wound up first, as a person turns the hand back before gripping: wrist 3's
+        # +-360 degrees then hold the whole turn, with equal margins at both ends
+        sign = self._wrist_sign(arm, above)
+        start = sign * (WRIST_LIMIT - (2 * WRIST_LIMIT - turn) / 2)
+        yield from self._approach(arm, above, _yawed(arm, 0.0), GRIPPER_OPEN, wrist=start)
+        wound = _tool_yaw(expert.ik.site_pose(expert.joints)[1], arm)
         yield from expert.move(grasp, _yawed(arm, wound), 1.0, GRIPPER_OPEN)
         yield from expert.hold(CLOSE_STEPS, GRIPPER_CLOSED)
 
@@ -146,22 +198,24 @@ class DescribeExpert:
             expert.joints = expert.ik.solve(expert.joints, position(turned), mat, iterations=5)
             yield expert.joints.copy(), grip
 
-    def _wound_yaw(self, arm: str, turn: float) -> float:
-        """The tool's yaw to start unscrewing from: wrist 3 then has `turn` of room ahead, with
-        equal margins to its limits at both ends. Turning the tool-down frame by a yaw moves wrist 3
-        by the same angle, one way or the other (measured here on the arm's own IK)."""
-        expert = self.arms[arm]
-        pos, _ = expert.ik.site_pose(expert.joints)
-        q1 = expert.ik.solve(expert.joints, pos, _yawed(arm, 0.1), iterations=30)
-        sign = -np.sign(q1[5] - expert.joints[5])  # +1: wrist 3 falls as the yaw grows
-        margin = (2 * WRIST_LIMIT - turn) / 2
-        start = sign * (WRIST_LIMIT - margin)  # wrist 3 then crosses to -start as the lid turns
-        return float(sign * (expert.joints[5] - start))
+    def _wrist_sign(self, arm: str, pos: np.ndarray) -> float:
+        """+1 if wrist 3 falls as the tool-down frame's yaw grows at `pos` (so unscrewing, which
+        grows the yaw, runs wrist 3 from its upper limit down), -1 if it rises."""
+        ik = self.arms[arm].ik
+        q0 = ik.solve_global(pos, _yawed(arm, 0.0), raised_elbow(self.world, arm))
+        q1 = ik.solve(q0, pos, _yawed(arm, 0.1), iterations=30)
+        return float(-np.sign(q1[5] - q0[5]))
 
 
 def _yawed(arm: str, yaw: float) -> np.ndarray:
     """The tool pointing down, turned by `yaw` about the world's vertical."""
     return Rotation.from_rotvec([0.0, 0.0, yaw]).as_matrix() @ TOOL_DOWN[arm]
+
+
+def _tool_yaw(mat: np.ndarray, arm: str) -> float:
+    """The yaw about the vertical that turns the tool-down frame into `mat`."""
+    turned = mat @ TOOL_DOWN[arm].T
+    return float(np.arctan2(turned[1, 0], turned[0, 0]))
 
 
 def _nearest_turn(yaw: float) -> float:

@@ -29,7 +29,9 @@ from .models import (
 from .objects import RGBA, SHAPES
 
 LID_RGBA = (0.75, 0.75, 0.78, 1.0)  # metal, whatever the jar's colour
-READY_REACH = 0.4  # m from the base: the tools wait 32 cm apart (at 0.35 the tool cannot point level)
+# the tools wait 32 cm apart (at 0.35 m of reach the tool cannot point level), above the tallest
+# object (the bottle's neck is 19 cm high)
+READY_REACH, READY_HEIGHT = 0.4, 0.3
 STATIC = ("round bowl", "square bowl", "saucepan")  # no joint: placed by moving the body
 
 
@@ -164,7 +166,7 @@ class DescribeWorld(DualArmWorld):
         """Both arms at the tabletop suite's neutral start, drawn back over their own side of the
         table: at the tabletop's reach the two tools meet 12 cm apart over its centre."""
         for arm in ARMS:
-            self.set_arm_joints(arm, ready_joints(self, arm, READY_REACH))
+            self.set_arm_joints(arm, ready_joints(self, arm, READY_REACH, READY_HEIGHT))
 
     # --- stepping ---------------------------------------------------------------------------
     def act(self, joints: np.ndarray, grippers: np.ndarray) -> None:

@@ -91,6 +91,16 @@ class TabletopExpert:
             self.joints = self.ik.solve(self.joints, p0 + (pos - p0) * s, turn(s).as_matrix(), iterations=5)
             yield self.joints.copy(), grip
 
+    def move_joints(self, target: np.ndarray, seconds: float, grip: float) -> Iterator[tuple]:
+        """Smooth (cosine-profiled) motion in joint space, for approaches where the Cartesian path
+        does not matter but the arm's configuration at the end does."""
+        start = self.joints.copy()
+        steps = max(2, int(round(seconds * self.style.speed * 20)))
+        for i in range(1, steps + 1):
+            s = 0.5 - 0.5 * np.cos(np.pi * i / steps)
+            self.joints = start + (target - start) * s
+            yield self.joints.copy(), grip
+
     def hold(self, steps: int, grip: float) -> Iterator[tuple]:
         for _ in range(steps):
             yield self.joints.copy(), grip
@@ -145,26 +155,33 @@ class TabletopExpert:
 
 
 READY_REACH, READY_HEIGHT = 0.5, 0.2  # the neutral start: in front of the base, above the table
-_READY_CACHE: dict[tuple[str, float], np.ndarray] = {}
+_READY_CACHE: dict[tuple[str, float, float], np.ndarray] = {}
 
 
-def ready_joints(world: DualArmWorld, arm: str, reach: float = READY_REACH) -> np.ndarray:
+def ready_joints(
+    world: DualArmWorld, arm: str, reach: float = READY_REACH, height: float = READY_HEIGHT
+) -> np.ndarray:
     """`arm`'s neutral start pose (tool horizontal, pointing at the table centre, `reach` from the
-    base), solved once."""
-    if (arm, reach) not in _READY_CACHE:
+    base and `height` above the table), solved once."""
+    key = (arm, reach, height)
+    if key not in _READY_CACHE:
         base = world.base_xy(arm)
         direction = -base / np.linalg.norm(base)
-        pos = np.array([*(base + reach * direction), TABLE_TOP[2] + READY_HEIGHT])
-        ik = world.ik[arm]
-        prefix = world.arm[arm].robot_model.naming_prefix
-        bodies = [
-            mujoco.mj_name2id(world.mj_model, mujoco.mjtObj.mjOBJ_BODY, f"{prefix}{n}")
-            for n in ("forearm_link", "wrist_1_link")
-        ]
-        q = ik.solve_global(
-            pos, side_grasp_frame(direction), lambda q: -sum(ik.body_height(q, b) for b in bodies)
-        )
+        pos = np.array([*(base + reach * direction), TABLE_TOP[2] + height])
+        q = world.ik[arm].solve_global(pos, side_grasp_frame(direction), raised_elbow(world, arm))
         if q is None:
             raise RuntimeError(f"no IK solution for the {arm} arm's ready pose")
-        _READY_CACHE[arm, reach] = q
-    return _READY_CACHE[arm, reach].copy()
+        _READY_CACHE[key] = q
+    return _READY_CACHE[key].copy()
+
+
+def raised_elbow(world: DualArmWorld, arm: str):
+    """An IK preference for the elbow-up branch: the forearm's and wrist's height, negated, so
+    that the arm reaches over the table rather than through it."""
+    ik = world.ik[arm]
+    prefix = world.arm[arm].robot_model.naming_prefix
+    bodies = [
+        mujoco.mj_name2id(world.mj_model, mujoco.mjtObj.mjOBJ_BODY, f"{prefix}{n}")
+        for n in ("forearm_link", "wrist_1_link")
+    ]
+    return lambda q: -sum(ik.body_height(q, b) for b in bodies)

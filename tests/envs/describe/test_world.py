@@ -6,7 +6,7 @@ import pytest
 from mmhub.envs.common.world import TABLE_TOP
 from mmhub.envs.describe.expert import DescribeExpert
 from mmhub.envs.describe.models import THREAD_LENGTH
-from mmhub.envs.describe.objects import RGBA, SHAPES
+from mmhub.envs.describe.objects import HELD, RGBA, SHAPES
 from mmhub.envs.describe.world import DescribeWorld, Placement
 from mmhub.envs.tabletop.world import HIDDEN_GROUP
 
@@ -85,3 +85,33 @@ def test_the_open_expert_puts_the_saucepan_lid_down_beside_the_pan(world, arm, x
     )
     assert lid[2] < TABLE_TOP[2] + 0.01, "down on the table"
     assert world.object_pose("saucepan_lid")[1][2, 2] > 0.99, "flat, knob up"
+
+
+def place_and_ready(world, kind, xy, yaw=0.4):
+    world.start(0)
+    world.set_scene([Placement(kind, "red", xy, yaw)])
+    world.set_ready()
+
+
+@pytest.mark.parametrize("kind", HELD)
+def test_the_pick_expert_lifts_every_held_object(world, kind):
+    arm, xy = ("left", (0.1, -0.15)) if HELD.index(kind) % 2 else ("right", (-0.1, 0.15))
+    place_and_ready(world, kind, xy)
+    for joints, grips in DescribeExpert(world, np.random.default_rng(3)).pick(arm, kind):
+        world.act(joints, grips)
+    assert world.object_position(kind)[2] - SHAPES[kind].height / 2 > TABLE_TOP[2] + 0.1
+    assert world.gripper_opening(arm) > 0.02, "in the closed gripper"
+
+
+@pytest.mark.parametrize("giver, kind", [("left", "cup"), ("right", "bottle")])
+def test_the_exchange_expert_hands_an_object_over(world, giver, kind):
+    taker = "right" if giver == "left" else "left"
+    place_and_ready(world, kind, (0.05, -0.15) if giver == "left" else (-0.05, 0.15))
+    for joints, grips in DescribeExpert(world, np.random.default_rng(3)).exchange(giver, kind):
+        world.act(joints, grips)
+    position = world.object_position(kind)
+    assert position[2] > TABLE_TOP[2] + 0.15, "still in the air"
+    assert world.gripper_opening(taker) > 0.02 and world.gripper_opening(giver) > 0.1, "the taker holds it"
+    assert np.linalg.norm(position[:2] - world.base_xy(taker)) < np.linalg.norm(
+        position[:2] - world.base_xy(giver)
+    )
