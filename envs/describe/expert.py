@@ -9,13 +9,14 @@ from above and unscrews it, then lifts it off.
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..common.features import ARMS
 from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN, TABLE_TOP, TOOL_DOWN
-from ..tabletop.expert import CLOSE_STEPS, TabletopExpert, raised_elbow, side_grasp_frame
+from ..tabletop.expert import CLOSE_STEPS, GRASP_HEIGHT, LIFT, TabletopExpert, raised_elbow, side_grasp_frame
 from ..tabletop.objects import APPROACH
 from .models import JAR_LID, SAUCEPAN_LID, THREAD_LENGTH, THREAD_PITCH
 from .objects import SHAPES
@@ -135,6 +136,15 @@ class DescribeExpert:
         yield from expert.move(grasp, frame, 1.0, GRIPPER_OPEN)
         yield from expert.hold(CLOSE_STEPS, GRIPPER_CLOSED)
 
+    def pour(self, arm: str, kind: str, bowl: str, amount: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """`arm` picks `kind` (holding the balls) with the tabletop expert's side grasp and pours
+        "little" or "everything" into `bowl` as that expert does."""
+        expert = self.arms[arm]
+        held, target = _Named(kind, SHAPES[kind].height), _Named(bowl, SHAPES[bowl].height)
+        yield from self._steps(arm, self._side_grasp(arm, kind, GRASP_HEIGHT))
+        yield from self._steps(arm, expert.move(*_lifted(expert), 1.0, GRIPPER_CLOSED))
+        yield from self._steps(arm, expert.pour(held, target, amount))
+
     def open(self, arm: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
         """`arm` lifts the saucepan's lid off by its knob and puts it down beside the pan, on its
         own side of the table."""
@@ -210,6 +220,19 @@ class DescribeExpert:
 def _yawed(arm: str, yaw: float) -> np.ndarray:
     """The tool pointing down, turned by `yaw` about the world's vertical."""
     return Rotation.from_rotvec([0.0, 0.0, yaw]).as_matrix() @ TOOL_DOWN[arm]
+
+
+@dataclass(frozen=True)
+class _Named:
+    """What the tabletop expert's pour reads of an object: its name in the world and its height."""
+
+    name: str
+    height: float
+
+
+def _lifted(expert: TabletopExpert) -> tuple[np.ndarray, np.ndarray]:
+    pos, mat = expert.ik.site_pose(expert.joints)
+    return pos + [0.0, 0.0, LIFT], mat
 
 
 def _tool_yaw(mat: np.ndarray, arm: str) -> float:

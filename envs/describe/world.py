@@ -16,7 +16,7 @@ import numpy as np
 from ..common.features import ARMS
 from ..common.world import TABLE_TOP, DualArmWorld
 from ..tabletop.expert import ready_joints
-from ..tabletop.scene import NUM_BALLS, make_balls
+from ..tabletop.scene import BALL_RADIUS, NUM_BALLS, make_balls
 from ..tabletop.world import HIDDEN_GROUP, OVERVIEW_CAMERA, PARKED_HEIGHT
 from .language import OBJECTS
 from .models import (
@@ -97,7 +97,8 @@ class DescribeWorld(DualArmWorld):
     # --- scene ------------------------------------------------------------------------------
     def set_scene(self, placements: list[Placement], pour_from: str | None = None) -> None:
         """Paint and place the scene's objects (the jar's lid screwed on, the saucepan's on its rim),
-        park the rest under the table; with `pour_from`, the balls start in that object."""
+        park the rest under the table; with `pour_from`, the balls start in that object (a jar
+        without its lid)."""
         m, d = self.mj_model, self.mj_data
         self.placements = list(placements)
         used = {p.kind: p for p in placements}
@@ -120,7 +121,7 @@ class DescribeWorld(DualArmWorld):
         d.qpos[self.lid_turn[0]] = d.qpos[self.lid_rise[0]] = 0.0
         d.qvel[self.lid_turn[1]] = d.qvel[self.lid_rise[1]] = 0.0
         d.eq_active[self.thread] = 1
-        self._park("jar_lid", "jar" not in used)
+        self._park("jar_lid", "jar" not in used or pour_from == "jar")  # an open jar pours
         self._place_balls(pour_from)
         mujoco.mj_forward(m, d)
 
@@ -181,6 +182,23 @@ class DescribeWorld(DualArmWorld):
     def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         body = self.body_id[name]
         return self.mj_data.xpos[body].copy(), self.mj_data.xmat[body].reshape(3, 3).copy()
+
+    def balls_inside(self, kind: str) -> np.ndarray:
+        """Which pouring balls lie inside `kind` (a container, or a bowl): in its frame, within its
+        wall and below its rim."""
+        pos, mat = self.object_pose(kind)
+        local = (self.mj_data.xpos[self.ball_ids] - pos) @ mat
+        shape = SHAPES[kind]
+        bottom = 0.0 if kind in STATIC else -shape.height / 2  # bowls stand on their base's origin
+        if shape.radius:
+            within = np.linalg.norm(local[:, :2], axis=1) < shape.radius
+        else:
+            within = (np.abs(local[:, 0]) < shape.half_width) & (np.abs(local[:, 1]) < shape.half_depth)
+        return within & (local[:, 2] > bottom - BALL_RADIUS) & (local[:, 2] < bottom + shape.height)
+
+    def balls_left(self, kind: str) -> int:
+        """How many of the pouring balls are outside `kind` now (the tabletop pour watches it)."""
+        return int((~self.balls_inside(kind)).sum())
 
     def lid_turned(self) -> float:
         """How far the jar's lid has turned on its thread (rad, unscrewing positive)."""

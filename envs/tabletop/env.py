@@ -131,7 +131,7 @@ class TabletopEnv(SuiteEnv):
 
     def _track_pour(self) -> None:
         cup = self.plan.cup.name
-        axis = self.world.cup_pose(cup)[1][:, 2]
+        axis = self.world.object_pose(cup)[1][:, 2]
         self.events.max_tilt_deg = max(
             self.events.max_tilt_deg, float(np.degrees(np.arccos(np.clip(axis[2], -1, 1))))
         )
@@ -153,7 +153,7 @@ class TabletopEnv(SuiteEnv):
         if self.phase == "pick":
             self._done_count = self._done_count + 1 if self._held_and_lifted() else 0
             return self._done_count >= PICK_DONE_STEPS
-        axis = self.world.cup_pose(cup)[1][:, 2]
+        axis = self.world.object_pose(cup)[1][:, 2]
         upright = np.degrees(np.arccos(np.clip(axis[2], -1, 1))) < POUR_UPRIGHT_DEG
         return bool(self.events.max_tilt_deg > POUR_TILTED_DEG and upright)
 

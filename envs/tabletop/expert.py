@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN, TABLE_TOP, DualArmWorld
-from .objects import APPROACH, CUP_HEIGHT, ObjectKind
+from .objects import APPROACH, ObjectKind
 from .world import TabletopWorld
 
 GRASP_HEIGHT = 0.065  # tool centre above the table when grasping (the cup is 0.10 m tall)
@@ -128,8 +128,8 @@ class TabletopExpert:
 
     def pour(self, cup: ObjectKind, bowl: ObjectKind, amount: str) -> Iterator[tuple]:
         tool_pos, tool_mat = self.world.tcp_pose(self.arm)
-        cup_pos, cup_mat = self.world.cup_pose(cup.name)
-        mouth_in_tool = tool_mat.T @ (cup_pos + cup_mat @ np.array([0, 0, CUP_HEIGHT / 2]) - tool_pos)
+        cup_pos, cup_mat = self.world.object_pose(cup.name)
+        mouth_in_tool = tool_mat.T @ (cup_pos + cup_mat @ np.array([0, 0, cup.height / 2]) - tool_pos)
         bowl_xy = self.world.object_position(bowl.name)[:2]
         direction = (bowl_xy - self.base_xy) / np.linalg.norm(bowl_xy - self.base_xy)
         frame = side_grasp_frame(direction)

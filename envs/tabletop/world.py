@@ -175,7 +175,7 @@ class TabletopWorld(DualArmWorld):
     def object_position(self, name: str) -> np.ndarray:
         return self.mj_data.xpos[self.body_id[name]].copy()
 
-    def cup_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+    def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         body = self.body_id[name]
         return self.mj_data.xpos[body].copy(), self.mj_data.xmat[body].reshape(3, 3).copy()
 
@@ -196,7 +196,7 @@ class TabletopWorld(DualArmWorld):
 
     def balls_in_cup(self, cup: str) -> np.ndarray:
         """Which of `cup`'s balls are still inside it (in its own frame: within the wall and rim)."""
-        pos, mat = self.cup_pose(cup)
+        pos, mat = self.object_pose(cup)
         local = (self.balls(cup) - pos) @ mat
         radial = np.linalg.norm(local[:, :2], axis=1)
         return (
@@ -236,7 +236,7 @@ class TabletopWorld(DualArmWorld):
         return min(candidates, key=lambda n: float(np.linalg.norm(self.object_position(n)[:2] - point[:2])))
 
     def cup_lifted(self, cup: str, height: float = 0.05) -> bool:
-        return bool(self.cup_pose(cup)[0][2] - CUP_HEIGHT / 2 > TABLE_TOP[2] + height)
+        return bool(self.object_pose(cup)[0][2] - CUP_HEIGHT / 2 > TABLE_TOP[2] + height)
 
     def cup_held(self, cup: str) -> bool:
         """Both finger pads of the acting arm touch the cup."""

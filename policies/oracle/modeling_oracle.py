@@ -70,7 +70,7 @@ class ObservedScene:
     def object_position(self, name: str) -> np.ndarray:
         return self.slots[name][1][:3].copy()
 
-    def cup_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+    def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         return _pose(self.slots[name][1])
 
     def tcp_pose(self, arm: str) -> tuple[np.ndarray, np.ndarray]:

@@ -115,3 +115,21 @@ def test_the_exchange_expert_hands_an_object_over(world, giver, kind):
     assert np.linalg.norm(position[:2] - world.base_xy(taker)) < np.linalg.norm(
         position[:2] - world.base_xy(giver)
     )
+
+
+@pytest.mark.parametrize(
+    "arm, kind, xy, bowl, bowl_xy, amount",
+    [
+        ("left", "mug", (-0.1, 0.04), "square bowl", (0.15, -0.05), "everything"),
+        ("right", "jar", (-0.1, -0.04), "round bowl", (0.15, 0.0), "little"),
+    ],
+)
+def test_the_pour_expert_pours_into_the_bowl(world, arm, kind, xy, bowl, bowl_xy, amount):
+    world.start(0)
+    world.set_scene([Placement(kind, "red", xy, 0.0), Placement(bowl, "blue", bowl_xy)], pour_from=kind)
+    world.set_ready()
+    assert world.balls_inside(kind).all() and world.balls_left(kind) == 0
+    for joints, grips in DescribeExpert(world, np.random.default_rng(3)).pour(arm, kind, bowl, amount):
+        world.act(joints, grips)
+    poured = int(world.balls_inside(bowl).sum())
+    assert poured == len(world.ball_ids) if amount == "everything" else 0 < poured < len(world.ball_ids)

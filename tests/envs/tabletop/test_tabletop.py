@@ -211,7 +211,7 @@ def test_unused_cups_are_frozen_and_hidden_and_come_back_when_a_scene_uses_them(
         for seed in range(12):
             env.reset(seed)
             used = set(world.cups())
-            start = {cup: world.cup_pose(cup)[0] for cup in world.cup_models}
+            start = {cup: world.object_pose(cup)[0] for cup in world.cup_models}
             for _ in range(3):
                 env.step(np.concatenate([env.joints, [-1.0]]))
             for cup in world.cup_models:
@@ -220,7 +220,7 @@ def test_unused_cups_are_frozen_and_hidden_and_come_back_when_a_scene_uses_them(
                 assert (world.mj_model.geom_contype[geoms] == 0).all() == frozen, (seed, cup)
                 assert (world.mj_model.geom_group[geoms] == HIDDEN_GROUP).all() == frozen, (seed, cup)
                 if frozen:  # floats where it was parked: no gravity, nothing to touch
-                    np.testing.assert_allclose(world.cup_pose(cup)[0], start[cup], atol=1e-6)
+                    np.testing.assert_allclose(world.object_pose(cup)[0], start[cup], atol=1e-6)
                 seen.setdefault(cup, set()).add(frozen)
             np.testing.assert_allclose(world.arm_joints(env.other), PARKED_JOINTS, atol=2e-3)
         assert all(states == {True, False} for states in seen.values())  # each cup was both
