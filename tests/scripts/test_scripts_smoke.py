@@ -260,16 +260,20 @@ def test_eval_slip(smoke_runs):
             final = json.loads((out / "objects" / run / variant / "metrics.json").read_text())
             assert final["config_overrides"] == {} and list(final["per_object"]) == ["1"]
             assert final["env_options"].get("dynamic", False) == (variant == "dynamic")
-    tuned_on = {
-        run: {
-            (c["object"], c["dynamic"])
-            for c in json.loads((out / run / "metrics.jsonl").read_text().splitlines()[-1])["conditions"]
-        }
-        for run in ("dpm", "dpm_two", "dpm_static")
-    }
-    assert tuned_on["dpm_static"] == {(1, False), (2, False)}, "tuned on the research's static slips only"
-    assert tuned_on["dpm_two"] == {(o, d) for o in (1, 2) for d in (False, True)}
-    assert {o for o, _ in tuned_on["dpm"]} == {1, 2, 9, 10}, "the extra training objects are in `dpm`"
+
+    def tuned_on(run: str) -> set[tuple[int, bool]]:
+        records = [json.loads(line) for line in (out / run / "metrics.jsonl").read_text().splitlines()]
+        assert records[-1] == {"split": "tuned", "step": records[-1]["step"]}, "the search is marked done"
+        searched = next(r for r in reversed(records) if r["split"] == "controller")
+        return {(c["object"], c["dynamic"]) for c in searched["conditions"]}
+
+    tuned_on = {run: tuned_on(run) for run in ("dpm", "dpm_two", "dpm_static")}
+    # each run is tuned in its training split's conditions (a few smoke episodes: some of them)
+    assert tuned_on["dpm_static"] <= {(1, False), (2, False)}, "the research's static slips only"
+    assert tuned_on["dpm_two"] <= {(o, d) for o in (1, 2) for d in (False, True)}, "its two objects"
+    assert tuned_on["dpm"] <= {(o, d) for o in (1, 2, 9, 10) for d in (False, True)}
+    splits = json.loads((out / "dpm" / "run.json").read_text())["splits"]
+    assert len(sum(splits.values(), [])) == 8, "dpm: every object, 1 2 9 10, static and dynamic"
     assert json.loads((out / "offline" / "metrics.json").read_text())["offline"]["mae_deg"] >= 0
     report = (out / "report.md").read_text()
     assert "## Lookahead curve" in report and "## Braking search" in report and "### dynamic" in report
