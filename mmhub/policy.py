@@ -281,6 +281,11 @@ class Policy(nn.Module, ABC):
     def report_offline(self, dataset, report, out: Path) -> None:  # noqa: B027 - most have no figures
         """Add family-specific tables and figures about held-out episodes to an evaluation report."""
 
+    @classmethod
+    def tunes(cls, config: PolicyConfig) -> bool:
+        """Whether `tune` searches anything for a run of `config` (the default searches nothing)."""
+        return False
+
     def tune(self, run: Path, train_episodes: list[dict], progress: bool = True) -> None:  # noqa: B027
         """After training: settings chosen by trying the trained policy out (the DPM's controller),
         written into the run. `train_episodes` is the training split's episode metadata."""

@@ -324,8 +324,9 @@ def _best_step(records: list[dict]) -> int:
 
 
 def _tuned(run: Path) -> bool:
-    """Whether the run's policy was tuned after training, or its family tunes nothing."""
-    if POLICIES.get(load_config(run).type).tune is Policy.tune:
+    """Whether the run's policy was tuned after training, or its config asks for no search."""
+    config = load_config(run)
+    if not POLICIES.get(config.type).tunes(config):
         return True
     records = read_metrics(run)
     return any(r.get("split") == TUNED and r.get("step") == _best_step(records) for r in records)

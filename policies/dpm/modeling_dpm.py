@@ -122,6 +122,10 @@ class DPMPolicy(Policy):
                 self._closed = True
         return np.array([CLOSE if self._closed else float(observation["grip.loosened"])], dtype=np.float32)
 
+    @classmethod
+    def tunes(cls, config: DPMConfig) -> bool:
+        return config.tune_trials > 0
+
     def tune(self, run: Path, train_episodes: list[dict], progress: bool = True) -> None:
         """Pick `braking` and its force exponent (no braking, or `tune_brakings` x
         `tune_braking_force_exponents`) by rollouts in the training split's conditions (each object,
@@ -131,7 +135,7 @@ class DPMPolicy(Policy):
 
         from .controller_search import TARGET_KEY, search
 
-        if not self.config.tune_trials:
+        if not self.tunes(self.config):
             return
         recorded = {
             (int(e["object"]), bool(e.get("dynamic", False))) for e in train_episodes if "object" in e
