@@ -116,7 +116,7 @@ def _plot_curve(curves: dict[str, list[dict]], key: str, chosen: float, label: s
     axis.axvline(chosen, color="tab:green", ls="--", label=f"chosen {key} = {chosen:g}")
     axis.set_xlabel(label)
     axis.set_ylabel("final angle - 90 (deg)")
-    axis.set_title(f"`dpm`'s training objects {ALL_TRAINING}, static and dynamic (tuning seeds)", fontsize=9)
+    axis.set_title(f"dpm's training objects {ALL_TRAINING}, static and dynamic (tuning seeds)", fontsize=9)
     axis.legend(fontsize=7)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
