@@ -329,7 +329,8 @@ def _tuned(run: Path) -> bool:
     if not POLICIES.get(config.type).tunes(config):
         return True
     records = read_metrics(run)
-    return any(r.get("split") == TUNED and r.get("step") == _best_step(records) for r in records)
+    best = _best_step(records)
+    return any(r.get("split") == TUNED and r.get("step") == best for r in records)
 
 
 def _accelerator():

@@ -34,6 +34,7 @@ from mmhub.evaluation import EVAL_SEED, TUNING_SEED, seed_range  # noqa: E402 - 
 
 LOOKAHEADS = (0, 2, 5, 10, 19)
 TARGET = 90.0
+MEAN_GOAL_DEG = 5.0  # the issue's goal for an object's mean offset
 VARIANTS = {"static": {}, "dynamic": {"dynamic": True}}
 ALL_TRAINING = (*TRAINING_OBJECTS, *EXTRA_TRAINING_OBJECTS)
 RESEARCH_OBJECTS = {"object": ",".join(map(str, TRAINING_OBJECTS))}
@@ -197,6 +198,15 @@ def _offset_table(per_object: dict) -> list[str]:
     return lines
 
 
+def _goal_counts(per_object: dict) -> tuple[list[int], list[int], int, int]:
+    """The issue's goals on one table: objects whose mean is within +-5 deg, those of them unseen in
+    training, and trials within tolerance (and held) out of all."""
+    ok = [int(i) for i, m in per_object.items() if abs(m["mean_offset_deg"]) <= MEAN_GOAL_DEG]
+    unseen = [i for i in ok if i not in TRAINING_OBJECTS]
+    within = sum(m["successes"] for m in per_object.values())
+    return ok, unseen, within, sum(m["trials"] for m in per_object.values())
+
+
 def _overview(per_run: dict[tuple[str, str], dict]) -> list[str]:
     """One row per run and variant: every object's mean offset (std), and the three goals' counts."""
     from mmhub.envs.slip.suite import TOLERANCE
@@ -208,11 +218,8 @@ def _overview(per_run: dict[tuple[str, str], dict]) -> list[str]:
         "|---" * (len(objects) + 3) + "|",
     ]
     for (name, variant), per_object in per_run.items():
-        ok = [i for i, m in per_object.items() if abs(m["mean_offset_deg"]) <= 5.0]
-        unseen = [i for i in ok if int(i) not in TRAINING_OBJECTS]
+        ok, unseen, within, total = _goal_counts(per_object)
         cells = [f"{m['mean_offset_deg']:+.1f} ({m['std_deg']:.1f})" for m in per_object.values()]
-        within = sum(m["successes"] for m in per_object.values())
-        total = sum(m["trials"] for m in per_object.values())
         lines.append(
             f"| `{name}`, {variant} | "
             + " | ".join(cells)
@@ -288,10 +295,7 @@ def _summary(out: Path, runs: dict, best: int, curve: list[dict], braking: list[
         ]
         for variant in VARIANTS:
             per_object = per_run[name, variant]
-            ok = [int(i) for i, m in per_object.items() if abs(m["mean_offset_deg"]) <= 5.0]
-            unseen = [i for i in ok if i not in TRAINING_OBJECTS]
-            within = sum(m["successes"] for m in per_object.values())
-            total = sum(m["trials"] for m in per_object.values())
+            ok, unseen, within, total = _goal_counts(per_object)
             lines += ["", f"### {variant}: final angle - 90 per object", "", *_offset_table(per_object), ""]
             lines += [
                 f"Mean within +-5 deg: {len(ok)} of {len(per_object)} objects ({len(unseen)} unseen); "

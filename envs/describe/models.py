@@ -15,7 +15,7 @@ from robosuite.models.objects import CompositeObject
 
 from ..tabletop.objects import ObjectKind
 from ..tabletop.scene import WALL, bowl_geoms, composite, staves
-from .objects import RGBA, SAUCEPAN_COLOUR, SHAPES, body_name
+from .objects import BOWLS, RGBA, SAUCEPAN_COLOUR, SHAPES, STATIC, body_name
 
 THREAD_PITCH = 0.008  # m the jar's lid rises per turn
 THREAD_LENGTH = 0.008  # one turn frees it
@@ -44,7 +44,7 @@ def object_geoms(kind: str) -> list[tuple]:
     and the saucepan (as the tabletop bowls)."""
     shape = SHAPES[kind]
     r, h = shape.radius, shape.height
-    if kind in ("round bowl", "square bowl"):
+    if kind in BOWLS:
         return bowl_geoms(ObjectKind(0, "bowl", "red", "large", kind.split()[0]))
     if kind == "saucepan":
         pan = [(t, (c[0], c[1], c[2] + h / 2), s, q) for t, c, s, q in _hollow_cylinder(r, h)]
@@ -66,7 +66,7 @@ def make_object(kind: str) -> CompositeObject:
     """One object's body in a default colour (a scene repaints it)."""
     shape = SHAPES[kind]
     geoms = object_geoms(kind)
-    static = kind in ("round bowl", "square bowl", "saucepan")
+    static = kind in STATIC
     half = shape.radius or max(shape.half_width, shape.half_depth)
     size = (half, half, shape.height / 2 + (WALL if static else 0.0))
     colour = RGBA[SAUCEPAN_COLOUR if kind == "saucepan" else "red"]

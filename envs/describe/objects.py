@@ -47,7 +47,8 @@ SHAPES: dict[str, Shape] = {
     "saucepan": Shape(height=0.07, radius=0.085, hollow=True, lid="loose"),  # and a handle
 }
 BOWLS = ("round bowl", "square bowl")
-HELD = tuple(name for name in OBJECTS if name not in (*BOWLS, "saucepan"))  # what a gripper holds
+STATIC = (*BOWLS, "saucepan")  # no joint: a scene places them by moving the body
+HELD = tuple(name for name in OBJECTS if name not in STATIC)  # what a gripper holds
 POURABLE = tuple(name for name in HELD if SHAPES[name].hollow)
 
 

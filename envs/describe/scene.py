@@ -17,6 +17,7 @@ import numpy as np
 
 from ..common.features import ARMS
 from ..tabletop.objects import BOWL_REACH, BOWL_SPREAD, CLEARANCE, CORRIDOR, CUP_REACH, CUP_SPREAD
+from .expert import LID_SET_DOWN
 from .language import COLOURS, HELD_OUT, TASKS
 from .objects import BOWLS, HELD, POURABLE, SAUCEPAN_COLOUR, SHAPES
 from .world import Placement
@@ -27,7 +28,7 @@ TABLE_HALF = 0.4
 MIDDLE = 0.1  # |y| below this: the middle of the table
 DISTRACTORS = (1, 3)
 SIDE_APPROACH = 0.24  # m of a side grasp's path before the object that must stay clear
-LID_SET_DOWN = 0.2  # the open expert's: the lid goes down this far towards the arm
+LID_SPOT = "lid spot"  # a placement kept clear for the open expert's lid, not an object
 
 
 class SceneError(ValueError):
@@ -67,8 +68,8 @@ def direction(xy: tuple[float, float] | np.ndarray) -> str:
 
 def footprint(kind: str) -> float:
     """Radius of the circle that holds an object's footprint (the saucepan's handle left out: it
-    points away from the arm)."""
-    shape = SHAPES[kind]
+    points away from the arm); the spot the saucepan's lid is put down on counts as the pan."""
+    shape = SHAPES["saucepan" if kind == LID_SPOT else kind]
     return shape.radius or float(np.hypot(shape.half_width, shape.half_depth))
 
 
@@ -104,13 +105,10 @@ def sample_scene(
             placed.append((acted, xy, yaw))
             if task == "open":  # where the lid goes down must be clear and on the table
                 towards = (bases[agent] - xy) / np.linalg.norm(bases[agent] - xy)
-                placed.append(("lid spot", xy + LID_SET_DOWN * towards, 0.0))
-        if any(
-            np.abs(p).max() > TABLE_HALF - footprint(k if k != "lid spot" else "saucepan")
-            for k, p, _ in placed
-        ):
+                placed.append((LID_SPOT, xy + LID_SET_DOWN * towards, 0.0))
+        if any(np.abs(p).max() > TABLE_HALF - footprint(k) for k, p, _ in placed):
             continue
-        if not _add_distractors(rng, placed, corridors, bases, acted):
+        if not _add_distractors(rng, placed, corridors, bases):
             continue
         return _plan(rng, task, agent, placed, acted)
     raise RuntimeError(f"could not place a {task} scene for the {agent} arm in 1000 tries")
@@ -121,7 +119,7 @@ def _plan(rng, task: str, agent: str, placed: list, acted: str) -> ScenePlan:
     for kind, _, _ in placed:
         colours[kind] = SAUCEPAN_COLOUR if kind == "saucepan" else COLOURS[int(rng.integers(len(COLOURS)))]
     placements = tuple(
-        Placement(k, colours[k], (float(p[0]), float(p[1])), y) for k, p, y in placed if k != "lid spot"
+        Placement(k, colours[k], (float(p[0]), float(p[1])), y) for k, p, y in placed if k != LID_SPOT
     )
     where = {p.kind: p for p in placements}
     features = {"agent": agent, "object": acted}
@@ -142,7 +140,7 @@ def _plan(rng, task: str, agent: str, placed: list, acted: str) -> ScenePlan:
     return ScenePlan(task, agent, placements, acted, features, target, amount)
 
 
-def _add_distractors(rng, placed: list, corridors: list, bases: dict, acted: str) -> bool:
+def _add_distractors(rng, placed: list, corridors: list, bases: dict) -> bool:
     used = {k for k, _, _ in placed}
     others = [k for k in (*HELD, *BOWLS) if k not in used]
     for kind in rng.choice(others, size=int(rng.integers(DISTRACTORS[0], DISTRACTORS[1] + 1)), replace=False):
@@ -158,8 +156,7 @@ def _add_distractors(rng, placed: list, corridors: list, bases: dict, acted: str
 
 def _fits(kind: str, xy: np.ndarray, placed: list, corridors: list, bases: dict | None = None) -> bool:
     for other, other_xy, _ in placed:
-        size = footprint(other if other != "lid spot" else "saucepan")
-        if np.linalg.norm(xy - other_xy) < footprint(kind) + size + CLEARANCE:
+        if np.linalg.norm(xy - other_xy) < footprint(kind) + footprint(other) + CLEARANCE:
             return False
     for approached in corridors:  # nothing in the way of a side grasp, from either arm's base
         for base in (bases or {}).values():

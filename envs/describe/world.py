@@ -17,7 +17,7 @@ from ..common.features import ARMS
 from ..common.world import TABLE_TOP, DualArmWorld
 from ..tabletop.expert import ready_joints
 from ..tabletop.scene import BALL_RADIUS, NUM_BALLS, make_balls
-from ..tabletop.world import HIDDEN_GROUP, OVERVIEW_CAMERA, PARKED_HEIGHT
+from ..tabletop.world import OVERVIEW_CAMERA, PARKED_HEIGHT, take_out_of_physics
 from .language import OBJECTS
 from .models import (
     SAUCEPAN_LID,
@@ -26,13 +26,12 @@ from .models import (
     make_object,
     make_saucepan_lid,
 )
-from .objects import RGBA, SHAPES
+from .objects import RGBA, SHAPES, STATIC
 
 LID_RGBA = (0.75, 0.75, 0.78, 1.0)  # metal, whatever the jar's colour
 # the tools wait 32 cm apart (at 0.35 m of reach the tool cannot point level), above the tallest
 # object (the bottle's neck is 19 cm high)
 READY_REACH, READY_HEIGHT = 0.4, 0.3
-STATIC = ("round bowl", "square bowl", "saucepan")  # no joint: placed by moving the body
 
 
 @dataclass(frozen=True)
@@ -149,19 +148,10 @@ class DescribeWorld(DualArmWorld):
             d.qpos[qpos + 3 : qpos + 7] = (1.0, 0, 0, 0)
             d.qvel[qvel : qvel + 6] = 0
         balls_geoms = np.flatnonzero(np.isin(self.mj_model.geom_bodyid, self.ball_ids))
-        self._freeze(self.ball_ids, balls_geoms, container is None)
+        take_out_of_physics(self, self.ball_ids, balls_geoms, container is None)
 
     def _park(self, name: str, parked: bool) -> None:
-        self._freeze([self.body_id[name]], self.object_geoms[name], parked)
-
-    def _freeze(self, bodies, geoms: np.ndarray, frozen: bool) -> None:
-        """Out of the physics (no gravity, no contacts) and out of sight, or back in."""
-        m = self.mj_model
-        m.body_gravcomp[bodies] = 1.0 if frozen else 0.0
-        contype, conaffinity = self.contact_bits
-        m.geom_contype[geoms] = 0 if frozen else contype[geoms]
-        m.geom_conaffinity[geoms] = 0 if frozen else conaffinity[geoms]
-        m.geom_group[geoms] = HIDDEN_GROUP if frozen else self.geom_groups[geoms]
+        take_out_of_physics(self, [self.body_id[name]], self.object_geoms[name], parked)
 
     def set_ready(self) -> None:
         """Both arms at the tabletop suite's neutral start, drawn back over their own side of the

@@ -105,7 +105,7 @@ class TabletopWorld(DualArmWorld):
                 m.body_quat[body] = (np.cos(p.yaw / 2), 0, 0, np.sin(p.yaw / 2))
             else:
                 m.body_pos[body] = (-0.35 + 0.08 * (i % 4), -0.3 + 0.15 * (i // 4), PARKED_HEIGHT)
-            self._show(self.bowl_geoms[name], name in used)
+            show_geoms(self, self.bowl_geoms[name], name in used)
         for i, (name, (qpos, qvel)) in enumerate(self.free_qpos.items()):
             p = used.get(name)
             xy = p.xy if p else (-0.3, -0.2 + 0.2 * i)  # on the floor under the table
@@ -129,21 +129,10 @@ class TabletopWorld(DualArmWorld):
         mujoco.mj_forward(m, d)
 
     def _freeze(self, cup: str, frozen: bool) -> None:
-        """Take an unused cup and its balls out of the physics: no gravity, no contacts. They are
-        most of the model's dofs; frozen, a control step costs half (scripts/bench_tabletop.py)."""
-        m = self.mj_model
+        """Take an unused cup and its balls out of the physics. They are most of the model's dofs;
+        frozen, a control step costs half (scripts/bench_tabletop.py)."""
         bodies = [self.body_id[cup], *self.ball_ids[self.ball_cup == cup]]
-        m.body_gravcomp[bodies] = 1.0 if frozen else 0.0
-        geoms = self.cup_geoms[cup]
-        contype, conaffinity = self.contact_bits
-        m.geom_contype[geoms] = 0 if frozen else contype[geoms]
-        m.geom_conaffinity[geoms] = 0 if frozen else conaffinity[geoms]
-        self._show(geoms, not frozen)
-
-    def _show(self, geoms: np.ndarray, visible: bool) -> None:
-        """Hide parked objects from the cameras too: the software renderer's cost is per triangle
-        (a 144x256 overview frame: 48 ms with them, 30 ms without)."""
-        self.mj_model.geom_group[geoms] = self.geom_groups[geoms] if visible else HIDDEN_GROUP
+        take_out_of_physics(self, bodies, self.cup_geoms[cup], frozen)
 
     def base_xy(self, arm: str | None = None) -> np.ndarray:
         """Where an arm (the acting one by default) stands, in the table plane."""
@@ -276,6 +265,24 @@ class TabletopWorld(DualArmWorld):
             xmin, xmax = np.clip([u.min() / width, u.max() / width], 0, 1)
             boxes.append((p.kind.class_id, float(ymin), float(xmin), float(ymax), float(xmax)))
         return boxes
+
+
+def show_geoms(world: DualArmWorld, geoms: np.ndarray, visible: bool) -> None:
+    """Hide parked objects from the cameras too: the software renderer's cost is per triangle
+    (a 144x256 overview frame: 48 ms with them, 30 ms without). `world` keeps the compiled
+    `geom_groups`."""
+    world.mj_model.geom_group[geoms] = world.geom_groups[geoms] if visible else HIDDEN_GROUP
+
+
+def take_out_of_physics(world: DualArmWorld, bodies, geoms: np.ndarray, out: bool) -> None:
+    """Bodies without gravity and geoms without contacts, hidden from the cameras (`out`), or back
+    as compiled (`world.contact_bits`, `world.geom_groups`)."""
+    m = world.mj_model
+    m.body_gravcomp[bodies] = 1.0 if out else 0.0
+    contype, conaffinity = world.contact_bits
+    m.geom_contype[geoms] = 0 if out else contype[geoms]
+    m.geom_conaffinity[geoms] = 0 if out else conaffinity[geoms]
+    show_geoms(world, geoms, not out)
 
 
 def outline(kind: ObjectKind, points: int = 16) -> np.ndarray:
