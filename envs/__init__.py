@@ -17,6 +17,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from mmhub.registry import SUITES  # noqa: E402
 from mmhub.suite import Suite, SuiteEnv  # noqa: E402
 
+SUITES.declare("describe", "mmhub.envs.describe.suite:DescribeSuite")
 SUITES.declare("insertion", "mmhub.envs.insertion.suite:InsertionSuite")
 SUITES.declare("mountaincar", "mmhub.envs.mountaincar.suite:MountainCarSuite")
 SUITES.declare("slip", "mmhub.envs.slip.suite:SlipSuite")

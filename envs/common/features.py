@@ -40,11 +40,14 @@ def joint_features() -> tuple[Feature, Feature]:
     )
 
 
-def tactile_feature() -> Feature:
+def tactile_feature(arms: tuple[str, ...] = ("left",)) -> Feature:
+    """The fingertip arrays of `arms`' grippers (the suites where one arm grasps record the left's)."""
+    names = TACTILE if arms == ("left",) else tuple(f"{a}_{n}" for a in arms for n in TACTILE)
+    whose = " and ".join(arms) + (" gripper" if len(arms) == 1 else " grippers")
     return Feature(
         "observation.tactile",
         "float32",
-        (len(TACTILE),),
-        TACTILE,
-        "left gripper: 4x7 static taxels per pad (N), then one dynamic channel per pad",
+        (len(names),),
+        names,
+        f"{whose}: 4x7 static taxels per pad (N), then one dynamic channel per pad",
     )

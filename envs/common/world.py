@@ -42,6 +42,7 @@ OVERVIEW = {"pos": (0.95, 0.0, 1.45), "target": (0.0, 0.0, 0.85)}  # in front of
 ROBOT_COLOURS = {"gripper": (0.15, 0.15, 0.17, 1.0), "arm": (0.78, 0.8, 0.82, 1.0)}
 TABLE_COLOUR = (0.72, 0.66, 0.56, 1.0)
 GRIPPER_OPEN, GRIPPER_CLOSED = -1.0, 1.0
+DEFAULT_LIGHT = {"diffuse": (0.8, 0.8, 0.8), "ambient": (0.1, 0.1, 0.1)}  # from robosuite's direction
 JOINT_KP = 150  # stiffer than robosuite's default 50 so a carried load stays on its path
 HOLD_KP, HOLD_KD = 150.0, 20.0  # the joint PD that keeps a held (parked) arm in place
 
@@ -162,6 +163,8 @@ class DualArmWorld(TwoArmEnv):
             names = g.important_geoms["left_fingerpad"] + g.important_geoms["right_fingerpad"]
             self.pad_geoms[a] = tuple(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in names)
         self.tactile = {a: GripperTactile(m, self.pad_geoms[a], self.control_timestep) for a in ARMS}
+        if not hasattr(self, "compiled_light"):  # robosuite calls this on every reset: keep the compiled one
+            self.compiled_light_dir = m.light_dir.copy()
         self._scene_option = mujoco.MjvOption()
         if not self.visual_meshes:
             self._scene_option.geomgroup[:] = 0
@@ -256,6 +259,31 @@ class DualArmWorld(TwoArmEnv):
         """Where an arm stands, in the table plane."""
         body = self.arm[arm].robot_model.root_body
         return self.mj_data.xpos[mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, body)][:2].copy()
+
+    def set_lighting(self, rng: np.random.Generator | None) -> None:
+        """Random light colour, direction and intensity (None: the default light)."""
+        m = self.mj_model
+        m.light_diffuse[:], m.light_ambient[:] = DEFAULT_LIGHT["diffuse"], DEFAULT_LIGHT["ambient"]
+        m.light_dir[:] = self.compiled_light_dir
+        if rng is None:
+            return
+        for light in range(m.nlight):
+            colour = rng.uniform(0.4, 1.0, 3) * rng.uniform(0.5, 1.1)
+            m.light_diffuse[light] = np.clip(colour, 0, 1)
+            m.light_ambient[light] = np.clip(rng.uniform(0.0, 0.3, 3), 0, 1)
+            direction = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), -1.0])
+            m.light_dir[light] = direction / np.linalg.norm(direction)
+
+    def pads_touch(self, arm: str, bodies: int | list[int]) -> bool:
+        """Both finger pads of `arm` touch `bodies` (a body id, or several that count as one
+        object): a grasp, not a brush."""
+        m, d = self.mj_model, self.mj_data
+        bodies, touching = np.atleast_1d(bodies), set()
+        for c in d.contact[: d.ncon]:
+            for pad, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                if pad in self.pad_geoms[arm] and m.geom_bodyid[other] in bodies:
+                    touching.add(pad)
+        return len(touching) == 2
 
     def arm_joints(self, arm: str) -> np.ndarray:
         return self.mj_data.qpos[self.arm[arm]._ref_joint_pos_indexes].copy()

@@ -19,7 +19,6 @@ from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN, TABLE_TOP, TOOL_DOWN
 from ..tabletop.expert import CLOSE_STEPS, GRASP_HEIGHT, LIFT, TabletopExpert, raised_elbow, side_grasp_frame
 from ..tabletop.objects import APPROACH
 from .models import JAR_LID, SAUCEPAN_LID, THREAD_LENGTH, THREAD_PITCH
-from .objects import SHAPES
 from .world import DescribeWorld
 
 APPROACH_SECONDS = 1.8
@@ -32,7 +31,7 @@ KNOB_GRIP_DEPTH = 0.012  # tool centre below the saucepan lid's knob top
 TOP_GRIP_DEPTH = 0.025  # tool centre below a held object's top in a grasp from above
 PICK_LIFT = 0.15
 HAND_OVER_HEIGHT = 0.25  # m above the table: the held object's centre where it changes hands
-TAKE_BELOW = 0.25  # the taker closes this share of the object's height below its centre
+TAKE_BELOW = 0.0  # the taker closes this share of the object's height below its centre
 TAKE_BACK = 0.12  # m the taker draws the object back towards itself
 LID_SET_DOWN = 0.2  # m from the pan's centre towards the arm: where the saucepan's lid goes down
 
@@ -81,7 +80,7 @@ class DescribeExpert:
     def twist(self, holder: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
         """`holder` holds the jar; the other arm unscrews its lid and lifts it off."""
         twister = next(a for a in ARMS if a != holder)
-        yield from self._steps(holder, self._side_grasp(holder, "jar", 0.5 * SHAPES["jar"].height))
+        yield from self._steps(holder, self._side_grasp(holder, "jar", 0.5 * self.world.shapes["jar"].height))
         yield from self._steps(twister, self._unscrew(twister))
 
     def pick(self, arm: str, kind: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
@@ -91,10 +90,11 @@ class DescribeExpert:
     def _pick(self, arm: str, kind: str) -> Iterator[tuple]:
         expert = self.arms[arm]
         pos, mat = self.world.object_pose(kind)
-        top = pos[2] + SHAPES[kind].height / 2
+        top = pos[2] + self.world.shapes[kind].height / 2
         grasp = np.array([pos[0], pos[1], top - TOP_GRIP_DEPTH + expert.style.grasp_dz])
-        # the fingers close along the tool's x: across a box's narrow side (its local y)
-        yaw = np.arctan2(mat[1, 0], mat[0, 0]) + np.pi / 2 if kind == "box" else 0.0
+        # the grasp turns with the object; the fingers close along the tool's x: across a box's
+        # narrow side (its local y)
+        yaw = _yaw_of(mat) + (np.pi / 2 if kind == "box" else 0.0)
         frame = _yawed(arm, _nearest_turn(yaw))
         yield from self._approach(arm, grasp + [0.0, 0.0, 0.1], frame, GRIPPER_OPEN)
         yield from expert.move(grasp, frame, 1.0, GRIPPER_OPEN)
@@ -109,9 +109,9 @@ class DescribeExpert:
         given = self.arms[giver]
         hand_over = np.array([0.0, 0.0, TABLE_TOP[2] + HAND_OVER_HEIGHT])
         frame = given.ik.site_pose(given.joints)[1]
-        tool_above_centre = hand_over + [0.0, 0.0, SHAPES[kind].height / 2 - TOP_GRIP_DEPTH]
+        tool_above_centre = hand_over + [0.0, 0.0, self.world.shapes[kind].height / 2 - TOP_GRIP_DEPTH]
         yield from self._steps(giver, given.move(tool_above_centre, frame, 1.5, GRIPPER_CLOSED))
-        low = hand_over - [0.0, 0.0, TAKE_BELOW * SHAPES[kind].height]
+        low = hand_over - [0.0, 0.0, TAKE_BELOW * self.world.shapes[kind].height]
         yield from self._steps(taker, self._side_grasp_at(taker, low))
         yield from self._steps(giver, given.hold(CLOSE_STEPS, GRIPPER_OPEN))
         yield from self._steps(
@@ -140,7 +140,8 @@ class DescribeExpert:
         """`arm` picks `kind` (holding the balls) with the tabletop expert's side grasp and pours
         "little" or "everything" into `bowl` as that expert does."""
         expert = self.arms[arm]
-        held, target = _Named(kind, SHAPES[kind].height), _Named(bowl, SHAPES[bowl].height)
+        shapes = self.world.shapes
+        held, target = _Named(kind, shapes[kind].height), _Named(bowl, shapes[bowl].height)
         yield from self._steps(arm, self._side_grasp(arm, kind, GRASP_HEIGHT))
         yield from self._steps(arm, expert.move(*_lifted(expert), 1.0, GRIPPER_CLOSED))
         yield from self._steps(arm, expert.pour(held, target, amount))
@@ -155,7 +156,10 @@ class DescribeExpert:
         knob = self.world.object_position("saucepan_lid")[:2]
         lid_top = self.world.object_position("saucepan_lid")[2] + SAUCEPAN_LID["thickness"] / 2
         grasp = np.array([*knob, lid_top + SAUCEPAN_LID["knob_height"] - KNOB_GRIP_DEPTH])
-        down = _yawed(arm, 0.0)
+        # the grasp turns with the pan, whose handle points away from the arm when square to it
+        away = knob - expert.base_xy
+        turned = _yaw_of(self.world.object_pose("saucepan")[1]) - np.arctan2(away[1], away[0])
+        down = _yawed(arm, _nearest_turn(turned))
         yield from self._approach(arm, grasp + [0.0, 0.0, 0.1], down, GRIPPER_OPEN)
         yield from expert.move(grasp, down, 1.0, GRIPPER_OPEN)
         yield from expert.hold(CLOSE_STEPS, GRIPPER_CLOSED)
@@ -175,7 +179,7 @@ class DescribeExpert:
     def _unscrew(self, arm: str) -> Iterator[tuple]:
         expert = self.arms[arm]
         jar = self.world.object_position("jar")
-        top = jar[2] + SHAPES["jar"].height / 2 + JAR_LID["height"]
+        top = jar[2] + self.world.shapes["jar"].height / 2 + JAR_LID["height"]
         grasp = np.array([jar[0], jar[1], top - LID_GRIP_DEPTH])
         above = grasp + [0.0, 0.0, 0.1]
         turn = 2 * np.pi * TWIST_TURNS
@@ -233,6 +237,11 @@ class _Named:
 def _lifted(expert: TabletopExpert) -> tuple[np.ndarray, np.ndarray]:
     pos, mat = expert.ik.site_pose(expert.joints)
     return pos + [0.0, 0.0, LIFT], mat
+
+
+def _yaw_of(mat: np.ndarray) -> float:
+    """An upright object's yaw about the vertical, from its rotation matrix."""
+    return float(np.arctan2(mat[1, 0], mat[0, 0]))
 
 
 def _tool_yaw(mat: np.ndarray, arm: str) -> float:

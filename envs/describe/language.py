@@ -229,3 +229,24 @@ def _alternatives(slot: str) -> str:
 
 def _canonical(slot: str, phrase: str) -> str:
     return next(value for value, phrases in synonyms(slot).items() if phrase in phrases)
+
+
+# the order of `annotation.features`: the six described features, then a pour's bowl and its colour
+FEATURE_SLOTS = ("action", "agent", "direction", "object", "colour", "quantity", "target", "target_colour")
+NOT_STATED = -1
+
+
+def feature_codes(features: Mapping[str, str]) -> np.ndarray:
+    """The features as indices into each slot's values (`FEATURE_SLOTS` order), -1 where the task's
+    description does not state one: what a dataset frame carries as `annotation.features`."""
+    return np.array(
+        [list(synonyms(s)).index(features[s]) if s in features else NOT_STATED for s in FEATURE_SLOTS],
+        dtype=np.int64,
+    )
+
+
+def feature_values(codes) -> dict[str, str]:
+    """The inverse of `feature_codes`."""
+    return {
+        s: list(synonyms(s))[int(c)] for s, c in zip(FEATURE_SLOTS, codes, strict=True) if c != NOT_STATED
+    }

@@ -13,9 +13,9 @@ import xml.etree.ElementTree as ET
 import numpy as np
 from robosuite.models.objects import CompositeObject
 
-from ..tabletop.objects import ObjectKind
+from ..tabletop.objects import BOWL_HALF_WIDTH, ObjectKind
 from ..tabletop.scene import WALL, bowl_geoms, composite, staves
-from .objects import BOWLS, RGBA, SAUCEPAN_COLOUR, SHAPES, STATIC, body_name
+from .objects import BOWLS, RGBA, SAUCEPAN_COLOUR, STATIC, Shape, body_name
 
 THREAD_PITCH = 0.008  # m the jar's lid rises per turn
 THREAD_LENGTH = 0.008  # one turn frees it
@@ -39,13 +39,13 @@ def _hollow_cylinder(radius: float, height: float) -> list[tuple]:
     ]
 
 
-def object_geoms(kind: str) -> list[tuple]:
+def object_geoms(kind: str, shape: Shape) -> list[tuple]:
     """An object's geoms in its body frame: centred for held objects, base at z=0 for the bowls
     and the saucepan (as the tabletop bowls)."""
-    shape = SHAPES[kind]
     r, h = shape.radius, shape.height
-    if kind in BOWLS:
-        return bowl_geoms(ObjectKind(0, "bowl", "red", "large", kind.split()[0]))
+    if kind in BOWLS:  # the tabletop's bowls: large ones, or (novel shapes) small ones
+        size = "large" if max(r, shape.half_width) >= BOWL_HALF_WIDTH["large"] else "small"
+        return bowl_geoms(ObjectKind(0, "bowl", "red", size, kind.split()[0]))
     if kind == "saucepan":
         pan = [(t, (c[0], c[1], c[2] + h / 2), s, q) for t, c, s, q in _hollow_cylinder(r, h)]
         return [*pan, ("box", (r + 0.06, 0.0, h - 0.01), (0.06, 0.012, 0.006), IDENTITY)]  # the handle
@@ -62,10 +62,9 @@ def object_geoms(kind: str) -> list[tuple]:
     return geoms
 
 
-def make_object(kind: str) -> CompositeObject:
-    """One object's body in a default colour (a scene repaints it)."""
-    shape = SHAPES[kind]
-    geoms = object_geoms(kind)
+def make_object(kind: str, shape: Shape) -> CompositeObject:
+    """One object's body of `shape` in a default colour (a scene repaints it)."""
+    geoms = object_geoms(kind, shape)
     static = kind in STATIC
     half = shape.radius or max(shape.half_width, shape.half_depth)
     size = (half, half, shape.height / 2 + (WALL if static else 0.0))
@@ -78,11 +77,12 @@ def make_object(kind: str) -> CompositeObject:
     )
 
 
-def add_jar_lid(worldbody: ET.Element, equality: ET.Element, jar_body: str, rgba: tuple) -> None:
+def add_jar_lid(
+    worldbody: ET.Element, equality: ET.Element, jar_body: str, height: float, rgba: tuple
+) -> None:
     """The jar's screw lid: a child body of the jar on a hinge and a slide along its axis, the
     slide following the hinge (`THREAD_PITCH` per turn) through a joint equality named "thread"."""
     jar = worldbody.find(f".//body[@name='{jar_body}']")
-    height = SHAPES["jar"].height
     lid = ET.SubElement(jar, "body", name="jar_lid", pos=f"0 0 {height / 2 + JAR_LID['height'] / 2}")
     ET.SubElement(
         lid,

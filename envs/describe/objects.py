@@ -46,6 +46,22 @@ SHAPES: dict[str, Shape] = {
     "square bowl": Shape(height=0.045, half_width=0.08, half_depth=0.08, hollow=True),
     "saucepan": Shape(height=0.07, radius=0.085, hollow=True, lid="loose"),  # and a handle
 }
+# `objects=novel`: geometric variants of every object, same colours (the research's novel objects);
+# the bowls are the tabletop's small ones, the jar keeps its radius (its lid screws on)
+NOVEL_SHAPES: dict[str, Shape] = {
+    **SHAPES,
+    "cup": Shape(height=0.12, radius=0.028, hollow=True),
+    "mug": Shape(height=0.10, radius=0.032, hollow=True),
+    "glass": Shape(height=0.10, radius=0.034, hollow=True),
+    "jar": Shape(height=0.11, radius=0.036, hollow=True, lid="screw"),
+    "bottle": Shape(height=0.17, radius=0.027),
+    "can": Shape(height=0.09, radius=0.037),
+    "box": Shape(height=0.11, half_width=0.03, half_depth=0.022),
+    "round bowl": Shape(height=0.035, radius=0.055, hollow=True),
+    "square bowl": Shape(height=0.035, half_width=0.055, half_depth=0.055, hollow=True),
+    "saucepan": Shape(height=0.085, radius=0.085, hollow=True, lid="loose"),
+}
+VARIANTS = {"known": SHAPES, "novel": NOVEL_SHAPES}
 BOWLS = ("round bowl", "square bowl")
 STATIC = (*BOWLS, "saucepan")  # no joint: a scene places them by moving the body
 HELD = tuple(name for name in OBJECTS if name not in STATIC)  # what a gripper holds

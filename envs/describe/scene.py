@@ -19,15 +19,20 @@ from ..common.features import ARMS
 from ..tabletop.objects import BOWL_REACH, BOWL_SPREAD, CLEARANCE, CORRIDOR, CUP_REACH, CUP_SPREAD
 from .expert import LID_SET_DOWN
 from .language import COLOURS, HELD_OUT, TASKS
-from .objects import BOWLS, HELD, POURABLE, SAUCEPAN_COLOUR, SHAPES
-from .world import Placement
+from .objects import BOWLS, HELD, POURABLE, SAUCEPAN_COLOUR, VARIANTS
+from .world import READY_REACH, Placement
 
 TOP_REACH = (0.35, 0.70)  # m from the base: a grasp from above (pick, exchange, open)
 TOP_SPREAD = np.radians(40)
 TABLE_HALF = 0.4
 MIDDLE = 0.1  # |y| below this: the middle of the table
 DISTRACTORS = (1, 3)
-SIDE_APPROACH = 0.24  # m of a side grasp's path before the object that must stay clear
+# a side grasp's arm comes down low over the whole line from its base to the object (a mug 0.42 m
+# out and 0.15 m off that line stopped a shoulder on its way to a glass 0.6 m out): from this far
+# beyond the base on, it must be clear
+SWEEP_START = 0.25
+# an arm reaching down for an object within this of the other arm's waiting tool hits that arm
+WAITING_CLEARANCE = 0.16
 LID_SPOT = "lid spot"  # a placement kept clear for the open expert's lid, not an object
 
 
@@ -67,48 +72,72 @@ def direction(xy: tuple[float, float] | np.ndarray) -> str:
 
 
 def footprint(kind: str) -> float:
-    """Radius of the circle that holds an object's footprint (the saucepan's handle left out: it
-    points away from the arm); the spot the saucepan's lid is put down on counts as the pan."""
-    shape = SHAPES["saucepan" if kind == LID_SPOT else kind]
-    return shape.radius or float(np.hypot(shape.half_width, shape.half_depth))
+    """Radius of the circle that holds an object's footprint in either variant (known or novel,
+    so one seed lays out the same scene with both; the saucepan's handle left out: it points away
+    from the arm); the spot the saucepan's lid is put down on counts as the pan."""
+    kind = "saucepan" if kind == LID_SPOT else kind
+    return max(
+        shape.radius or float(np.hypot(shape.half_width, shape.half_depth))
+        for shape in (v[kind] for v in VARIANTS.values())
+    )
 
 
 def sample_scene(
-    rng: np.random.Generator, task: str, agent: str, bases: dict[str, np.ndarray], held_out: bool = False
+    rng: np.random.Generator,
+    task: str,
+    agent: str,
+    bases: dict[str, np.ndarray],
+    held_out: bool = False,
+    rotate: float = 0.0,
+    acted: str | None = None,
 ) -> ScenePlan:
-    """A scene for `task` done by `agent`, the arms standing at `bases` (arm -> xy)."""
+    """A scene for `task` done by `agent`, the arms standing at `bases` (arm -> xy). The acted
+    object stands square to the table (the saucepan's handle pointing away from the arm), or
+    turned by up to `rotate` degrees either way, and the grasps from above turn with it; `acted`
+    names the object (any the task acts on by default)."""
     if agent not in ARMS:
         raise SceneError(f"unknown arm {agent!r}; choose from {ARMS}")
     other = next(a for a in ARMS if a != agent)
     candidates = objects_for(task, held_out)
+    if acted is not None and acted not in candidates:
+        raise SceneError(f"{task} {'tests' if held_out else 'trains'} on {candidates}; got {acted!r}")
+    chosen = acted
     for _ in range(1000):
-        acted = candidates[int(rng.integers(len(candidates)))]
+        acted = chosen or candidates[int(rng.integers(len(candidates)))]
+        # drawn whatever `rotate` is, so that a seed lays out the same scene turned or not
+        turned = float(np.radians(rotate) * rng.uniform(-1.0, 1.0))
         placed: list[tuple[str, np.ndarray, float]] = []
-        corridors: list[np.ndarray] = []  # xy of objects a side grasp approaches
+        corridors: list[tuple] = []  # (base, object xy) of each side grasp
         if task == "pour":
             xy = _in_band(rng, bases[agent], CUP_REACH, CUP_SPREAD)
             bowl = BOWLS[int(rng.integers(len(BOWLS)))]
             bowl_xy = _in_band(rng, bases[agent], BOWL_REACH, BOWL_SPREAD)
-            if not (_fits(acted, xy, placed, []) and _fits(bowl, bowl_xy, [(acted, xy, 0.0)], [xy])):
+            if not (
+                _fits(acted, xy, placed, [])
+                and _fits(bowl, bowl_xy, [(acted, xy, 0.0)], [(bases[agent], xy)])
+            ):
                 continue
-            placed += [(acted, xy, 0.0), (bowl, bowl_xy, _yaw(rng))]
-            corridors.append(xy)
+            placed += [(acted, xy, turned), (bowl, bowl_xy, _yaw(rng))]
+            corridors.append((bases[agent], xy))
         elif task == "twist":  # the holder's side grasp; the other arm unscrews from above
             xy = _in_band(rng, bases[other], CUP_REACH, np.radians(20))
-            placed.append((acted, xy, 0.0))
-            corridors.append(xy)
+            placed.append((acted, xy, turned))
+            corridors.append((bases[other], xy))
         else:
             xy = _in_band(rng, bases[agent], TOP_REACH, TOP_SPREAD)
-            if not _fits(acted, xy, [], []):
+            if (
+                not _fits(acted, xy, [], [])
+                or np.linalg.norm(xy - waiting_tool(bases[other])) < WAITING_CLEARANCE
+            ):
                 continue
-            yaw = _away_from(bases[agent], xy) if acted == "saucepan" else _yaw(rng)
+            yaw = turned + (_away_from(bases[agent], xy) if acted == "saucepan" else 0.0)
             placed.append((acted, xy, yaw))
             if task == "open":  # where the lid goes down must be clear and on the table
                 towards = (bases[agent] - xy) / np.linalg.norm(bases[agent] - xy)
                 placed.append((LID_SPOT, xy + LID_SET_DOWN * towards, 0.0))
         if any(np.abs(p).max() > TABLE_HALF - footprint(k) for k, p, _ in placed):
             continue
-        if not _add_distractors(rng, placed, corridors, bases):
+        if not _add_distractors(rng, placed, corridors):
             continue
         return _plan(rng, task, agent, placed, acted)
     raise RuntimeError(f"could not place a {task} scene for the {agent} arm in 1000 tries")
@@ -140,13 +169,18 @@ def _plan(rng, task: str, agent: str, placed: list, acted: str) -> ScenePlan:
     return ScenePlan(task, agent, placements, acted, features, target, amount)
 
 
-def _add_distractors(rng, placed: list, corridors: list, bases: dict) -> bool:
+def waiting_tool(base: np.ndarray) -> np.ndarray:
+    """Where an arm's tool waits (xy) while the other acts: `READY_REACH` towards the table's centre."""
+    return base - READY_REACH * base / np.linalg.norm(base)
+
+
+def _add_distractors(rng, placed: list, corridors: list) -> bool:
     used = {k for k, _, _ in placed}
     others = [k for k in (*HELD, *BOWLS) if k not in used]
     for kind in rng.choice(others, size=int(rng.integers(DISTRACTORS[0], DISTRACTORS[1] + 1)), replace=False):
         for _ in range(50):
             xy = rng.uniform(-TABLE_HALF + footprint(kind), TABLE_HALF - footprint(kind), 2)
-            if _fits(str(kind), xy, placed, corridors, bases):
+            if _fits(str(kind), xy, placed, corridors):
                 placed.append((str(kind), xy, _yaw(rng)))
                 break
         else:
@@ -154,22 +188,23 @@ def _add_distractors(rng, placed: list, corridors: list, bases: dict) -> bool:
     return True
 
 
-def _fits(kind: str, xy: np.ndarray, placed: list, corridors: list, bases: dict | None = None) -> bool:
+def _fits(kind: str, xy: np.ndarray, placed: list, corridors: list) -> bool:
     for other, other_xy, _ in placed:
         if np.linalg.norm(xy - other_xy) < footprint(kind) + footprint(other) + CLEARANCE:
             return False
-    for approached in corridors:  # nothing in the way of a side grasp, from either arm's base
-        for base in (bases or {}).values():
-            if _distance_to_path(xy, base, approached) < footprint(kind) + CORRIDOR:
-                return False
+    for base, approached in corridors:  # nothing under the arm on its way to a side grasp
+        if _distance_to_path(xy, base, approached) < footprint(kind) + CORRIDOR:
+            return False
     return True
 
 
 def _distance_to_path(point: np.ndarray, base: np.ndarray, goal: np.ndarray) -> float:
+    """From `point` to the line the arm sweeps over from `SWEEP_START` beyond its base to `goal`."""
     heading = (goal - base) / np.linalg.norm(goal - base)
-    start = goal - SIDE_APPROACH * heading
-    t = np.clip((point - start) @ heading / SIDE_APPROACH, 0.0, 1.0)
-    return float(np.linalg.norm(point - (start + t * SIDE_APPROACH * heading)))
+    start = base + SWEEP_START * heading
+    length = float(np.linalg.norm(goal - start))
+    t = np.clip((point - start) @ heading / length, 0.0, 1.0)
+    return float(np.linalg.norm(point - (start + t * length * heading)))
 
 
 def _in_band(rng, base: np.ndarray, reach: tuple[float, float], spread: float) -> np.ndarray:

@@ -17,7 +17,7 @@ from ..common.features import ARMS
 from ..common.world import TABLE_TOP, DualArmWorld
 from ..tabletop.expert import ready_joints
 from ..tabletop.scene import BALL_RADIUS, NUM_BALLS, make_balls
-from ..tabletop.world import OVERVIEW_CAMERA, PARKED_HEIGHT, take_out_of_physics
+from ..tabletop.world import OVERVIEW_CAMERA, PARKED_HEIGHT, prism_outline, project_box, take_out_of_physics
 from .language import OBJECTS
 from .models import (
     SAUCEPAN_LID,
@@ -26,7 +26,7 @@ from .models import (
     make_object,
     make_saucepan_lid,
 )
-from .objects import RGBA, SHAPES, STATIC
+from .objects import RGBA, STATIC, VARIANTS
 
 LID_RGBA = (0.75, 0.75, 0.78, 1.0)  # metal, whatever the jar's colour
 # the tools wait 32 cm apart (at 0.35 m of reach the tool cannot point level), above the tallest
@@ -45,13 +45,14 @@ class Placement:
 class DescribeWorld(DualArmWorld):
     extra_cameras = OVERVIEW_CAMERA
 
-    def __init__(self, **world_options) -> None:
+    def __init__(self, objects: str = "known", **world_options) -> None:
+        self.shapes = VARIANTS[objects]  # the objects' geometry: known, or their novel variants
         self.placements: list[Placement] = []
         super().__init__(**world_options)
 
     # --- model ------------------------------------------------------------------------------
     def _scene_objects(self) -> list:
-        self.object_models = {kind: make_object(kind) for kind in OBJECTS}
+        self.object_models = {kind: make_object(kind, self.shapes[kind]) for kind in OBJECTS}
         self.saucepan_lid_model = make_saucepan_lid()
         self.ball_models = make_balls("pour", NUM_BALLS)  # moved into whichever object pours
         return [*self.object_models.values(), self.saucepan_lid_model, *self.ball_models]
@@ -59,7 +60,8 @@ class DescribeWorld(DualArmWorld):
     def _load_model(self) -> None:
         super()._load_model()
         worldbody = self.model.worldbody
-        add_jar_lid(worldbody, self.model.equality, self.object_models["jar"].root_body, LID_RGBA)
+        jar = self.object_models["jar"].root_body
+        add_jar_lid(worldbody, self.model.equality, jar, self.shapes["jar"].height, LID_RGBA)
         # MuJoCo applies `body_gravcomp` only if some body had it when compiled: a static bowl
         # (where it does nothing) gets it, so that parked objects can float out of the physics
         name = self.object_models["round bowl"].root_body
@@ -108,13 +110,13 @@ class DescribeWorld(DualArmWorld):
                 m.body_pos[self.body_id[kind]] = (*p.xy, TABLE_TOP[2]) if p else parked
                 m.body_quat[self.body_id[kind]] = _yaw_quat(p.yaw if p else 0.0)
             else:
-                z = TABLE_TOP[2] + SHAPES[kind].height / 2
+                z = TABLE_TOP[2] + self.shapes[kind].height / 2
                 self._set_free(kind, (*p.xy, z) if p else parked, p.yaw if p else 0.0)
             if p:
                 m.geom_rgba[self.object_geoms[kind]] = RGBA[p.colour]
             self._park(kind, p is None)
         saucepan = used.get("saucepan")
-        lid_z = TABLE_TOP[2] + SHAPES["saucepan"].height + SAUCEPAN_LID["thickness"] / 2
+        lid_z = TABLE_TOP[2] + self.shapes["saucepan"].height + SAUCEPAN_LID["thickness"] / 2
         self._set_free("saucepan_lid", (*saucepan.xy, lid_z) if saucepan else (0.3, 0.3, PARKED_HEIGHT), 0.0)
         self._park("saucepan_lid", saucepan is None)
         d.qpos[self.lid_turn[0]] = d.qpos[self.lid_rise[0]] = 0.0
@@ -139,11 +141,11 @@ class DescribeWorld(DualArmWorld):
                 layer, slot = divmod(k, 3)
                 angle = 2 * np.pi * slot / 3 + layer * np.pi / 3
                 base = d.qpos[self.free_qpos[container][0] : self.free_qpos[container][0] + 3]
-                offset = 0.35 * SHAPES[container].radius
+                offset = 0.35 * self.shapes[container].radius
                 d.qpos[qpos : qpos + 3] = base + (
                     offset * np.cos(angle),
                     offset * np.sin(angle),
-                    -SHAPES[container].height / 2 + 0.02 + 0.018 * layer,
+                    -self.shapes[container].height / 2 + 0.02 + 0.018 * layer,
                 )
             d.qpos[qpos + 3 : qpos + 7] = (1.0, 0, 0, 0)
             d.qvel[qvel : qvel + 6] = 0
@@ -154,10 +156,12 @@ class DescribeWorld(DualArmWorld):
         take_out_of_physics(self, [self.body_id[name]], self.object_geoms[name], parked)
 
     def set_ready(self) -> None:
-        """Both arms at the tabletop suite's neutral start, drawn back over their own side of the
-        table: at the tabletop's reach the two tools meet 12 cm apart over its centre."""
+        """Both arms waiting over their own side of the table, tools pointing down (at the tabletop's
+        ready pose the two tools meet 12 cm apart over the table's centre; with the tools pointing
+        at each other this close to the base, each arm's wrist touched its upper arm, and moves
+        from there folded the wrist into the arm)."""
         for arm in ARMS:
-            self.set_arm_joints(arm, ready_joints(self, arm, READY_REACH, READY_HEIGHT))
+            self.set_arm_joints(arm, ready_joints(self, arm, READY_REACH, READY_HEIGHT, down=True))
 
     # --- stepping ---------------------------------------------------------------------------
     def act(self, joints: np.ndarray, grippers: np.ndarray) -> None:
@@ -178,7 +182,7 @@ class DescribeWorld(DualArmWorld):
         wall and below its rim."""
         pos, mat = self.object_pose(kind)
         local = (self.mj_data.xpos[self.ball_ids] - pos) @ mat
-        shape = SHAPES[kind]
+        shape = self.shapes[kind]
         bottom = 0.0 if kind in STATIC else -shape.height / 2  # bowls stand on their base's origin
         if shape.radius:
             within = np.linalg.norm(local[:, :2], axis=1) < shape.radius
@@ -200,6 +204,33 @@ class DescribeWorld(DualArmWorld):
 
     def thread_engaged(self) -> bool:
         return bool(self.mj_data.eq_active[self.thread])
+
+    def held_by(self, arm: str, name: str) -> bool:
+        """Both finger pads of `arm` touch `name` (an object, or a lid; a jar's own lid is part of
+        the jar while it is screwed on)."""
+        bodies = [self.body_id[name]]
+        if name == "jar" and self.thread_engaged():
+            bodies.append(self.body_id["jar_lid"])
+        return self.pads_touch(arm, bodies)
+
+    def poses(self, names: list[str]) -> np.ndarray:
+        """(len(names), 7): xyz + quaternion wxyz of each named body."""
+        ids = [self.body_id[n] for n in names]
+        return np.concatenate([self.mj_data.xpos[ids], self.mj_data.xquat[ids]], axis=1)
+
+    def image_boxes(self, size: tuple[int, int], camera: str = "overview") -> list[tuple[float, ...]]:
+        """(class id, ymin, xmin, ymax, xmax) of each scene object, class ids 1..10 in `OBJECTS`
+        order, the box normalized to the (height, width) image (see the tabletop world's)."""
+        boxes = []
+        for p in self.placements:
+            shape = self.shapes[p.kind]
+            z0 = 0.0 if p.kind in STATIC else -shape.height / 2  # static objects stand on their origin
+            points = prism_outline(
+                z0, z0 + shape.height, radius=shape.radius, half_extents=(shape.half_width, shape.half_depth)
+            )
+            box = project_box(self, size, camera, self.body_id[p.kind], points)
+            boxes.append((OBJECTS.index(p.kind) + 1, *box))
+        return boxes
 
 
 def _yaw_quat(yaw: float) -> tuple[float, float, float, float]:

@@ -17,13 +17,14 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN, TABLE_TOP, DualArmWorld
+from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN, TABLE_TOP, TOOL_DOWN, DualArmWorld
 from .objects import APPROACH, ObjectKind
 from .world import TabletopWorld
 
 GRASP_HEIGHT = 0.065  # tool centre above the table when grasping (the cup is 0.10 m tall)
 LIFT = 0.15
 POUR_CLEARANCE = 0.11  # cup mouth above the bowl's rim while upright over it
+BOTTOM_CLEARANCE = 0.01  # and so the cup's bottom (a taller container's mouth goes higher)
 # the balls leave the turning cup's lip sideways: on 12 tuning scenes they crossed the rim 2.9 cm
 # (sd 1.2) across the approach from the mouth, so the mouth aims that far the other way
 BALL_DRIFT = 0.029
@@ -134,7 +135,8 @@ class TabletopExpert:
         direction = (bowl_xy - self.base_xy) / np.linalg.norm(bowl_xy - self.base_xy)
         frame = side_grasp_frame(direction)
         across = frame[:2, 0]  # the tool's x axis: horizontal, across the approach
-        mouth = np.array([*(bowl_xy + BALL_DRIFT * across), TABLE_TOP[2] + bowl.height + POUR_CLEARANCE])
+        clearance = max(POUR_CLEARANCE, cup.height + BOTTOM_CLEARANCE)
+        mouth = np.array([*(bowl_xy + BALL_DRIFT * across), TABLE_TOP[2] + bowl.height + clearance])
 
         def tool_for(tilt_deg: float, lower: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
             mat = frame @ Rotation.from_rotvec([0, 0, np.radians(tilt_deg)]).as_matrix()
@@ -155,20 +157,25 @@ class TabletopExpert:
 
 
 READY_REACH, READY_HEIGHT = 0.5, 0.2  # the neutral start: in front of the base, above the table
-_READY_CACHE: dict[tuple[str, float, float], np.ndarray] = {}
+_READY_CACHE: dict[tuple[str, float, float, bool], np.ndarray] = {}
 
 
 def ready_joints(
-    world: DualArmWorld, arm: str, reach: float = READY_REACH, height: float = READY_HEIGHT
+    world: DualArmWorld,
+    arm: str,
+    reach: float = READY_REACH,
+    height: float = READY_HEIGHT,
+    down: bool = False,
 ) -> np.ndarray:
-    """`arm`'s neutral start pose (tool horizontal, pointing at the table centre, `reach` from the
-    base and `height` above the table), solved once."""
-    key = (arm, reach, height)
+    """`arm`'s neutral start pose (tool horizontal, pointing at the table centre, or pointing `down`;
+    `reach` from the base and `height` above the table), solved once."""
+    key = (arm, reach, height, down)
     if key not in _READY_CACHE:
         base = world.base_xy(arm)
         direction = -base / np.linalg.norm(base)
         pos = np.array([*(base + reach * direction), TABLE_TOP[2] + height])
-        q = world.ik[arm].solve_global(pos, side_grasp_frame(direction), raised_elbow(world, arm))
+        frame = TOOL_DOWN[arm] if down else side_grasp_frame(direction)
+        q = world.ik[arm].solve_global(pos, frame, raised_elbow(world, arm))
         if q is None:
             raise RuntimeError(f"no IK solution for the {arm} arm's ready pose")
         _READY_CACHE[key] = q

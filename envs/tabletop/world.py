@@ -24,7 +24,6 @@ PARKED_JOINTS = np.array([-np.pi / 2 - 0.47, -2.6, 2.4, -1.4, -1.59, 0.0])
 PARKED_HEIGHT = 0.1  # unused objects wait under the table's back half, hidden by its top
 SETTLE_STEPS = 5  # control steps for the balls to come to rest in their cups after placement
 HIDDEN_GROUP = 5  # a geom group no camera of the world shows
-DEFAULT_LIGHT = {"diffuse": (0.8, 0.8, 0.8), "dir": (0.0, 0.0, -1.0), "ambient": (0.1, 0.1, 0.1)}
 
 
 @dataclass(frozen=True)
@@ -144,22 +143,6 @@ class TabletopWorld(DualArmWorld):
         robot.control(np.concatenate([PARKED_JOINTS, [GRIPPER_OPEN]]), policy_step=True)  # open its gripper
         self.hold_arm(other, PARKED_JOINTS)
 
-    def set_lighting(self, rng: np.random.Generator | None) -> None:
-        """Random light colour, direction and intensity per episode (None: the default light)."""
-        m = self.mj_model
-        for light in range(m.nlight):
-            if rng is None:
-                m.light_diffuse[light], m.light_ambient[light] = (
-                    DEFAULT_LIGHT["diffuse"],
-                    DEFAULT_LIGHT["ambient"],
-                )
-                continue
-            colour = rng.uniform(0.4, 1.0, 3) * rng.uniform(0.5, 1.1)
-            m.light_diffuse[light] = np.clip(colour, 0, 1)
-            m.light_ambient[light] = np.clip(rng.uniform(0.0, 0.3, 3), 0, 1)
-            direction = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), -1.0])
-            m.light_dir[light] = direction / np.linalg.norm(direction)
-
     # --- ground truth -----------------------------------------------------------------------
     def object_position(self, name: str) -> np.ndarray:
         return self.mj_data.xpos[self.body_id[name]].copy()
@@ -229,14 +212,7 @@ class TabletopWorld(DualArmWorld):
 
     def cup_held(self, cup: str) -> bool:
         """Both finger pads of the acting arm touch the cup."""
-        m, d = self.mj_model, self.mj_data
-        cup_body = self.body_id[cup]
-        touching = set()
-        for c in d.contact[: d.ncon]:
-            for pad, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
-                if pad in self.pad_geoms[self.acting] and m.geom_bodyid[other] == cup_body:
-                    touching.add(pad)
-        return len(touching) == 2
+        return self.pads_touch(self.acting, self.body_id[cup])
 
     def cups(self) -> list[str]:
         return [p.kind.name for p in self.placements if p.kind.kind == "cup"]
@@ -250,21 +226,29 @@ class TabletopWorld(DualArmWorld):
     ) -> list[tuple[int, float, float, float, float]]:
         """(class id, ymin, xmin, ymax, xmax) of each scene object in a (height, width) image of the
         camera, normalized to [0, 1], from the object's outline (rim and base circles, or corners)."""
-        height, width = size
-        cam = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_CAMERA, self.camera_ids[camera])
-        cam_pos, cam_mat = self.mj_data.cam_xpos[cam], self.mj_data.cam_xmat[cam].reshape(3, 3)
-        focal = 0.5 * height / np.tan(np.radians(self.mj_model.cam_fovy[cam]) / 2)
-        boxes = []
-        for p in self.placements:
-            body = self.body_id[p.kind.name]
-            points = outline(p.kind) @ self.mj_data.xmat[body].reshape(3, 3).T + self.mj_data.xpos[body]
-            local = (points - cam_pos) @ cam_mat  # camera frame: x right, y up, looking along -z
-            u = width / 2 + focal * local[:, 0] / -local[:, 2]
-            v = height / 2 - focal * local[:, 1] / -local[:, 2]
-            ymin, ymax = np.clip([v.min() / height, v.max() / height], 0, 1)
-            xmin, xmax = np.clip([u.min() / width, u.max() / width], 0, 1)
-            boxes.append((p.kind.class_id, float(ymin), float(xmin), float(ymax), float(xmax)))
-        return boxes
+        return [
+            (p.kind.class_id, *project_box(self, size, camera, self.body_id[p.kind.name], outline(p.kind)))
+            for p in self.placements
+        ]
+
+
+def project_box(
+    world: DualArmWorld, size: tuple[int, int], camera: str, body: int, points: np.ndarray
+) -> tuple[float, float, float, float]:
+    """The normalized (ymin, xmin, ymax, xmax) box around `points` (in `body`'s frame) as `camera`
+    sees them in a (height, width) image."""
+    height, width = size
+    m, d = world.mj_model, world.mj_data
+    cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, world.camera_ids[camera])
+    cam_pos, cam_mat = d.cam_xpos[cam], d.cam_xmat[cam].reshape(3, 3)
+    focal = 0.5 * height / np.tan(np.radians(m.cam_fovy[cam]) / 2)
+    world_points = points @ d.xmat[body].reshape(3, 3).T + d.xpos[body]
+    local = (world_points - cam_pos) @ cam_mat  # camera frame: x right, y up, looking along -z
+    u = width / 2 + focal * local[:, 0] / -local[:, 2]
+    v = height / 2 - focal * local[:, 1] / -local[:, 2]
+    ymin, ymax = np.clip([v.min() / height, v.max() / height], 0, 1)
+    xmin, xmax = np.clip([u.min() / width, u.max() / width], 0, 1)
+    return float(ymin), float(xmin), float(ymax), float(xmax)
 
 
 def show_geoms(world: DualArmWorld, geoms: np.ndarray, visible: bool) -> None:
@@ -285,13 +269,27 @@ def take_out_of_physics(world: DualArmWorld, bodies, geoms: np.ndarray, out: boo
     show_geoms(world, geoms, not out)
 
 
-def outline(kind: ObjectKind, points: int = 16) -> np.ndarray:
+def outline(kind: ObjectKind) -> np.ndarray:
     """Points on an object's outer surface in its body frame (cups: centred; bowls: base at z=0)."""
+    z0, z1 = (-CUP_HEIGHT / 2, CUP_HEIGHT / 2) if kind.kind == "cup" else (0.0, kind.height + WALL)
     r = kind.half_width
     if kind.kind == "bowl" and kind.shape == "square":
-        ring = np.array([[sx * r, sy * r] for sx in (-1, 1) for sy in (-1, 1)])
-    else:
+        return prism_outline(z0, z1, half_extents=(r, r))
+    return prism_outline(z0, z1, radius=r)
+
+
+def prism_outline(
+    z0: float,
+    z1: float,
+    radius: float = 0.0,
+    half_extents: tuple[float, float] = (0.0, 0.0),
+    points: int = 16,
+) -> np.ndarray:
+    """Points on the rims at heights `z0` and `z1` of an upright cylinder of `radius`, or of a box
+    of `half_extents` (its corners)."""
+    if radius:
         angles = np.linspace(0, 2 * np.pi, points, endpoint=False)
-        ring = r * np.column_stack([np.cos(angles), np.sin(angles)])
-    z0, z1 = (-CUP_HEIGHT / 2, CUP_HEIGHT / 2) if kind.kind == "cup" else (0.0, kind.height + WALL)
+        ring = radius * np.column_stack([np.cos(angles), np.sin(angles)])
+    else:
+        ring = np.array([[sx * half_extents[0], sy * half_extents[1]] for sx in (-1, 1) for sy in (-1, 1)])
     return np.vstack([np.column_stack([ring, np.full(len(ring), z)]) for z in (z0, z1)])
