@@ -36,10 +36,11 @@ def expert_trial(job: tuple[int, dict]) -> dict:
 
     seed, options = job
     settings = env_settings(DescribeOptions.parse(options))
-    key = tuple(sorted(settings.items()))
-    if key not in _ENVS:  # one env per worker and setting: building one costs seconds
-        _ENVS[key] = DescribeEnv(**settings)
-    env = _ENVS[key]
+    objects = settings.pop("objects")
+    if objects not in _ENVS:  # one env per worker and geometry: building one costs seconds
+        _ENVS[objects] = DescribeEnv(objects=objects)
+    env = _ENVS[objects]
+    env.configure(**settings)
     start = time.perf_counter()
     env.reset(seed)
     steps = 0

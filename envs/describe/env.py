@@ -19,10 +19,10 @@ from mmhub.suite import Episode, StepResult, SuiteEnv
 from ..common.features import ARMS
 from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN
 from .expert import DescribeExpert
-from .language import Description, describe, feature_codes
+from .language import HELD_OUT, TASKS, Description, describe, feature_codes
 from .scene import ScenePlan, sample_scene
 from .success import outcome
-from .suite import IMAGE_SIZE, LIDS, SLOTS, env_settings
+from .suite import ALL, BOTH, IMAGE_SIZE, LIDS, SLOTS, env_settings
 from .world import DescribeWorld
 
 SETTLE_STEPS = 5  # control steps for the objects and balls to come to rest after placement
@@ -30,26 +30,34 @@ END_STEPS = 10  # the expert holds still this long at the end: balls and lids co
 
 
 class DescribeEnv(SuiteEnv):
-    """One describe task on a sampled scene; `held_out` draws the generalization test's pairs."""
+    """One describe task on a sampled scene; `held_out` draws the generalization test's pairs.
+    With task "all" (agent "both") each reset draws the task (the arm) from its seed."""
 
-    def __init__(
+    def __init__(self, render: bool = False, objects: str = "known", **settings: Any) -> None:
+        self.render = render
+        self.world = DescribeWorld(objects=objects, cameras={"overview": IMAGE_SIZE} if render else None)
+        self.configure(**settings)
+
+    def configure(
         self,
-        render: bool = False,
         task: str = "pick",
         agent: str = "left",
         lighting: str = "default",
         rotate: float = 0.0,
-        objects: str = "known",
         held_out: bool = False,
         object: str | None = None,  # noqa: A002 - the option's name
     ) -> None:
-        self.render, self.task, self.agent, self.lighting = render, task, agent, lighting
+        """What the next resets draw (the world's geometry, known or novel objects, stays)."""
+        self.tasks, self.agents, self.lighting = task, agent, lighting
         self.rotate, self.held_out, self.acted = rotate, held_out, object
-        self.world = DescribeWorld(objects=objects, cameras={"overview": IMAGE_SIZE} if render else None)
 
     def reset(self, seed: int) -> dict[str, Any]:
         world = self.world
         rng = world.start(seed)
+        choice = np.random.default_rng([seed, 2])  # apart from the scene's draws
+        tasks = (tuple(HELD_OUT) if self.held_out else TASKS) if self.tasks == ALL else (self.tasks,)
+        self.task = tasks[int(choice.integers(len(tasks)))]
+        self.agent = ARMS[int(choice.integers(2))] if self.agents == BOTH else self.agents
         bases = {arm: world.base_xy(arm) for arm in ARMS}
         self.plan: ScenePlan = sample_scene(
             rng, self.task, self.agent, bases, self.held_out, self.rotate, self.acted
@@ -135,19 +143,20 @@ class DescribeEnv(SuiteEnv):
         self.world.close()
 
 
-_ENVS: dict[tuple, DescribeEnv] = {}
+_ENVS: dict[str, DescribeEnv] = {}
 
 
-def cached_env(**settings: Any) -> DescribeEnv:
-    """A rendering env for `settings`, built once per process (building one costs seconds). A reused
-    env records what a fresh one would: `reset` restores the whole state."""
-    key = tuple(sorted(settings.items()))
-    if key not in _ENVS:
-        _ENVS[key] = DescribeEnv(render=True, **settings)
-        _ENVS[key].world.images()  # creates the GL context, whose module registers EGL's exit hook,
+def cached_env(objects: str = "known", **settings: Any) -> DescribeEnv:
+    """A rendering env with the `objects` geometry, built once per process (building one costs
+    seconds) and configured with `settings`. A reused env records what a fresh one would: `reset`
+    restores the whole state."""
+    if objects not in _ENVS:
+        _ENVS[objects] = DescribeEnv(render=True, objects=objects)
+        _ENVS[objects].world.images()  # creates the GL context, whose module registers EGL's exit hook,
         if len(_ENVS) == 1:  # so that this one, registered after it, runs before it
             atexit.register(_close_cached_envs)
-    return _ENVS[key]
+    _ENVS[objects].configure(**settings)
+    return _ENVS[objects]
 
 
 def _close_cached_envs() -> None:

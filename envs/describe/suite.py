@@ -100,11 +100,14 @@ class DescribeOptions(SuiteOptions):
     suite = "describe"
     task: str = option(
         ALL,
-        "the task; all (collect only): the five in turn (pairs=held_out: exchange and pour)",
+        "the task; all: the five in turn in a collection, drawn per seed in an environment "
+        "(pairs=held_out: exchange and pour)",
         (*TASKS, ALL),
     )
     agent: str = option(
-        BOTH, "the arm that acts; both (collect only): five episodes each in turn", (*ARMS, BOTH)
+        BOTH,
+        "the arm that acts; both: each for a round of tasks in a collection, drawn per seed",
+        (*ARMS, BOTH),
     )
     object: str = option(
         "any", "the object acted on (any: one the task acts on, drawn per scene)", (*OBJECTS, "any")
@@ -134,8 +137,10 @@ class DescribeOptions(SuiteOptions):
             raise OptionError(
                 f"describe pairs=held_out has only {sorted(HELD_OUT)} tasks; got task={self.task}"
             )
-        if self.object == "any" or self.task == ALL:
+        if self.object == "any":
             return
+        if self.task == ALL:
+            raise OptionError(f"describe object={self.object} needs one task (task=...), not all five")
         held_out = self.pairs == "held_out"
         if HELD_OUT.get(self.task) == self.object and not held_out:
             raise OptionError(
@@ -149,7 +154,8 @@ class DescribeOptions(SuiteOptions):
         except SceneError as error:
             raise OptionError(str(error)) from None
         if self.object not in allowed:
-            raise OptionError(f"describe {self.task} acts on {allowed}; got object={self.object}")
+            split = "tests (pairs=held_out)" if held_out else "acts"
+            raise OptionError(f"describe {self.task} {split} on {allowed}; got object={self.object}")
 
     def tasks(self) -> tuple[str, ...]:
         """The tasks a collection with these options cycles through."""
@@ -167,8 +173,6 @@ class DescribeSuite(Suite):
     def build_env(self, options: DescribeOptions, render: bool):
         from .env import DescribeEnv
 
-        if options.task == ALL or options.agent == BOTH:
-            raise OptionError("a describe environment runs one task with one arm: set task and agent")
         return DescribeEnv(render=render, **env_settings(options))
 
     def episode_job(self, base_seed: int, index: int, options: dict) -> tuple[int, dict]:
@@ -186,8 +190,6 @@ class DescribeSuite(Suite):
     def run_expert(self, seed: int, options: DescribeOptions) -> Episode:
         from .env import record_demonstration
 
-        if options.task == ALL or options.agent == BOTH:
-            raise OptionError("a describe demonstration is one task by one arm: set task and agent")
         return record_demonstration(seed, options)
 
 

@@ -18,13 +18,15 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN, TABLE_TOP, TOOL_DOWN, DualArmWorld
-from .objects import APPROACH, ObjectKind
+from .objects import APPROACH, CUP_HEIGHT, ObjectKind
 from .world import TabletopWorld
 
 GRASP_HEIGHT = 0.065  # tool centre above the table when grasping (the cup is 0.10 m tall)
 LIFT = 0.15
 POUR_CLEARANCE = 0.11  # cup mouth above the bowl's rim while upright over it
-BOTTOM_CLEARANCE = 0.01  # and so the cup's bottom (a taller container's mouth goes higher)
+# a container taller than the cup holds its mouth higher, by twice the extra height: a 12 cm glass
+# whose mouth was 2 cm higher still caught the bowl's rim with its lower edge as it turned
+TALLER_CLEARANCE = 2.0
 # the balls leave the turning cup's lip sideways: on 12 tuning scenes they crossed the rim 2.9 cm
 # (sd 1.2) across the approach from the mouth, so the mouth aims that far the other way
 BALL_DRIFT = 0.029
@@ -135,7 +137,7 @@ class TabletopExpert:
         direction = (bowl_xy - self.base_xy) / np.linalg.norm(bowl_xy - self.base_xy)
         frame = side_grasp_frame(direction)
         across = frame[:2, 0]  # the tool's x axis: horizontal, across the approach
-        clearance = max(POUR_CLEARANCE, cup.height + BOTTOM_CLEARANCE)
+        clearance = POUR_CLEARANCE + TALLER_CLEARANCE * max(0.0, cup.height - CUP_HEIGHT)
         mouth = np.array([*(bowl_xy + BALL_DRIFT * across), TABLE_TOP[2] + bowl.height + clearance])
 
         def tool_for(tilt_deg: float, lower: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
