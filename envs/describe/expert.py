@@ -31,7 +31,6 @@ KNOB_GRIP_DEPTH = 0.012  # tool centre below the saucepan lid's knob top
 TOP_GRIP_DEPTH = 0.025  # tool centre below a held object's top in a grasp from above
 PICK_LIFT = 0.15
 HAND_OVER_HEIGHT = 0.25  # m above the table: the held object's centre where it changes hands
-TAKE_BELOW = 0.0  # the taker closes this share of the object's height below its centre
 TAKE_BACK = 0.12  # m the taker draws the object back towards itself
 LID_SET_DOWN = 0.2  # m from the pan's centre towards the arm: where the saucepan's lid goes down
 
@@ -93,8 +92,8 @@ class DescribeExpert:
         top = pos[2] + self.world.shapes[kind].height / 2
         grasp = np.array([pos[0], pos[1], top - TOP_GRIP_DEPTH + expert.style.grasp_dz])
         # the grasp turns with the object; the fingers close along the tool's x: across a box's
-        # narrow side (its local y)
-        yaw = _yaw_of(mat) + (np.pi / 2 if kind == "box" else 0.0)
+        # narrow side and across a mug's handle line (their local y)
+        yaw = _yaw_of(mat) + (np.pi / 2 if kind in ("box", "mug") else 0.0)
         frame = _yawed(arm, _nearest_turn(yaw))
         yield from self._approach(arm, grasp + [0.0, 0.0, 0.1], frame, GRIPPER_OPEN)
         yield from expert.move(grasp, frame, 1.0, GRIPPER_OPEN)
@@ -103,7 +102,8 @@ class DescribeExpert:
 
     def exchange(self, giver: str, kind: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
         """`giver` picks `kind` up and holds it out over the table's centre; the other arm takes it
-        with a side grasp below the giver's fingers, the giver lets go and draws back."""
+        with a side grasp at its middle, below the giver's fingers (lower, a solid object pivots
+        about the two pads and tips over), the giver lets go and draws back."""
         taker = next(a for a in ARMS if a != giver)
         yield from self._steps(giver, self._pick(giver, kind))
         given = self.arms[giver]
@@ -111,7 +111,7 @@ class DescribeExpert:
         frame = given.ik.site_pose(given.joints)[1]
         tool_above_centre = hand_over + [0.0, 0.0, self.world.shapes[kind].height / 2 - TOP_GRIP_DEPTH]
         yield from self._steps(giver, given.move(tool_above_centre, frame, 1.5, GRIPPER_CLOSED))
-        low = hand_over - [0.0, 0.0, TAKE_BELOW * self.world.shapes[kind].height]
+        low = hand_over
         yield from self._steps(taker, self._side_grasp_at(taker, low))
         yield from self._steps(giver, given.hold(CLOSE_STEPS, GRIPPER_OPEN))
         yield from self._steps(

@@ -117,7 +117,10 @@ def sample_scene(
                 and _fits(bowl, bowl_xy, [(acted, xy, 0.0)], [(bases[agent], xy)])
             ):
                 continue
-            placed += [(acted, xy, turned), (bowl, bowl_xy, _yaw(rng))]
+            placed += [
+                (acted, xy, turned + _square(task, acted, xy, bases[agent])),
+                (bowl, bowl_xy, _yaw(rng)),
+            ]
             corridors.append((bases[agent], xy))
         elif task == "twist":  # the holder's side grasp; the other arm unscrews from above
             xy = _in_band(rng, bases[other], CUP_REACH, np.radians(20))
@@ -130,7 +133,7 @@ def sample_scene(
                 or np.linalg.norm(xy - waiting_tool(bases[other])) < WAITING_CLEARANCE
             ):
                 continue
-            yaw = turned + (_away_from(bases[agent], xy) if acted == "saucepan" else 0.0)
+            yaw = turned + _square(task, acted, xy, bases[agent])
             placed.append((acted, xy, yaw))
             if task == "open":  # where the lid goes down must be clear and on the table
                 towards = (bases[agent] - xy) / np.linalg.norm(bases[agent] - xy)
@@ -216,6 +219,18 @@ def _in_band(rng, base: np.ndarray, reach: tuple[float, float], spread: float) -
 
 def _yaw(rng) -> float:
     return float(rng.uniform(-np.pi / 4, np.pi / 4))
+
+
+def _square(task: str, kind: str, xy: np.ndarray, base: np.ndarray) -> float:
+    """The acted object's yaw when it stands square to the acting arm at `base`: a handle (its
+    local +x) points away from the arm for the pour's side grasp and the saucepan, towards it for
+    a grasp from above (so that an exchange's taker, coming from the other side, does not meet
+    it); the fingers then close across the handle's line, not on it."""
+    if kind == "saucepan" or (kind == "mug" and task == "pour"):
+        return _away_from(base, xy)
+    if kind == "mug":
+        return _away_from(base, xy) + np.pi
+    return 0.0
 
 
 def _away_from(base: np.ndarray, xy: np.ndarray) -> float:

@@ -73,7 +73,8 @@ def test_rotate_turns_the_acted_object_and_keeps_the_layout():
     square = sample_scene(np.random.default_rng(5), "pick", "left", BASES)
     turned = sample_scene(np.random.default_rng(5), "pick", "left", BASES, rotate=45)
     assert [p.xy for p in square.placements] == [p.xy for p in turned.placements]
-    assert square.placements[0].yaw == 0.0 and 0 < abs(turned.placements[0].yaw) <= np.radians(45)
+    change = abs(turned.placements[0].yaw - square.placements[0].yaw)
+    assert 0 < change <= np.radians(45)
 
 
 @pytest.mark.slow
