@@ -1,13 +1,15 @@
-"""The tabletop object detector: every hyper-parameter with its default and a one-line reason."""
+"""The object detector (tabletop and describe scenes): every hyper-parameter with its default and a
+one-line reason."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from mmhub.policy import PolicyConfig
+from mmhub.policy import PolicyConfig, config_field, one_of
 
 IMAGE = "observation.images.overview"
+LABEL_SETS = ("tabletop", "describe")
 LABELS = "annotation.objects"  # per slot: class id (0 = empty), ymin, xmin, ymax, xmax (normalized)
 
 
@@ -16,6 +18,8 @@ class DetectorConfig(PolicyConfig):
     type: ClassVar[str] = "detector"
     input_features: list[str] = field(default_factory=lambda: [IMAGE])
     output_features: list[str] = field(default_factory=lambda: [LABELS])
+    # the label set: tabletop (20 bowls, 3 cups) or describe (10 objects)
+    classes: str = config_field("tabletop", check=one_of(LABEL_SETS))
     num_classes: int = 23  # the research's classes: 20 bowls and 3 cups
     slots: int = 6  # ground-truth objects per frame (the suite's fixed layout)
     channels: list[int] = field(default_factory=lambda: [16, 32, 64])  # backbone widths at strides 2, 4, 8
@@ -35,3 +39,20 @@ class DetectorConfig(PolicyConfig):
     lr_schedule: str = "cosine"
     weight_decay: float = 1e-4
     eval_every: int = 250
+    suite_defaults: ClassVar[dict[str, dict[str, str]]] = {
+        "describe": {"classes": "describe", "num_classes": "10", "slots": "5"}
+    }
+
+
+def class_names(classes: str, count: int) -> list[str]:
+    """Names for class ids 1..`count` of a label set (ids beyond it, in a detector trained on other
+    labels, are named by number)."""
+    if classes == "tabletop":
+        from mmhub.envs.tabletop.objects import CLASSES
+
+        names = [k.name for k in CLASSES]
+    else:
+        from mmhub.envs.describe.language import OBJECTS
+
+        names = list(OBJECTS)
+    return [names[i] if i < len(names) else f"class {i + 1}" for i in range(count)]

@@ -117,13 +117,15 @@ def report_detections(policy, dataset, report, out: Path) -> None:
     """Per-class table and one held-out frame with its detections drawn."""
     import matplotlib.pyplot as plt
     from matplotlib.patches import Rectangle
-    from mmhub.envs.tabletop.objects import get_class
 
     from mmhub.reports import Table
 
+    from .configuration_detector import class_names
+
     metrics = detection_metrics(policy, dataset)
+    names = class_names(policy.config.classes, policy.config.num_classes)
     rows = [
-        [c + 1, get_class(c + 1).name, int(metrics["count"][c]), metrics["accuracy"][c], metrics["ap"][c]]
+        [c + 1, names[c], int(metrics["count"][c]), metrics["accuracy"][c], metrics["ap"][c]]
         for c in range(policy.config.num_classes)
         if metrics["count"][c]
     ]
@@ -151,7 +153,7 @@ def report_detections(policy, dataset, report, out: Path) -> None:
         axis.add_patch(
             Rectangle((x0 * w, y0 * h), (x1 - x0) * w, (y1 - y0) * h, fill=False, color="white", lw=1)
         )
-        axis.text(x0 * w, y0 * h - 1, f"{get_class(int(cls)).name} {score:.2f}", color="white", fontsize=6)
+        axis.text(x0 * w, y0 * h - 1, f"{names[int(cls) - 1]} {score:.2f}", color="white", fontsize=6)
     axis.axis("off")
     report.add_figure(
         out, "detections.png", "Detections above the score threshold on a held-out frame", figure

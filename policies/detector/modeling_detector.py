@@ -1,4 +1,5 @@
-"""A small CenterNet (Zhou et al., 2019) for the tabletop's 23 classes, trained here from scratch.
+"""A small CenterNet (Zhou et al., 2019) for the tabletop's 23 classes or the describe suite's 10
+objects, trained here from scratch.
 
 No package ships detection weights and nothing may be downloaded, so the detector learns from the
 suite's own frames, whose labels (`annotation.objects`) are boxes projected from the simulator's
@@ -34,7 +35,7 @@ def block(cin: int, cout: int, stride: int) -> nn.Sequential:
 
 
 class DetectorPolicy(Policy):
-    """Tabletop object detector: top-k (class, box, score, region feature) per overview image."""
+    """Object detector: top-k (class, box, score, region feature) per overview image."""
 
     name = "detector"
     config_class = DetectorConfig
@@ -43,7 +44,8 @@ class DetectorPolicy(Policy):
         super().__init__(config, stats)
         if IMAGE not in config.feature_shapes:
             raise ValueError(
-                f"detector config lacks feature_shapes for {IMAGE}; train it on a tabletop dataset"
+                f"detector config lacks feature_shapes for {IMAGE}; train it on a tabletop or describe "
+                "dataset"
             )
         c1, c2, c3 = config.channels
         self.stem = nn.Sequential(block(3, c1, 2), block(c1, c1, 1))

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 import torch
-from mmhub.policies.detector.configuration_detector import IMAGE, LABELS, DetectorConfig
+from mmhub.policies.detector.configuration_detector import IMAGE, LABELS, DetectorConfig, class_names
 from mmhub.policies.detector.evaluation_detector import average_precision, iou
 from mmhub.policies.detector.modeling_detector import DetectorPolicy
 from mmhub.policies.detector.processor_detector import augment, heatmap_targets, peaks
@@ -118,3 +118,10 @@ def test_an_image_of_another_size_is_refused():
     policy = small_detector()
     with pytest.raises(ValueError, match=f"trained on {H}x{W} RGB images, got shape"):
         policy.detect(torch.zeros(1, 3, H + 8, W))
+
+
+def test_a_describe_dataset_gets_the_describe_label_set():
+    config = DetectorConfig().with_overrides(DetectorConfig.suite_defaults["describe"])
+    assert (config.classes, config.num_classes, config.slots) == ("describe", 10, 5)
+    assert class_names("describe", 10)[0] == "cup" and class_names("tabletop", 23)[-1] == "blue_cup"
+    assert class_names("describe", 11)[-1] == "class 11"
