@@ -87,7 +87,10 @@ def main() -> None:
     parser.add_argument("--out", default="outputs/describe_expert")
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--datasets", nargs="+", help="describe datasets: read their episodes' records")
+    parser.add_argument("--smoke", action="store_true", help="1 pick per arm: the code path in seconds")
     args = parser.parse_args()
+    if args.smoke:
+        args.scenes, args.option = 1, [*args.option, "task=pick"]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     options = dict(o.split("=", 1) for o in args.option)

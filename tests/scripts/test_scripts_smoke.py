@@ -27,6 +27,8 @@ SCRIPTS = {
     "bench_insertion": [],
     "bench_tabletop": [],
     "eval_tabletop_expert": ["--out", "{out}"],
+    "eval_describe_expert": ["--out", "{out}"],
+    "bench_describe": [],
     "eval_reward": ["--out", "{out}"],
     "eval_slip": ["--out", "{out}"],
     "eval_tabletop_detector": ["--out", "{out}"],
@@ -109,6 +111,20 @@ def test_bench_dpm(smoke_runs):
     assert "model: untrained" in output
     assert numbers(output, r"simulation step \(baseline\): ([\d.]+) ms")[0] > 0
     assert numbers(output, r"\(([\d.]+)x slower unbatched\)")[0] > 0
+
+
+def test_eval_describe_expert(smoke_runs):
+    out, _ = smoke(smoke_runs, "eval_describe_expert")
+    report = (out / "report.md").read_text()
+    assert "| task | left arm | right arm | success % |" in report and "| pick |" in report
+    rates = json.loads((out / "metrics.json").read_text())["success_rate"]
+    assert set(rates) == {"pick"} and 0 <= rates["pick"] <= 1
+
+
+def test_bench_describe(smoke_runs):
+    _, output = smoke(smoke_runs, "bench_describe")
+    row = re.search(r"pick +(\d+) +([\d.]+) +([\d.]+) +([\d.]+)x +(\d+)", output)
+    assert row and int(row[1]) > 10 and float(row[4]) > 0 and int(row[5]) > 0
 
 
 def test_eval_lang_visuomotor(smoke_runs):
