@@ -103,7 +103,8 @@ def sample_scene(
         raise SceneError(f"{task} {'tests' if held_out else 'trains'} on {candidates}; got {acted!r}")
     chosen = acted
     for _ in range(1000):
-        acted = chosen or candidates[int(rng.integers(len(candidates)))]
+        drawn = candidates[int(rng.integers(len(candidates)))]  # drawn even when named: same layouts
+        acted = chosen or drawn
         # drawn whatever `rotate` is, so that a seed lays out the same scene turned or not
         turned = float(np.radians(rotate) * rng.uniform(-1.0, 1.0))
         placed: list[tuple[str, np.ndarray, float]] = []
