@@ -16,15 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from ..common.features import ARMS
 from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN, TABLE_TOP, TOOL_DOWN
-from ..tabletop.expert import (
-    CLOSE_STEPS,
-    GRASP_HEIGHT,
-    LIFT,
-    TabletopExpert,
-    raised_elbow,
-    ready_joints,
-    side_grasp_frame,
-)
+from ..tabletop.expert import CLOSE_STEPS, GRASP_HEIGHT, LIFT, TabletopExpert, raised_elbow, side_grasp_frame
 from ..tabletop.objects import APPROACH
 from .models import JAR_LID, SAUCEPAN_LID, THREAD_LENGTH, THREAD_PITCH
 from .world import DescribeWorld
@@ -140,10 +132,6 @@ class DescribeExpert:
         direction = (grasp[:2] - expert.base_xy) / np.linalg.norm(grasp[:2] - expert.base_xy)
         frame = side_grasp_frame(direction)
         pre = grasp - APPROACH * np.array([*direction, 0.0])
-        # by way of the tabletop's start (the tool level, pointing at the table's centre): straight
-        # from the tool-down wait, the joint-space path to a side grasp near the base swung the
-        # arm out over the table and back, and wrists turned into what they then hit
-        yield from expert.move_joints(ready_joints(self.world, arm), APPROACH_SECONDS, GRIPPER_OPEN)
         yield from self._approach(arm, pre, frame, GRIPPER_OPEN)
         yield from expert.move(grasp, frame, 1.0, GRIPPER_OPEN)
         yield from expert.hold(CLOSE_STEPS, GRIPPER_CLOSED)
