@@ -25,6 +25,11 @@ TACTILE = tuple(f"{pad}_taxel_{i}" for pad in ("pad_a", "pad_b") for i in range(
 )
 
 
+def other_arm(arm: str) -> str:
+    """The arm that is not `arm`."""
+    return next(a for a in ARMS if a != arm)
+
+
 def joint_features() -> tuple[Feature, Feature]:
     """`observation.state` (LeRobot's default input) and `observation.joints`: the same 14 values."""
     meaning = "12 arm joint positions (rad, left arm then right), then both gripper openings (m)"

@@ -16,7 +16,7 @@ import numpy as np
 from mmhub.language import instruction_rng
 from mmhub.suite import Episode, StepResult, SuiteEnv
 
-from ..common.features import ARMS
+from ..common.features import ARMS, other_arm
 from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN
 from .expert import DescribeExpert
 from .language import HELD_OUT, TASKS, Description, describe, feature_codes
@@ -78,7 +78,7 @@ class DescribeEnv(SuiteEnv):
     def expert_plan(self):
         """The scripted expert's (12 joints, 2 grips) per step for this scene, then a still end."""
         expert, plan = DescribeExpert(self.world, self.expert_rng), self.plan
-        other = next(a for a in ARMS if a != plan.agent)
+        other = other_arm(plan.agent)
         motion = {
             "pick": lambda: expert.pick(plan.agent, plan.acted),
             "pour": lambda: expert.pour(plan.agent, plan.acted, plan.target, plan.amount),

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..common.features import ARMS
+from ..common.features import ARMS, other_arm
 from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN, TABLE_TOP, TOOL_DOWN
 from ..tabletop.expert import CLOSE_STEPS, GRASP_HEIGHT, LIFT, TabletopExpert, raised_elbow, side_grasp_frame
 from ..tabletop.objects import APPROACH
@@ -78,7 +78,7 @@ class DescribeExpert:
 
     def twist(self, holder: str) -> Iterator[tuple[np.ndarray, np.ndarray]]:
         """`holder` holds the jar; the other arm unscrews its lid and lifts it off."""
-        twister = next(a for a in ARMS if a != holder)
+        twister = other_arm(holder)
         yield from self._steps(holder, self._side_grasp(holder, "jar", 0.5 * self.world.shapes["jar"].height))
         yield from self._steps(twister, self._unscrew(twister))
 
@@ -104,7 +104,7 @@ class DescribeExpert:
         """`giver` picks `kind` up and holds it out over the table's centre; the other arm takes it
         with a side grasp at its middle, below the giver's fingers (lower, a solid object pivots
         about the two pads and tips over), the giver lets go and draws back."""
-        taker = next(a for a in ARMS if a != giver)
+        taker = other_arm(giver)
         yield from self._steps(giver, self._pick(giver, kind))
         given = self.arms[giver]
         hand_over = np.array([0.0, 0.0, TABLE_TOP[2] + HAND_OVER_HEIGHT])

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..common.features import ARMS
+from ..common.features import ARMS, other_arm
 from ..tabletop.objects import BOWL_REACH, BOWL_SPREAD, CLEARANCE, CORRIDOR, CUP_REACH, CUP_SPREAD
 from .expert import LID_SET_DOWN
 from .language import COLOURS, HELD_OUT, TASKS
@@ -97,7 +97,7 @@ def sample_scene(
     names the object (any the task acts on by default)."""
     if agent not in ARMS:
         raise SceneError(f"unknown arm {agent!r}; choose from {ARMS}")
-    other = next(a for a in ARMS if a != agent)
+    other = other_arm(agent)
     candidates = objects_for(task, held_out)
     if acted is not None and acted not in candidates:
         raise SceneError(f"{task} {'tests' if held_out else 'trains'} on {candidates}; got {acted!r}")

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..common.features import ARMS
+from ..common.features import ARMS, other_arm
 from ..common.world import TABLE_TOP
 from ..tabletop.success import amount_class
 from .models import SAUCEPAN_LID, THREAD_LENGTH
@@ -45,10 +45,6 @@ def outcome(world: DescribeWorld, plan: ScenePlan) -> Outcome:
     )
 
 
-def _other(arm: str) -> str:
-    return next(a for a in ARMS if a != arm)
-
-
 def _lifted(world: DescribeWorld, kind: str) -> float:
     """How high the object's bottom is above the table (m)."""
     return float(world.object_position(kind)[2] - world.shapes[kind].height / 2 - TABLE_TOP[2])
@@ -56,13 +52,13 @@ def _lifted(world: DescribeWorld, kind: str) -> float:
 
 def _pick(world, plan) -> Outcome:
     held = world.held_by(plan.agent, plan.acted)
-    other = world.held_by(_other(plan.agent), plan.acted)
+    other = world.held_by(other_arm(plan.agent), plan.acted)
     lift = _lifted(world, plan.acted)
     return Outcome(held and not other and lift > LIFTED, {"held": held, "lifted_m": round(lift, 3)})
 
 
 def _exchange(world, plan) -> Outcome:
-    taken = world.held_by(_other(plan.agent), plan.acted)
+    taken = world.held_by(other_arm(plan.agent), plan.acted)
     released = not world.held_by(plan.agent, plan.acted)
     lift = _lifted(world, plan.acted)
     return Outcome(
@@ -94,7 +90,7 @@ def _open(world, plan) -> Outcome:
 def _twist(world, plan) -> Outcome:
     freed = not world.thread_engaged()
     height = world.lid_height()
-    holding = world.held_by(_other(plan.agent), "jar")
+    holding = world.held_by(other_arm(plan.agent), "jar")
     return Outcome(
         bool(freed and height > THREAD_LENGTH + LID_CLEAR and holding),
         {"freed": freed, "lid_height_m": round(height, 3), "jar_held": holding},

@@ -6,7 +6,7 @@ import atexit
 from typing import Any
 
 import numpy as np
-from mmhub.envs.common.features import ARMS, TACTILE
+from mmhub.envs.common.features import ARMS, TACTILE, other_arm
 from mmhub.envs.common.world import GRIPPER_CLOSED, GRIPPER_OPEN
 
 from mmhub.language import instruction_rng
@@ -48,7 +48,7 @@ class TabletopEnv(SuiteEnv):
         self.world = TabletopWorld(
             arm=arm, cameras=cameras, balls_per_cup=balls_per_cup, freeze_unused=freeze_unused
         )
-        self.other = next(a for a in ARMS if a != arm)
+        self.other = other_arm(arm)
 
     # --- reset --------------------------------------------------------------------------------
     def reset(self, seed: int) -> dict[str, Any]:

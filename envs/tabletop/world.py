@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from ..common.features import ARMS
+from ..common.features import other_arm
 from ..common.world import GRIPPER_OPEN, TABLE_TOP, DualArmWorld
 from .objects import CUP_HEIGHT, CUP_RADIUS, ObjectKind
 from .scene import BALL_RADIUS, NUM_BALLS, WALL, scene_objects
@@ -138,7 +138,7 @@ class TabletopWorld(DualArmWorld):
         return super().base_xy(arm or self.acting)
 
     def park_other_arm(self) -> None:
-        other = next(a for a in ARMS if a != self.acting)
+        other = other_arm(self.acting)
         robot = self.arm[other]
         robot.control(np.concatenate([PARKED_JOINTS, [GRIPPER_OPEN]]), policy_step=True)  # open its gripper
         self.hold_arm(other, PARKED_JOINTS)
