@@ -118,3 +118,34 @@ def test_a_pick_that_drops_its_object_fails(suite):
         assert not result.success and not result.measures["held"]
     finally:
         env.close()
+
+
+def _expert_trace(env, seed: int, **settings) -> tuple[np.ndarray, np.ndarray]:
+    env.configure(**settings)
+    env.reset(seed)
+    actions, states = [], []
+    for joints, grips in env.expert_plan():
+        action = np.concatenate([joints, grips])
+        actions.append(action)
+        states.append(env.step(action).observation["observation.environment_state"])
+    return np.stack(actions), np.stack(states)
+
+
+@pytest.mark.slow
+def test_a_reused_env_records_what_a_fresh_one_does(suite):
+    """Workers keep one env across tasks (`cached_env`): a scene must not depend on the one before,
+    even when that one unscrewed the jar's lid, poured balls or lifted the saucepan's lid."""
+    fresh = suite.make_env()
+    try:
+        expected = _expert_trace(fresh, 3, task="exchange", agent="left")
+    finally:
+        fresh.close()
+    reused = suite.make_env()
+    try:
+        _expert_trace(reused, 5, task="twist", agent="right")
+        _expert_trace(reused, 6, task="pour", agent="left", lighting="random")
+        actions, states = _expert_trace(reused, 3, task="exchange", agent="left")
+    finally:
+        reused.close()
+    np.testing.assert_array_equal(actions, expected[0])
+    np.testing.assert_array_equal(states, expected[1])
