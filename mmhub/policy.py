@@ -270,6 +270,12 @@ class Policy(nn.Module, ABC):
     def fit(self, dataset) -> dict[str, float]:
         raise NotImplementedError(f"{self.name} is trained by gradient steps, not fit")
 
+    @classmethod
+    def complete_config(cls, config: PolicyConfig, table, train_episodes: list[int]) -> PolicyConfig:
+        """A new run's config completed from its training episodes before the model is built (the
+        captioner's vocabulary); the default keeps it as it is."""
+        return config
+
     def select_samples(self, dataset, split: str):
         """The samples of a split this family trains and is evaluated on (default: all of them)."""
         return dataset

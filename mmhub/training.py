@@ -228,6 +228,8 @@ def train(
                 "started": time.strftime(STARTED_FORMAT),
             },
         )
+    if not resume:
+        config = policy_cls.complete_config(config, table, splits["train"])
     policy = policy_cls(config, stats=_stats(table))
     data = {
         name: policy.select_samples(

@@ -6,6 +6,7 @@ from mmhub.registry import POLICIES
 
 POLICIES.declare("bc", "mmhub.policies.bc.modeling_bc:BCPolicy")
 POLICIES.declare("bip", "mmhub.policies.bip.modeling_bip:BIPPolicy")
+POLICIES.declare("captioner", "mmhub.policies.captioner.modeling_captioner:CaptionerPolicy")
 POLICIES.declare("detector", "mmhub.policies.detector.modeling_detector:DetectorPolicy")
 POLICIES.declare("dpm", "mmhub.policies.dpm.modeling_dpm:DPMPolicy")
 POLICIES.declare(

@@ -28,7 +28,6 @@ import torch
 from mmhub.envs.tabletop.scoring import COLUMNS, FEATURE_COLUMNS, feature_row, table_row, task_scores
 from mmhub.envs.tabletop.suite import IMAGE_SIZE
 from mmhub.policies.lang_visuomotor.configuration_lang_visuomotor import ACTION, IMAGE, OBJECTS, STATE, TASK
-from mmhub.policies.lang_visuomotor.processor_lang_visuomotor import first_image
 
 from mmhub.datasets.loading import FrameTable
 from mmhub.evaluation import EVAL_SEED, rollout
@@ -286,7 +285,7 @@ def teacher_forced_mae(run: Path) -> float:
             policy.reset()
             first = {TASK: table.task(frames.start), OBJECTS: table.columns[OBJECTS][frames.start].numpy()}
             if policy.config.detections == "detector":
-                first[IMAGE] = first_image(table, episode)
+                first[IMAGE] = table.episode_images(IMAGE, episode, [0])[0]
             for frame in frames:
                 action = policy.select_action({**first, STATE: table.columns[STATE][frame].numpy()})
                 errors.append(np.abs(action[:6] - table.columns[ACTION][frame, :6].numpy()))

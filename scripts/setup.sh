@@ -5,8 +5,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # ffmpeg: torchcodec (LeRobot's default video decoder) needs its libraries;
-# libegl1/libgl1/libosmesa6: MuJoCo offscreen rendering (MUJOCO_GL=egl or osmesa).
-SYSTEM_PACKAGES=(ffmpeg libegl1 libgl1 libosmesa6 libglib2.0-0)
+# libegl1/libgl1/libosmesa6: MuJoCo offscreen rendering (MUJOCO_GL=egl or osmesa);
+# a Java runtime: pycocoevalcap's METEOR (the captioner's evaluation) is a Java program.
+SYSTEM_PACKAGES=(ffmpeg libegl1 libgl1 libosmesa6 libglib2.0-0 openjdk-17-jre-headless)
 missing=()
 for pkg in "${SYSTEM_PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")

@@ -172,6 +172,27 @@ class FrameTable:
         """All frames of one episode's video as uint8 (T, 3, H, W), decoded once (`FrameCache`)."""
         return torch.from_numpy(self._frames(key).episode(episode))
 
+    def episode_images(self, key: str, episode: int, positions: Sequence[int]) -> torch.Tensor:
+        """Frames at `positions` (0 the first, -1 the last) of one episode's image or video `key` as
+        floats in [0, 1], (len(positions), 3, H, W). Decodes only those frames: `video` would decode
+        and cache the whole episode, for every episode."""
+        frames = self.episode_frames(episode)
+        chosen = [frames[p] for p in positions]
+        if key in self.columns:  # images stored in parquet, decoded already
+            return self.columns[key][chosen].float() / 255
+        if key not in self.video_keys:
+            raise DatasetError(f"{self.root} has no image or video feature {key!r}")
+        from lerobot.datasets.video_utils import decode_video_frames
+
+        from .format import VIDEO_BACKEND, video_file
+
+        meta = self.meta.episodes[episode]
+        start = meta[f"videos/{key}/from_timestamp"]
+        times = [start + (frame - frames.start) / self.fps for frame in chosen]
+        return decode_video_frames(
+            video_file(self.root, self.meta, meta, key), times, 1e-4, backend=VIDEO_BACKEND
+        )
+
     def video_rows(self, key: str, frames: torch.Tensor) -> torch.Tensor:
         """Video `key` at dataset frame indices `frames` (any shape): uint8 (*frames.shape, 3, H, W)."""
         return torch.from_numpy(self._frames(key).rows(frames.numpy()))

@@ -142,3 +142,27 @@ class DetectorPolicy(Policy):
         from .evaluation_detector import report_detections
 
         report_detections(self, dataset, report, out)
+
+
+def load_detector(path: str, suite: str, top_k: int | None = None) -> DetectorPolicy:
+    """The trained detector in `path`, refused with the reason when it is not a detector, was
+    trained for another suite, or (with `top_k`) returns another number of detections."""
+    from mmhub.errors import CheckpointError
+    from mmhub.policy import load_policy
+    from mmhub.runs import read_run_info
+
+    if not path:
+        raise CheckpointError(
+            "no detector_run given: --set detector_run=RUN, a run of `mmhub train detector`"
+        )
+    detector = load_policy(path)
+    if detector.name != "detector":
+        raise CheckpointError(f"detector_run {path} holds a {detector.name} policy, not a detector")
+    trained_on = read_run_info(path).get("suite")
+    if trained_on is not None and trained_on != suite:
+        raise CheckpointError(f"detector_run {path} was trained on suite {trained_on!r}, not {suite!r}")
+    if top_k is not None and detector.config.top_k != top_k:
+        raise CheckpointError(
+            f"detector_run {path} returns {detector.config.top_k} detections; this policy reads {top_k}"
+        )
+    return detector

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
+from mmhub.policies.detector.modeling_detector import load_detector
 from torch import nn
 
 from mmhub.errors import DatasetError
@@ -49,7 +50,6 @@ from .processor_lang_visuomotor import (
     encode_instruction,
     gaussian_basis,
     glove,
-    load_detector,
 )
 
 CANDIDATE = 5  # class and box per detection

@@ -15,7 +15,6 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
-from mmhub.errors import CheckpointError, DatasetError
 from mmhub.normalize import Normalizer
 
 from .configuration_lang_visuomotor import ACTION, ATTENTION_TARGET, DETECTIONS, IMAGE, STATE
@@ -164,43 +163,6 @@ def attention_label(detections: torch.Tensor, truth: torch.Tensor, target: int) 
     return int(same[best]) if float(overlap[best]) >= MATCH_IOU else -1
 
 
-def load_detector(path: str, suite: str, slots: int):
-    """The trained detector in `path`, refused with the reason when it is not a detector, was
-    trained for another suite, or returns another number of detections than `slots`."""
-    from mmhub.policy import load_policy
-    from mmhub.runs import read_run_info
-
-    detector = load_policy(path)
-    if detector.name != "detector":
-        raise CheckpointError(f"detector_run {path} holds a {detector.name} policy, not a detector")
-    trained_on = read_run_info(path).get("suite")
-    if trained_on is not None and trained_on != suite:
-        raise CheckpointError(f"detector_run {path} was trained on suite {trained_on!r}, not {suite!r}")
-    if detector.config.top_k != slots:
-        raise CheckpointError(
-            f"detector_run {path} returns {detector.config.top_k} detections; this policy reads {slots}"
-        )
-    return detector
-
-
-def first_image(table, episode: int) -> torch.Tensor:
-    """The overview image of an episode's first frame, (3, H, W). Decodes that one frame only:
-    `FrameTable.video` would decode and cache the whole episode, for every episode."""
-    frame = int(table.bounds.start[episode])
-    if IMAGE in table.columns:  # images stored in parquet, decoded already
-        return table.columns[IMAGE][frame]
-    if IMAGE not in table.video_keys:
-        raise DatasetError(f"{table.root} has no {IMAGE} for the detector to read")
-    from lerobot.datasets.video_utils import decode_video_frames
-
-    from mmhub.datasets.format import VIDEO_BACKEND, video_file
-
-    meta = table.meta.episodes[episode]
-    path = video_file(table.root, table.meta, meta, IMAGE)
-    start = meta[f"videos/{IMAGE}/from_timestamp"]
-    return decode_video_frames(path, [start], 1e-4, backend=VIDEO_BACKEND)[0]
-
-
 def detected_candidates(
     detector, samples, episodes: list[int], truth: torch.Tensor, target: torch.Tensor, split: str
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -212,7 +174,9 @@ def detected_candidates(
     for i, episode in enumerate(
         tqdm(episodes, desc=f"detect first frames ({split})", unit="ep", leave=False)
     ):
-        detections = detector.predict({IMAGE: first_image(samples.table, episode)}).mean.float()
+        detections = detector.predict(
+            {IMAGE: samples.table.episode_images(IMAGE, episode, [0])[0]}
+        ).mean.float()
         found.append(detections)
         labels.append(attention_label(detections, truth[i], int(target[i])))
     return (torch.stack(found) if found else truth[:0]), torch.tensor(labels, dtype=torch.long)

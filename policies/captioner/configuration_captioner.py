@@ -1,0 +1,81 @@
+"""The captioner (research chapter 5): every hyper-parameter with its default and a one-line reason."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from mmhub.policy import PolicyConfig, config_field, one_of
+
+IMAGE = "observation.images.overview"
+JOINTS = "observation.joints"  # both arms' 6 joints and grippers: the 14-d trace
+INPUTS = ("both", "images", "joints")  # Table 5.1's rows
+ARCHITECTURES = ("attention_gru", "transformer")  # the research's model, or the baseline
+PAD, START, END, UNKNOWN = "<pad>", "<soc>", "<eos>", "<unk>"
+SPECIAL_WORDS = (PAD, START, END, UNKNOWN)
+
+
+def _fraction_below_one(value: float) -> str | None:
+    return None if 0 <= value < 1 else f"must be within [0, 1), got {value}"
+
+
+@dataclass
+class CaptionerConfig(PolicyConfig):
+    type: ClassVar[str] = "captioner"
+    input_features: list[str] = field(default_factory=lambda: [IMAGE, JOINTS])
+    # the description is the episode's task, not a feature
+    output_features: list[str] = config_field(factory=list, check=lambda value: None)
+    # what the captioner reads: both images' regions and the trace, or one of them (Table 5.1)
+    inputs: str = config_field("both", check=one_of(INPUTS))
+    # "attention_gru": the research's GRU encoder, cross- and self-attention, GRU decoder;
+    # "transformer": the baseline, torch.nn.Transformer over the regions and the trace
+    architecture: str = config_field("attention_gru", check=one_of(ARCHITECTURES))
+    # --- images: the detector's most confident regions of the first and the last frame
+    detector_run: str = ""  # a detector trained on describe frames (`mmhub train detector`)
+    regions: int = config_field(25, minimum=1)  # per image, the research's 25
+    # --- the joint trace: every `trace_stride`-th frame (the 20 Hz trace changes little per frame,
+    # and the self-attention's cost grows with the square of its length), at most `max_frames`
+    trace_stride: int = config_field(4, minimum=1)
+    max_frames: int = config_field(400, minimum=2)  # the longest expert task (exchange) is ~300
+    # --- language: words of the training descriptions (filled when a run starts), at most
+    # `max_words` generated (the research's 28)
+    vocabulary: list[str] = field(default_factory=list)
+    max_words: int = config_field(28, minimum=2)
+    beam_width: int = config_field(5, minimum=1)  # the research's beam of five
+    # --- the research's model, scaled from its 1024 units to two CPU cores
+    embedding_size: int = config_field(64, minimum=1)  # trainable word embeddings
+    hidden_size: int = config_field(128, minimum=1)  # the motion GRU, the decoder GRU, I^e and J^e
+    attention_size: int = config_field(64, minimum=1)  # the inner width of f_C (eq. 5.3)
+    attention_dropout: float = config_field(0.7, check=_fraction_below_one)  # the research's 70%
+    # --- the transformer baseline
+    transformer_layers: int = config_field(2, minimum=1)  # encoder and decoder layers each
+    transformer_heads: int = config_field(4, minimum=1)
+    transformer_dropout: float = config_field(0.1, check=_fraction_below_one)
+    # --- optimisation: the research's Adam at 1e-3, batch 32, 25 epochs
+    steps: int = 800
+    batch_size: int = 32
+    lr: float = 1e-3
+    weight_decay: float = 0.0  # plain Adam, as the research
+    eval_every: int = 100
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.hidden_size % self.transformer_heads:
+            from mmhub.errors import ConfigError
+
+            raise ConfigError(
+                f"hidden_size {self.hidden_size} must be a multiple of transformer_heads {self.transformer_heads}"
+            )
+
+    @property
+    def reads_images(self) -> bool:
+        return self.inputs in ("both", "images")
+
+    @property
+    def reads_joints(self) -> bool:
+        return self.inputs in ("both", "joints")
+
+    def windows(self) -> dict[str, list[int]]:
+        """Current frames only: `select_samples` reads each episode's first and last images and its
+        whole trace from the table itself."""
+        return {JOINTS: [0]}

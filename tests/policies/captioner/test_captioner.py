@@ -1,0 +1,163 @@
+"""The captioner: beam search returns the best sentences in order, Monte Carlo predict's shapes,
+a model that learns to tell traces apart, the round trip, and the bad inputs refused by name."""
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+import torch
+from mmhub.policies.captioner.configuration_captioner import JOINTS, CaptionerConfig
+from mmhub.policies.captioner.modeling_captioner import CaptionerPolicy, beam_search, sayable
+from mmhub.policies.captioner.processor_captioner import Vocabulary, box_colours, build_vocabulary
+
+from mmhub.errors import CheckpointError, ConfigError
+from mmhub.policy import load_policy
+
+SENTENCES = ["the left robot picked up the red cup", "the right robot opened the saucepan"]
+
+
+def small_captioner(**overrides) -> CaptionerPolicy:
+    torch.manual_seed(0)
+    config = CaptionerConfig(
+        inputs="joints",
+        vocabulary=build_vocabulary(SENTENCES),
+        hidden_size=16,
+        embedding_size=8,
+        attention_size=8,
+        trace_stride=1,
+        max_words=10,
+        **overrides,
+    )
+    return CaptionerPolicy(config)
+
+
+class PositionModel(torch.nn.Module):
+    """Next-word logits that depend on the position only, and sentences of one length (<eos> only
+    after the last word): the best sentences are then the best words per position, which a beam
+    of width k must find exactly; enumeration checks it."""
+
+    def __init__(self, vocabulary: Vocabulary, positions: int) -> None:
+        super().__init__()
+        self.table = torch.randn(positions, len(vocabulary), generator=torch.Generator().manual_seed(3)) * 2
+        self.table[:-1, vocabulary.end] = float("-inf")
+
+    def start(self, memory):
+        return {"position": torch.zeros(memory["x"].shape[0], dtype=torch.long)}
+
+    def step(self, memory, state, words):
+        return self.table[state["position"]], {"position": state["position"] + 1}
+
+
+def test_beam_search_returns_the_five_best_sentences_in_order():
+    vocabulary = Vocabulary(build_vocabulary(["a b c d"]))  # 4 specials and 4 words
+    max_words = 3
+    model = PositionModel(vocabulary, max_words + 1)
+    log_probs = torch.log_softmax(sayable(model.table, vocabulary), -1)  # over the words said
+    content = [vocabulary.index[w] for w in "abcd"]
+    brute = []
+    for words in itertools.product(content, repeat=max_words):
+        ids = [*words, vocabulary.end]
+        brute.append((ids, float(sum(log_probs[p, i] for p, i in enumerate(ids)))))
+    brute.sort(key=lambda pair: -pair[1])
+    found = beam_search(model, {"x": torch.zeros(2, 1)}, vocabulary, 5, max_words)
+    for beams in found:  # both batch items are the same problem
+        assert [ids for ids, _ in beams] == [ids for ids, _ in brute[:5]]
+        np.testing.assert_allclose([s for _, s in beams], [s for _, s in brute[:5]], rtol=1e-5)
+
+
+def test_beam_search_keeps_a_finished_sentence_at_its_own_score():
+    """A short sentence that beats every long one is returned first, whatever came after it."""
+    vocabulary = Vocabulary(build_vocabulary(["a b"]))
+    table = torch.full((4, len(vocabulary)), -5.0)
+    table[0, vocabulary.index["a"]] = 5.0
+    table[1, vocabulary.end] = 5.0  # "a <eos>" is nearly certain
+    model = PositionModel(vocabulary, 4)
+    model.table = table
+    beams = beam_search(model, {"x": torch.zeros(1, 1)}, vocabulary, 3, 3)[0]
+    assert beams[0][0] == [vocabulary.index["a"], vocabulary.end]
+    scores = [s for _, s in beams]
+    assert scores == sorted(scores, reverse=True)
+
+
+def test_monte_carlo_predict_gives_a_distribution_and_spread_per_word():
+    policy = small_captioner()
+    trace = np.random.default_rng(0).normal(size=(30, 14)).astype(np.float32)
+    found = policy.predict({JOINTS: trace}, samples=64)
+    positions, words = found.mean.shape
+    assert words == len(policy.vocabulary) and found.std.shape == (positions, words)
+    assert 1 <= positions <= policy.config.max_words + 1
+    torch.testing.assert_close(found.mean.sum(-1), torch.ones(positions))
+    assert (found.std >= 0).all() and found.std.sum() > 0, "dropout copies must differ"
+    assert found.extras["words"][-1] == "<eos>" and found.extras["word_std"].shape == (positions,)
+    greedy = policy.predict({JOINTS: trace}, samples=1)
+    assert (greedy.std == 0).all()
+    assert greedy.extras["sentence"] == policy.describe({JOINTS: trace}, beam=False)
+
+
+def test_the_captioner_learns_which_trace_says_which_sentence(one_torch_thread):
+    """Two kinds of trace, two sentences: after training, beam search says each one's."""
+    policy = small_captioner(attention_dropout=0.1)
+    rng = np.random.default_rng(1)
+    traces = torch.from_numpy(rng.normal(size=(16, 20, 14)).astype(np.float32))
+    traces[8:, :, 0] += 3.0  # the second kind moves its first joint
+    words = [torch.tensor(policy.vocabulary.encode(SENTENCES[i // 8], 10)) for i in range(16)]
+    padded = torch.nn.utils.rnn.pad_sequence(words, batch_first=True, padding_value=policy.vocabulary.pad)
+    batch = {
+        "trace": traces,
+        "trace_length": torch.full((16,), 20),
+        "words": padded,
+        "word_length": torch.tensor([len(w) for w in words]),
+    }
+    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-2)
+    for _ in range(150):
+        policy.train()
+        loss = policy(batch)["loss"]
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    said = policy.describe_batch({k: batch[k] for k in ("trace", "trace_length")})
+    assert said[:8] == [SENTENCES[0]] * 8 and said[8:] == [SENTENCES[1]] * 8
+
+
+def test_round_trip_keeps_the_sentences(tmp_path):
+    policy = small_captioner(architecture="transformer")
+    trace = np.random.default_rng(2).normal(size=(25, 14)).astype(np.float32)
+    policy.save_pretrained(tmp_path)
+    loaded = load_policy(tmp_path)
+    assert loaded.describe({JOINTS: trace}) == policy.describe({JOINTS: trace})
+    assert loaded.vocabulary.words == policy.vocabulary.words
+
+
+def test_a_checkpoint_whose_vocabulary_does_not_match_is_refused(tmp_path):
+    small_captioner().save_pretrained(tmp_path)
+    config = json.loads((tmp_path / "config.json").read_text())
+    config["vocabulary"] = [*config["vocabulary"][:-1], "teapot"]  # same size, other words
+    (tmp_path / "config.json").write_text(json.dumps(config))
+    with pytest.raises(CheckpointError, match="vocabulary"):
+        load_policy(tmp_path)
+
+
+def test_bad_inputs_are_refused_by_name():
+    policy = small_captioner()
+    with pytest.raises(ValueError, match=r"\(frames, 14\).*\(30, 7\)"):
+        policy.predict({JOINTS: np.zeros((30, 7), np.float32)})
+    with pytest.raises(KeyError, match=JOINTS):
+        policy.predict({})
+    with pytest.raises(ConfigError, match="detector_run"):
+        CaptionerConfig(vocabulary=build_vocabulary(SENTENCES)) and CaptionerPolicy(
+            CaptionerConfig(vocabulary=build_vocabulary(SENTENCES))
+        )
+    with pytest.raises(ConfigError, match="vocabulary"):
+        CaptionerPolicy(CaptionerConfig(inputs="joints"))
+    with pytest.raises(ConfigError, match="inputs"):
+        CaptionerConfig(inputs="sound")
+
+
+def test_box_colours_average_inside_each_box():
+    images = torch.zeros(1, 3, 8, 8)
+    images[0, 0, :4, :4] = 1.0  # a red top-left quarter
+    boxes = torch.tensor([[[0.0, 0.0, 0.5, 0.5], [0.5, 0.5, 1.0, 1.0]]])
+    colours = box_colours(images, boxes)
+    torch.testing.assert_close(colours[0, 0], torch.tensor([1.0, 0.0, 0.0]))
+    torch.testing.assert_close(colours[0, 1], torch.zeros(3))
