@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import ClassVar
 
+from mmhub.errors import ConfigError
 from mmhub.policy import PolicyConfig, config_field, one_of
 
 IMAGE = "observation.images.overview"
@@ -61,11 +62,8 @@ class CaptionerConfig(PolicyConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.hidden_size % self.transformer_heads:
-            from mmhub.errors import ConfigError
-
-            raise ConfigError(
-                f"hidden_size {self.hidden_size} must be a multiple of transformer_heads {self.transformer_heads}"
-            )
+            size, heads = self.hidden_size, self.transformer_heads
+            raise ConfigError(f"hidden_size {size} must be a multiple of transformer_heads {heads}")
 
     @property
     def reads_images(self) -> bool:

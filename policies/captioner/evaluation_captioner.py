@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 import torch
-
 from mmhub.envs.describe.language import parse
+
 from mmhub.evaluation import evaluate_loss
 from mmhub.reports import Table
 
@@ -77,11 +77,12 @@ def caption_metrics(policy, samples) -> dict[str, Any]:
     by_task: dict[str, list[bool]] = {}
     for truth, sentence in zip(samples.truth, sentences, strict=True):
         described, said = parse(truth), parse(sentence)
-        by_task.setdefault(described.task, []).append(said is not None and said.features == described.features)
+        right = said is not None and said.features == described.features
+        by_task.setdefault(described.task, []).append(right)
     summary = {
         **{f"features/{k}": v for k, v in features.items()},
         **{f"all/{task}": float(np.mean(hits)) for task, hits in sorted(by_task.items())},
-        **{f"coco/{k}": v for k, v in coco_metrics(samples.truth, sentences).items()} if sentences else {},
+        **({f"coco/{k}": v for k, v in coco_metrics(samples.truth, sentences).items()} if sentences else {}),
         **evaluate_loss(policy, samples, policy.config.batch_size),
         "episodes": len(samples),
     }
@@ -96,8 +97,11 @@ def report_captions(found: dict[str, Any], samples, report, config) -> None:
         Table(
             f"Described features read back by the parser ({len(samples)} episodes; {inputs})",
             ["feature", "accuracy %"],
-            [[c, round(100 * summary[f"features/{c}"], 1)] for c in (*FEATURE_COLUMNS, "parsed")
-             if f"features/{c}" in summary],
+            [
+                [c, round(100 * summary[f"features/{c}"], 1)]
+                for c in (*FEATURE_COLUMNS, "parsed")
+                if f"features/{c}" in summary
+            ],
         )
     )
     report.tables.append(

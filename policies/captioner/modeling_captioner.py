@@ -335,7 +335,8 @@ class CaptionerPolicy(Policy):
     def normalized_trace(self, trace: torch.Tensor) -> torch.Tensor:
         if trace.ndim != 2 or trace.shape[1] != DOFS:
             raise ValueError(
-                f"the joint trace is (frames, {DOFS}): both arms' joints and grippers; got {tuple(trace.shape)}"
+                f"the joint trace is (frames, {DOFS}), both arms' joints and grippers; "
+                f"got {tuple(trace.shape)}"
             )
         return self.normalizer.normalize(JOINTS, trace.float())
 
