@@ -151,6 +151,13 @@ def synonyms(slot: str) -> dict[str, tuple[str, ...]]:
     return SYNONYMS[SLOT_SYNONYMS.get(slot, slot)]
 
 
+def vocabulary() -> list[str]:
+    """Every word a description can say (templates and synonyms), sorted."""
+    text = " ".join(_SLOT.sub(" ", t) for templates in TEMPLATES.values() for t in templates)
+    phrases = [p for table in SYNONYMS.values() for options in table.values() for p in options]
+    return sorted(set(text.split()) | {w for p in phrases for w in p.split()})
+
+
 def describe(task: str, features: Mapping[str, str], rng: np.random.Generator) -> Description:
     """A random template of `task` with every slot said by a random synonym of its feature."""
     if task not in TASKS:

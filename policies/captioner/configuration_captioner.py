@@ -9,11 +9,18 @@ from mmhub.errors import ConfigError
 from mmhub.policy import PolicyConfig, config_field, one_of
 
 IMAGE = "observation.images.overview"
+OBJECTS = "annotation.objects"  # per slot: class id (0 = empty) and normalized box, recorded
 JOINTS = "observation.joints"  # both arms' 6 joints and grippers: the 14-d trace
 INPUTS = ("both", "images", "joints")  # Table 5.1's rows
 ARCHITECTURES = ("attention_gru", "transformer")  # the research's model, or the baseline
 PAD, START, END, UNKNOWN = "<pad>", "<soc>", "<eos>", "<unk>"
 SPECIAL_WORDS = (PAD, START, END, UNKNOWN)
+
+
+def describe_vocabulary() -> list[str]:
+    from mmhub.envs.describe.language import vocabulary
+
+    return [*SPECIAL_WORDS, *vocabulary()]
 
 
 def _fraction_below_one(value: float) -> str | None:
@@ -31,16 +38,18 @@ class CaptionerConfig(PolicyConfig):
     # "attention_gru": the research's GRU encoder, cross- and self-attention, GRU decoder;
     # "transformer": the baseline, torch.nn.Transformer over the regions and the trace
     architecture: str = config_field("attention_gru", check=one_of(ARCHITECTURES))
-    # --- images: the detector's most confident regions of the first and the last frame
-    detector_run: str = ""  # a detector trained on describe frames (`mmhub train detector`)
-    regions: int = config_field(25, minimum=1)  # per image, the research's 25
+    # --- images: regions of the first and the last frame, each its box, class and mean colour:
+    # the objects' recorded boxes (`annotation.objects`), or with `detector_run` (a detector trained
+    # on describe frames, `mmhub train detector`) its most confident detections and their features
+    detector_run: str = ""
+    regions: int = config_field(25, minimum=1)  # detections per image, the research's 25
     # --- the joint trace: every `trace_stride`-th frame (the 20 Hz trace changes little per frame,
     # and the self-attention's cost grows with the square of its length), at most `max_frames`
     trace_stride: int = config_field(4, minimum=1)
     max_frames: int = config_field(400, minimum=2)  # the longest expert task (exchange) is ~300
-    # --- language: words of the training descriptions (filled when a run starts), at most
-    # `max_words` generated (the research's 28)
-    vocabulary: list[str] = field(default_factory=list)
+    # --- language: the describe suite's words, and any other word of the training descriptions
+    # (added when a run starts); at most `max_words` generated (the research's 28)
+    vocabulary: list[str] = field(default_factory=describe_vocabulary)
     max_words: int = config_field(28, minimum=2)
     beam_width: int = config_field(5, minimum=1)  # the research's beam of five
     # --- the research's model, scaled from its 1024 units to two CPU cores
@@ -73,7 +82,13 @@ class CaptionerConfig(PolicyConfig):
     def reads_joints(self) -> bool:
         return self.inputs in ("both", "joints")
 
+    @property
+    def detected(self) -> bool:
+        """Regions from a trained detector rather than the recorded boxes."""
+        return bool(self.detector_run)
+
     def windows(self) -> dict[str, list[int]]:
-        """Current frames only: `select_samples` reads each episode's first and last images and its
-        whole trace from the table itself."""
-        return {JOINTS: [0]}
+        """Current frames only: `select_samples` reads each episode's first and last images and
+        boxes and its whole trace from the table itself."""
+        keys = [JOINTS] + ([IMAGE] if self.reads_images else [])
+        return {key: [0] for key in keys + ([OBJECTS] if self.reads_images and not self.detected else [])}

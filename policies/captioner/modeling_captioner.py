@@ -20,19 +20,21 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
+from mmhub.envs.describe.language import OBJECTS as DESCRIBE_OBJECTS
 from torch import nn
 
 from mmhub.errors import CheckpointError, ConfigError
 from mmhub.normalize import Normalizer
 from mmhub.policy import Policy, Prediction, load_config
 
-from .configuration_captioner import IMAGE, JOINTS, CaptionerConfig
+from .configuration_captioner import IMAGE, JOINTS, OBJECTS, SPECIAL_WORDS, CaptionerConfig
 from .processor_captioner import (
     Vocabulary,
     build_vocabulary,
     caption_samples,
+    detected_regions,
     episode_trace,
-    image_regions,
+    recorded_regions,
     region_width,
     vocabulary_digest,
 )
@@ -294,25 +296,20 @@ class CaptionerPolicy(Policy):
         self.vocabulary = Vocabulary(config.vocabulary)
         self.register_buffer("vocabulary_sha256", vocabulary_digest(config.vocabulary))
         self.normalizer = Normalizer({JOINTS: [DOFS]}, stats)
-        size = 0
-        if config.reads_images:
-            if not config.detector_run:
-                raise ConfigError(
-                    f"inputs={config.inputs} reads image regions: --set detector_run=RUN, a detector "
-                    "trained on describe frames (`mmhub train detector --dataset D`)"
-                )
-            size = region_width(load_config(config.detector_run))
-        self.model = ARCHITECTURES[config.architecture](config, len(self.vocabulary), size)
+        if config.detected:
+            detector = load_config(config.detector_run)
+            self.region_size = region_width(detector.num_classes, detector.feature_dim)
+        else:
+            self.region_size = region_width(len(DESCRIBE_OBJECTS))
+        self.model = ARCHITECTURES[config.architecture](config, len(self.vocabulary), self.region_size)
         self._loaded: dict[str, Policy] = {}
         self._evaluated: tuple[Any, dict[str, Any]] | None = None
 
     @classmethod
     def complete_config(cls, config: CaptionerConfig, table, train_episodes: list[int]) -> CaptionerConfig:
-        """The vocabulary: every word of the training episodes' descriptions."""
-        if not config.vocabulary:
-            config.vocabulary = build_vocabulary(
-                [table.task(int(table.bounds.start[e])) for e in train_episodes]
-            )
+        """The vocabulary gains every other word of the training episodes' descriptions."""
+        sentences = [table.task(int(table.bounds.start[e])) for e in train_episodes]
+        config.vocabulary = build_vocabulary(sentences, config.vocabulary[len(SPECIAL_WORDS) :])
         return config
 
     def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
@@ -331,6 +328,18 @@ class CaptionerPolicy(Policy):
 
             self._loaded["detector"] = load_detector(self.config.detector_run, "describe")
         return self._loaded["detector"]
+
+    def image_regions(self, images: torch.Tensor, labels: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, k, region_size) regions of (B, ...) overview images: the detector's, or those of the
+        recorded `labels` (B, slots * 5)."""
+        from mmhub.policies.detector.processor_detector import image_batch
+
+        if self.config.detected:
+            images = image_batch(images, self.detector.image_hw)
+            return detected_regions(self.detector, images, self.config.regions)
+        return recorded_regions(
+            image_batch(images, tuple(self.config.feature_shapes[IMAGE][1:])), labels, len(DESCRIBE_OBJECTS)
+        )
 
     def normalized_trace(self, trace: torch.Tensor) -> torch.Tensor:
         if trace.ndim != 2 or trace.shape[1] != DOFS:
@@ -355,7 +364,8 @@ class CaptionerPolicy(Policy):
     # --- describing --------------------------------------------------------------------------------
     def observation_batch(self, observation: dict[str, Any]) -> dict[str, torch.Tensor]:
         """One episode as a batch of one: `observation.joints` (T, 14), the whole trace, and
-        `observation.images.overview` (2, ...), the first and the last frame."""
+        `observation.images.overview` (2, ...), the first and the last frame (with recorded boxes,
+        also their `annotation.objects`, (2, slots * 5))."""
         batch: dict[str, torch.Tensor] = {}
         if self.config.reads_joints:
             if JOINTS not in observation:
@@ -366,17 +376,16 @@ class CaptionerPolicy(Policy):
             trace = self.normalized_trace(episode_trace(joints, self.config) if joints.ndim == 2 else joints)
             batch["trace"], batch["trace_length"] = trace[None], torch.tensor([len(trace)])
         if self.config.reads_images:
-            from mmhub.policies.detector.processor_detector import image_batch
-
-            if IMAGE not in observation:
-                raise KeyError(f"the captioner reads {IMAGE}: the episode's first and last frames")
-            images = image_batch(observation[IMAGE], self.detector.image_hw)
-            if images.shape[0] != 2:
-                raise ValueError(
-                    f"{IMAGE} holds the first and the last frame (2 images), got {images.shape[0]}"
-                )
-            regions = image_regions(self.detector, images, self.config.regions)
-            batch["regions"] = regions.reshape(1, -1, regions.shape[-1])
+            wanted = [IMAGE] + ([] if self.config.detected else [OBJECTS])
+            missing = [k for k in wanted if k not in observation]
+            if missing:
+                raise KeyError(f"the captioner reads {missing} of the episode's first and last frames")
+            values = [torch.as_tensor(np.asarray(observation[k])) for k in wanted]
+            if any(v.shape[0] != 2 for v in values):
+                counts = [v.shape[0] for v in values]
+                raise ValueError(f"{wanted} hold the first and the last frame (2 each), got {counts}")
+            labels = None if self.config.detected else values[1]
+            batch["regions"] = self.image_regions(values[0], labels).reshape(1, -1, self.region_size)
         return batch
 
     @torch.no_grad()

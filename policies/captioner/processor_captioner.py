@@ -8,11 +8,22 @@ import re
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from torch.utils.data import Dataset
 
 from mmhub.errors import CheckpointError, DatasetError
 
-from .configuration_captioner import END, IMAGE, JOINTS, PAD, SPECIAL_WORDS, START, UNKNOWN, CaptionerConfig
+from .configuration_captioner import (
+    END,
+    IMAGE,
+    JOINTS,
+    OBJECTS,
+    PAD,
+    SPECIAL_WORDS,
+    START,
+    UNKNOWN,
+    CaptionerConfig,
+)
 
 _WORD = re.compile(r"[a-z0-9']+")
 
@@ -23,10 +34,10 @@ def sentence_words(text: str) -> list[str]:
     return _WORD.findall(text.lower())
 
 
-def build_vocabulary(sentences: list[str]) -> list[str]:
-    """The special tokens, then every word of `sentences` in sorted order."""
-    words = sorted({w for s in sentences for w in sentence_words(s)})
-    return [*SPECIAL_WORDS, *words]
+def build_vocabulary(sentences: list[str], known: list[str] = ()) -> list[str]:
+    """The special tokens, then every word of `known` (a vocabulary) and `sentences`, sorted."""
+    words = {w for s in sentences for w in sentence_words(s)} | set(known)
+    return [*SPECIAL_WORDS, *sorted(words - set(SPECIAL_WORDS))]
 
 
 def vocabulary_digest(vocabulary: list[str]) -> torch.Tensor:
@@ -67,26 +78,45 @@ class Vocabulary:
 
 
 # --- image regions -------------------------------------------------------------------------------
-def region_width(detector_config) -> int:
-    """Region feature, box, score, class indicator and mean colour inside the box."""
-    return detector_config.feature_dim + 4 + 1 + detector_config.num_classes + 3
+# A region is [feature..., box (4), score, class indicator (num_classes) x score, mean colour (3)]:
+# the detector's stride-4 feature and its score, or for a recorded box no feature and score 1. The
+# mean colour inside the box is added because the detector learns classes, which colour does not
+# tell apart (it is trained under colour jitter), while the descriptions name colours.
+def region_width(num_classes: int, feature_dim: int = 0) -> int:
+    return feature_dim + 4 + 1 + num_classes + 3
 
 
-def image_regions(detector, images: torch.Tensor, regions: int) -> torch.Tensor:
-    """(B, regions, region_width) for (B, 3, H, W) images in [0, 1]: per detection its stride-4
-    feature, box, score and class (one-hot, scaled by the score), and the mean colour inside the
-    box. The colour is added because the detector learns classes, which colour does not tell apart
-    (it is trained under colour jitter), while the descriptions name colours."""
+def region_vectors(images, boxes, scores, classes, num_classes, features=None) -> torch.Tensor:
+    """(B, k, width) from (B, 3, H, W) images in [0, 1], (B, k, 4) boxes, (B, k) scores and class
+    ids (1..num_classes; 0: an empty slot, all zeros), optional (B, k, f) features."""
+    present = (classes > 0).float().unsqueeze(-1)
+    indicator = F.one_hot((classes - 1).clamp_min(0).long(), num_classes).float() * present
+    score = scores.float().unsqueeze(-1)
+    parts = [boxes.float(), score, indicator * score, box_colours(images, boxes.float())]
+    if features is not None:
+        parts.insert(0, features)
+    return torch.cat(parts, -1) * present
+
+
+def detected_regions(detector, images: torch.Tensor, regions: int) -> torch.Tensor:
+    """The detector's `regions` most confident detections of each image."""
     found = detector.detect(images, top_k=regions)
-    classes = torch.nn.functional.one_hot(found["classes"] - 1, detector.config.num_classes).float()
-    colours = box_colours(images, found["boxes"])
-    score = found["scores"].unsqueeze(-1)
-    return torch.cat([found["features"], found["boxes"], score, classes * score, colours], -1)
+    c = detector.config
+    return region_vectors(
+        images, found["boxes"], found["scores"], found["classes"], c.num_classes, found["features"]
+    )
+
+
+def recorded_regions(images: torch.Tensor, labels: torch.Tensor, num_classes: int) -> torch.Tensor:
+    """The recorded objects of each image from its (B, slots * 5) `annotation.objects`."""
+    labels = labels.float().reshape(labels.shape[0], -1, 5)
+    classes = labels[..., 0].round().long()
+    return region_vectors(images, labels[..., 1:], (classes > 0).float(), classes, num_classes)
 
 
 def box_colours(images: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
     """(B, k, 3) mean colour of each normalized (ymin, xmin, ymax, xmax) box of (B, 3, H, W) images."""
-    batch, _, h, w = images.shape
+    _, _, h, w = images.shape
     ys = (torch.arange(h) + 0.5) / h
     xs = (torch.arange(w) + 0.5) / w
     inside_y = (ys >= boxes[..., 0:1]) & (ys <= boxes[..., 2:3])  # (B, k, H)
@@ -96,16 +126,19 @@ def box_colours(images: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
     return total / mask.sum((-2, -1)).clamp_min(1).unsqueeze(-1)
 
 
-def episode_regions(detector, table, episodes: list[int], regions: int, split: str) -> torch.Tensor:
-    """(N, 2 * regions, width): the regions of each episode's first, then last overview image."""
-    from mmhub.policies.detector.processor_detector import image_batch
+def episode_regions(policy, table, episodes: list[int], split: str) -> torch.Tensor:
+    """(N, 2 * k, width): the regions of each episode's first, then last overview image."""
     from tqdm import tqdm
 
     found = []
-    for episode in tqdm(episodes, desc=f"detect first and last frames ({split})", unit="ep", leave=False):
-        images = image_batch(table.episode_images(IMAGE, episode, [0, -1]), detector.image_hw)
-        found.append(image_regions(detector, images, regions).reshape(2 * regions, -1))
-    return torch.stack(found) if found else torch.zeros(0, 2 * regions, region_width(detector.config))
+    for episode in tqdm(episodes, desc=f"regions of first and last frames ({split})", unit="ep", leave=False):
+        images = table.episode_images(IMAGE, episode, [0, -1])
+        labels = None
+        if not policy.config.detected:
+            frames = table.episode_frames(episode)
+            labels = table.columns[OBJECTS][[frames.start, frames.stop - 1]]
+        found.append(policy.image_regions(images, labels).reshape(1, -1, policy.region_size)[0])
+    return torch.stack(found) if found else torch.zeros(0, 1, policy.region_size)
 
 
 # --- samples -------------------------------------------------------------------------------------
@@ -181,5 +214,5 @@ def caption_samples(policy, dataset, split: str) -> CaptionSamples:
         "word_length": word_length,
     }
     if config.reads_images:
-        tensors["regions"] = episode_regions(policy.detector, table, episodes, config.regions, split)
+        tensors["regions"] = episode_regions(policy, table, episodes, split)
     return CaptionSamples(table, episodes, tensors, truth)

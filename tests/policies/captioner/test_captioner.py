@@ -138,20 +138,21 @@ def test_a_checkpoint_whose_vocabulary_does_not_match_is_refused(tmp_path):
         load_policy(tmp_path)
 
 
-def test_bad_inputs_are_refused_by_name():
+def test_bad_inputs_are_refused_by_name(tmp_path):
     policy = small_captioner()
     with pytest.raises(ValueError, match=r"\(frames, 14\).*\(30, 7\)"):
         policy.predict({JOINTS: np.zeros((30, 7), np.float32)})
     with pytest.raises(KeyError, match=JOINTS):
         policy.predict({})
-    with pytest.raises(ConfigError, match="detector_run"):
-        CaptionerConfig(vocabulary=build_vocabulary(SENTENCES)) and CaptionerPolicy(
-            CaptionerConfig(vocabulary=build_vocabulary(SENTENCES))
-        )
-    with pytest.raises(ConfigError, match="vocabulary"):
-        CaptionerPolicy(CaptionerConfig(inputs="joints"))
+    with pytest.raises(CheckpointError, match="holds no policy"):
+        CaptionerPolicy(CaptionerConfig(detector_run=str(tmp_path)))
+    with pytest.raises(CheckpointError, match="vocabulary must start with"):
+        CaptionerPolicy(CaptionerConfig(inputs="joints", vocabulary=["the", "cup"]))
     with pytest.raises(ConfigError, match="inputs"):
         CaptionerConfig(inputs="sound")
+    images = CaptionerPolicy(CaptionerConfig(feature_shapes={"observation.images.overview": [3, 8, 8]}))
+    with pytest.raises(KeyError, match="annotation.objects"):
+        images.predict({JOINTS: np.zeros((5, 14)), "observation.images.overview": np.zeros((2, 8, 8, 3))})
 
 
 def test_box_colours_average_inside_each_box():
