@@ -186,7 +186,7 @@ class CaptionSamples(Dataset):
 def caption_samples(policy, dataset, split: str) -> CaptionSamples:
     """The samples of a `WindowedDataset`'s episodes for `policy` (a captioner)."""
     table, config = dataset.table, policy.config
-    if JOINTS not in table.features or table.features[JOINTS]["shape"] != [14]:
+    if JOINTS not in table.features or list(table.features[JOINTS]["shape"]) != [14]:
         have = table.features.get(JOINTS, {}).get("shape")
         raise DatasetError(
             f"the captioner reads {JOINTS} as both arms' 14 joints and grippers; {table.root} has "

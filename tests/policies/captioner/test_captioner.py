@@ -162,3 +162,73 @@ def test_box_colours_average_inside_each_box():
     colours = box_colours(images, boxes)
     torch.testing.assert_close(colours[0, 0], torch.tensor([1.0, 0.0, 0.0]))
     torch.testing.assert_close(colours[0, 1], torch.zeros(3))
+
+
+# --- end to end: the common training loop on a recorded describe dataset -------------------------
+def describe_dataset(root, frame_factory, episodes: int = 6):
+    """Synthetic describe episodes (random frames, real descriptions of every task)."""
+    from mmhub.envs.describe.language import TASKS, describe
+    from mmhub.envs.describe.suite import SCHEMA
+
+    from mmhub.datasets.recorder import DatasetRecorder
+    from mmhub.suite import Episode
+
+    rng = np.random.default_rng(0)
+    features = {
+        "pick": {"action": "pick", "agent": "left", "direction": "left", "object": "cup", "colour": "red"},
+        "pour": {
+            "action": "pour", "agent": "right", "direction": "middle", "object": "mug", "colour": "blue",
+            "target": "round bowl", "target_colour": "green", "quantity": "little",
+        },
+        "exchange": {"action": "exchange", "agent": "left", "object": "can", "colour": "pink"},
+        "open": {"action": "open", "agent": "right", "direction": "right", "object": "saucepan"},
+        "twist": {"action": "twist", "agent": "left", "object": "jar", "colour": "yellow"},
+    }  # fmt: skip
+    recorder = DatasetRecorder(root, SCHEMA)
+    for seed in range(episodes):
+        task = TASKS[seed % len(TASKS)]
+        text = describe(task, features[task], rng).text
+        frames = []
+        for _ in range(int(rng.integers(8, 14))):
+            frame = frame_factory(SCHEMA, rng, text)
+            frame["annotation.objects"] = np.tile(np.float32([1, 0.2, 0.2, 0.4, 0.4]), 5)
+            frames.append(frame)
+        recorder.append(Episode(frames, {"seed": seed, "task": task, "teaching_modality": "scripted"}))
+    return root
+
+
+def untrained_detector(root, image_hw):
+    """A describe detector run with random weights: its regions are noise, but real ones in shape."""
+    from mmhub.policies.detector.configuration_detector import IMAGE, LABELS, DetectorConfig
+    from mmhub.policies.detector.modeling_detector import DetectorPolicy
+
+    torch.manual_seed(0)
+    shapes = {IMAGE: [3, *image_hw], LABELS: [25]}
+    config = DetectorConfig(feature_shapes=shapes, classes="describe", num_classes=10, slots=5,
+                            channels=[4, 4, 4], feature_dim=4, head_dim=4)  # fmt: skip
+    DetectorPolicy(config).save_pretrained(root)
+    (root / "run.json").write_text(json.dumps({"family": "detector", "suite": "describe"}))
+    return root
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("regions", ["recorded", "detector"])
+def test_mmhub_train_and_eval_write_the_feature_table_and_coco_metrics(tmp_path, frame_factory, regions):
+    from mmhub.envs.describe.suite import IMAGE_SIZE
+
+    from mmhub.evaluation import evaluate
+    from mmhub.training import train
+
+    data = describe_dataset(tmp_path / "ds", frame_factory)
+    overrides = {"steps": "4", "eval_every": "2", "hidden_size": "16", "attention_size": "8", "regions": "3"}
+    if regions == "detector":
+        overrides["detector_run"] = str(untrained_detector(tmp_path / "detector", IMAGE_SIZE))
+    run = train("captioner", data, tmp_path / "run", overrides=overrides, progress=False)
+    evaluate(run, tmp_path / "eval", dataset=data, progress=False)
+    metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())["offline"]
+    assert {"features/all", "features/action", "coco/METEOR", "coco/CIDEr", "loss"} <= set(metrics)
+    assert all(0 <= metrics[k] <= 1 for k in ("features/all", "coco/BLEU-4", "coco/METEOR"))
+    report = (tmp_path / "eval" / "report.md").read_text()
+    assert "Described features read back by the parser" in report and "METEOR" in report
+    policy = load_policy(run)
+    assert policy.vocabulary.words[:4] == ["<pad>", "<soc>", "<eos>", "<unk>"]
