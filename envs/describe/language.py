@@ -187,12 +187,34 @@ def render(task: str, template: int, phrases: Mapping[str, str]) -> str:
 def parse(sentence: str) -> Description | None:
     """The task, template and features a sentence states (synonyms understood; case, spaces and a
     final full stop ignored), or None when no template says it."""
+    found = _match(sentence)
+    if found is None:
+        return None
+    text, task, template, match = found
+    features = {slot: _canonical(slot, match.group(slot)) for slot in TASK_FEATURES[task]}
+    return Description(text, task, template, features)
+
+
+def feature_words(sentence: str) -> dict[str, list[int]]:
+    """Which words of a sentence (by position among its space-separated words) state each feature
+    slot, or {} when no template says it."""
+    found = _match(sentence)
+    if found is None:
+        return {}
+    text, task, _, match = found
+    starts = np.cumsum([0] + [len(w) + 1 for w in text.split()])[:-1]
+    return {
+        slot: [i for i, start in enumerate(starts) if match.start(slot) <= start < match.end(slot)]
+        for slot in TASK_FEATURES[task]
+    }
+
+
+def _match(sentence: str) -> tuple[str, str, int, re.Match] | None:
     text = " ".join(sentence.lower().rstrip(" .").split())
     for task, template, pattern in _patterns():
         match = pattern.fullmatch(text)
         if match:
-            features = {slot: _canonical(slot, match.group(slot)) for slot in TASK_FEATURES[task]}
-            return Description(text, task, template, features)
+            return text, task, template, match
     return None
 
 

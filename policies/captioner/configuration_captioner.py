@@ -43,9 +43,9 @@ class CaptionerConfig(PolicyConfig):
     # on describe frames, `mmhub train detector`) its most confident detections and their features
     detector_run: str = ""
     regions: int = config_field(25, minimum=1)  # detections per image, the research's 25
-    # --- the joint trace: every `trace_stride`-th frame (the 20 Hz trace changes little per frame,
-    # and the self-attention's cost grows with the square of its length), at most `max_frames`
-    trace_stride: int = config_field(4, minimum=1)
+    # --- the joint trace: every `trace_stride`-th frame (2.5 Hz: the trace is smooth, and the
+    # self-attention's cost per word grows with the square of its length), at most `max_frames`
+    trace_stride: int = config_field(8, minimum=1)
     max_frames: int = config_field(400, minimum=2)  # the longest expert task (exchange) is ~300
     # --- language: the describe suite's words, and any other word of the training descriptions
     # (added when a run starts); at most `max_words` generated (the research's 28)
@@ -55,7 +55,8 @@ class CaptionerConfig(PolicyConfig):
     # --- the research's model, scaled from its 1024 units to two CPU cores
     embedding_size: int = config_field(64, minimum=1)  # trainable word embeddings
     hidden_size: int = config_field(128, minimum=1)  # the motion GRU, the decoder GRU, I^e and J^e
-    attention_size: int = config_field(64, minimum=1)  # the inner width of f_C (eq. 5.3)
+    # the inner width of f_C (eq. 5.3); its self-attention costs (elements^2 x this) per word
+    attention_size: int = config_field(32, minimum=1)
     attention_dropout: float = config_field(0.7, check=_fraction_below_one)  # the research's 70%
     # --- the transformer baseline
     transformer_layers: int = config_field(2, minimum=1)  # encoder and decoder layers each

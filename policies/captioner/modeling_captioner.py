@@ -406,12 +406,13 @@ class CaptionerPolicy(Policy):
         """Monte Carlo dropout in one batch of `samples` copies: at each position the copies' word
         distributions, their mean (`mean`, (L, words)) and spread (`std`); the sentence follows the
         mean's most likely word. `extras`: `sentence`, `words`, `word_probability` and `word_std`
-        (of each chosen word). With samples=1, dropout is off: greedy decoding."""
-        batch = self.observation_batch(observation)
+        (of each chosen word). With samples=1, dropout is off: greedy decoding. The encoder runs
+        once (the research's model has no dropout there); the copies differ in the decoding's."""
+        self.eval()
+        encoded = self.model.encode(self.observation_batch(observation))
         self.train(samples > 1)
         try:
-            copies = {k: v.expand(samples, *v.shape[1:]) for k, v in batch.items()}
-            memory = self.model.encode(copies)
+            memory = {k: v.expand(samples, *v.shape[1:]) for k, v in encoded.items()}
             state = self.model.start(memory)
             word = self.vocabulary.start
             means, stds, chosen = [], [], []

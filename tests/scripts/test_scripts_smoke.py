@@ -28,6 +28,7 @@ SCRIPTS = {
     "bench_tabletop": [],
     "eval_tabletop_expert": ["--out", "{out}"],
     "eval_describe_expert": ["--out", "{out}"],
+    "eval_captioner": ["--out", "{out}"],
     "bench_describe": [],
     "eval_reward": ["--out", "{out}"],
     "eval_slip": ["--out", "{out}"],
@@ -35,6 +36,7 @@ SCRIPTS = {
     "bench_dpm": [],
     "bench_lang_visuomotor": ["--out", "{out}"],
     "bench_reward": [],
+    "bench_captioner": [],
     "bench_compaction": [],
     "bench_collect": [],
     "bench_dataset": [],
@@ -119,6 +121,23 @@ def test_eval_describe_expert(smoke_runs):
     assert "| task | left arm | right arm | success % |" in report and "| pick |" in report
     rates = json.loads((out / "metrics.json").read_text())["success_rate"]
     assert set(rates) == {"pick"} and 0 <= rates["pick"] <= 1
+
+
+def test_eval_captioner(smoke_runs):
+    out, _ = smoke(smoke_runs, "eval_captioner")
+    report = (out / "report.md").read_text()
+    assert "Table 5.1" in report and "Table 5.2" in report and "good against failed picks" in report
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["table_5_1"]) == {"both", "images", "joints", "transformer"}
+    assert 0 <= metrics["table_5_1"]["both"]["features/all"] <= 1
+    assert (out / "word_distributions.png").exists() and (out / "feature_spread.png").exists()
+
+
+def test_bench_captioner(smoke_runs):
+    _, output = smoke(smoke_runs, "bench_captioner")
+    greedy = numbers(output, r"greedy decoding \(baseline\): ([\d.]+) ms")
+    ratios = numbers(output, r"\(([\d.]+)x greedy\)")
+    assert len(greedy) == 1 and greedy[0] > 0 and len(ratios) == 2
 
 
 def test_bench_describe(smoke_runs):
