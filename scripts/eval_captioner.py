@@ -39,7 +39,7 @@ from mmhub.policies.captioner.configuration_captioner import IMAGE, JOINTS, OBJE
 from mmhub.policies.captioner.evaluation_captioner import COCO_COLUMNS, FEATURE_COLUMNS
 
 from mmhub.collect import collect
-from mmhub.datasets.loading import FrameTable
+from mmhub.datasets.loading import FrameTable, select_episodes
 from mmhub.evaluation import evaluation_samples
 from mmhub.policy import load_policy
 from mmhub.reports import Report, Table, plt, write_report
@@ -59,6 +59,8 @@ CONDITIONS = {  # Table 5.2: option, research's "All", goal
     "novel": ("Novel objects (objects=novel)", 67.33, None),
     "pairs": ("Novel object-action pairs (pairs=held_out)", 81.0, 90.0),
 }
+# a description says what the expert was asked to do: only the episodes where it did are labelled right
+SUCCESSFUL = {"expert_success": "true"}
 CASE_SEED = 7_000_000
 BLUE_LIGHT = (0.25, 0.35, 1.0)
 FAILED_OFFSET = 0.12  # rad on the acting arm's shoulder pan: the fingers come down beside the mug
@@ -108,9 +110,10 @@ def main() -> None:
     report = Report(title="Captioner (research chapter 5: Tables 5.1-5.2, Figs. 5.8-5.9)")
     report.notes.append(
         f"Dataset {args.dataset} ({FrameTable(args.dataset, keys=[]).num_episodes} episodes). Every model "
-        "keeps the step with the lowest validation loss and is reported on its run's held-out test split "
-        "(run.json), which no training or selection saw; Table 5.2 on every episode of collections "
-        "recorded from other seeds."
+        "is trained on the episodes whose expert succeeded (a description says what was asked), keeps the "
+        "step with the lowest validation loss and is reported on its run's held-out test split (run.json), "
+        "which no training or selection saw; Table 5.2 on every successful episode of collections recorded "
+        "from other seeds."
     )
     report.metrics["table_5_1"] = table_5_1(report, runs)
     if "both" in runs:
@@ -122,11 +125,11 @@ def main() -> None:
 
 
 def held_out_metrics(run: Path, dataset: Path | None = None) -> dict[str, float]:
-    """A run's caption metrics on its test split, or on every episode of `dataset`."""
+    """A run's caption metrics on its test split, or on every successful episode of `dataset`."""
     policy = load_policy(run)
     info = read_run_info(run)
     table = FrameTable(dataset or info["dataset"], keys=list(policy.config.windows()))
-    episodes = list(range(table.num_episodes)) if dataset else info["splits"]["test"]
+    episodes = select_episodes(table.root, SUCCESSFUL) if dataset else info["splits"]["test"]
     return policy.caption_metrics(evaluation_samples(policy, table, episodes))["summary"]
 
 
@@ -183,7 +186,7 @@ def table_5_2(report: Report, run: Path, args) -> dict:
     if rows:
         report.tables.append(
             Table(
-                "Table 5.2: generalization of the both-inputs model, every episode of each collection (%)",
+                "Table 5.2: generalization of the both-inputs model, successful episodes of each collection (%)",
                 ["condition", *FEATURE_COLUMNS, "research All", "goal All", "episodes"],
                 rows,
             )
