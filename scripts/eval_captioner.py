@@ -186,7 +186,7 @@ def table_5_2(report: Report, run: Path, args) -> dict:
     if rows:
         report.tables.append(
             Table(
-                "Table 5.2: generalization of the both-inputs model, successful episodes of each collection (%)",
+                "Table 5.2: generalization of the both-inputs model, successful episodes per collection (%)",
                 ["condition", *FEATURE_COLUMNS, "research All", "goal All", "episodes"],
                 rows,
             )
