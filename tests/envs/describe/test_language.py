@@ -12,9 +12,11 @@ from mmhub.envs.describe.language import (
     DescriptionError,
     describe,
     feature_accuracy,
+    feature_words,
     parse,
     render,
     synonyms,
+    vocabulary,
 )
 
 EXAMPLE = {  # one value per feature; every task takes the ones it states
@@ -87,6 +89,30 @@ def test_the_example_sentence_of_the_issue_parses():
         "action": "pour",
     }
     assert parse("the robot did something") is None
+
+
+def test_feature_words_point_at_the_words_that_state_each_feature():
+    sentence = (
+        "the left robot poured the red mug partially into the orange round bowl on the middle of the table"
+    )
+    words = sentence.split()
+    spans = feature_words(sentence)
+    said = {slot: " ".join(words[i] for i in positions) for slot, positions in spans.items()}
+    assert said == {
+        "agent": "left robot", "action": "poured", "colour": "red", "object": "mug", "quantity": "partially",
+        "target_colour": "orange", "target": "round bowl", "direction": "middle of the table",
+    }  # fmt: skip
+    assert feature_words("the robot did something") == {}
+
+
+def test_the_vocabulary_holds_every_word_a_description_says():
+    words = set(vocabulary())
+    rng = np.random.default_rng(4)
+    for task in TASKS:
+        for _ in range(20):
+            features = {**EXAMPLE, "object": rng.choice(OBJECTS)}
+            text = describe(task, {s: features.get(s, task) for s in TASK_FEATURES[task]}, rng).text
+            assert set(text.split()) <= words, text
 
 
 def test_feature_accuracy_counts_each_column_and_all():
