@@ -62,12 +62,13 @@ class CaptionerConfig(PolicyConfig):
     transformer_layers: int = config_field(2, minimum=1)  # encoder and decoder layers each
     transformer_heads: int = config_field(4, minimum=1)
     transformer_dropout: float = config_field(0.1, check=_fraction_below_one)
-    # --- optimisation: the research's Adam at 1e-3, batch 32, 25 epochs
-    steps: int = 800
+    # --- optimisation: the research's Adam at 1e-3, batch 32, 25 epochs (of the README's collection:
+    # 500 episodes, about 340 of them successful training episodes, 11 batches an epoch)
+    steps: int = 300
     batch_size: int = 32
     lr: float = 1e-3
     weight_decay: float = 0.0  # plain Adam, as the research
-    eval_every: int = 100
+    eval_every: int = 25
 
     def __post_init__(self) -> None:
         super().__post_init__()
