@@ -215,19 +215,7 @@ def train(
             raise ValueError(f"no episode of {root} matches {where}")
         positions = split_episodes(len(chosen), fractions=config.split, seed=config.seed)
         splits = {name: [chosen[i] for i in idx] for name, idx in positions.items()}
-    run.mkdir(parents=True, exist_ok=True)
-    if not resume and main:
-        write_run_info(
-            run,
-            {
-                "family": family,
-                "dataset": str(root),
-                "suite": table.suite,
-                "where": where,
-                "splits": splits,
-                "started": time.strftime(STARTED_FORMAT),
-            },
-        )
+    started = time.strftime(STARTED_FORMAT)
     if not resume:
         config = policy_cls.complete_config(config, table, splits["train"])
     policy = policy_cls(config, stats=_stats(table))
@@ -241,6 +229,20 @@ def train(
         raise DatasetError(
             f"no training samples: the {len(splits['train'])} training episodes of {root} hold no "
             f"window of {config.windows()} (pad_windows={config.pad_windows})"
+        )
+    # the run folder is written only now: a dataset or config the family refuses leaves nothing
+    run.mkdir(parents=True, exist_ok=True)
+    if not resume and main:
+        write_run_info(
+            run,
+            {
+                "family": family,
+                "dataset": str(root),
+                "suite": table.suite,
+                "where": where,
+                "splits": splits,
+                "started": started,
+            },
         )
 
     if config.closed_form:

@@ -186,6 +186,11 @@ class CaptionSamples(Dataset):
 def caption_samples(policy, dataset, split: str) -> CaptionSamples:
     """The samples of a `WindowedDataset`'s episodes for `policy` (a captioner)."""
     table, config = dataset.table, policy.config
+    if table.suite != "describe":
+        raise DatasetError(
+            f"the captioner describes describe-suite episodes (its objects, its parser); {table.root} is a "
+            f"{table.suite!r} dataset (record one with `mmhub collect describe`)"
+        )
     if JOINTS not in table.features or list(table.features[JOINTS]["shape"]) != [14]:
         have = table.features.get(JOINTS, {}).get("shape")
         raise DatasetError(

@@ -232,3 +232,21 @@ def test_mmhub_train_and_eval_write_the_feature_table_and_coco_metrics(tmp_path,
     assert "Described features read back by the parser" in report and "METEOR" in report
     policy = load_policy(run)
     assert policy.vocabulary.words[:4] == ["<pad>", "<soc>", "<eos>", "<unk>"]
+
+
+def test_a_dataset_of_another_suite_is_refused_and_leaves_no_run(tmp_path, frame_factory):
+    from mmhub.envs.tabletop.suite import SCHEMA
+
+    from mmhub.datasets.recorder import DatasetRecorder
+    from mmhub.errors import DatasetError
+    from mmhub.suite import Episode
+    from mmhub.training import train
+
+    rng = np.random.default_rng(0)
+    recorder = DatasetRecorder(tmp_path / "tabletop", SCHEMA)
+    for seed in range(3):
+        frames = [frame_factory(SCHEMA, rng, "pick up the red cup") for _ in range(4)]
+        recorder.append(Episode(frames, {"seed": seed, "teaching_modality": "scripted"}))
+    with pytest.raises(DatasetError, match="'tabletop' dataset"):
+        train("captioner", tmp_path / "tabletop", tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()
