@@ -108,8 +108,13 @@ def detected_regions(detector, images: torch.Tensor, regions: int) -> torch.Tens
 
 
 def recorded_regions(images: torch.Tensor, labels: torch.Tensor, num_classes: int) -> torch.Tensor:
-    """The recorded objects of each image from its (B, slots * 5) `annotation.objects`."""
+    """The recorded objects of each image from its (B, slots * 5) `annotation.objects`, left to right
+    in the image: the suite records the acted object in slot 0, an order that would tell the
+    captioner which object was acted on without looking."""
     labels = labels.float().reshape(labels.shape[0], -1, 5)
+    centre_x = torch.where(labels[..., 0] > 0, (labels[..., 2] + labels[..., 4]) / 2, torch.inf)
+    order = torch.sort(centre_x, dim=1, stable=True).indices
+    labels = labels.gather(1, order.unsqueeze(-1).expand_as(labels))
     classes = labels[..., 0].round().long()
     return region_vectors(images, labels[..., 1:], (classes > 0).float(), classes, num_classes)
 

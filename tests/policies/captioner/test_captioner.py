@@ -9,7 +9,12 @@ import pytest
 import torch
 from mmhub.policies.captioner.configuration_captioner import JOINTS, CaptionerConfig
 from mmhub.policies.captioner.modeling_captioner import CaptionerPolicy, beam_search, sayable
-from mmhub.policies.captioner.processor_captioner import Vocabulary, box_colours, build_vocabulary
+from mmhub.policies.captioner.processor_captioner import (
+    Vocabulary,
+    box_colours,
+    build_vocabulary,
+    recorded_regions,
+)
 
 from mmhub.errors import CheckpointError, ConfigError
 from mmhub.policy import load_policy
@@ -153,6 +158,16 @@ def test_bad_inputs_are_refused_by_name(tmp_path):
     images = CaptionerPolicy(CaptionerConfig(feature_shapes={"observation.images.overview": [3, 8, 8]}))
     with pytest.raises(KeyError, match="annotation.objects"):
         images.predict({JOINTS: np.zeros((5, 14)), "observation.images.overview": np.zeros((2, 8, 8, 3))})
+
+
+def test_recorded_regions_run_left_to_right_not_in_the_suites_slot_order():
+    """Slot 0 holds the acted object: in that order the regions would give it away."""
+    labels = torch.zeros(1, 15)
+    labels[0, :5] = torch.tensor([3, 0.1, 0.7, 0.3, 0.9])  # acted object, right
+    labels[0, 5:10] = torch.tensor([5, 0.1, 0.1, 0.3, 0.3])  # a distractor, left
+    regions = recorded_regions(torch.zeros(1, 3, 8, 8), labels, num_classes=10)
+    classes = regions[0, :, 5:15].argmax(-1)
+    assert classes.tolist()[:2] == [4, 2] and regions[0, 2].abs().sum() == 0  # empty slot last
 
 
 def test_box_colours_average_inside_each_box():
