@@ -103,7 +103,11 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     runs = {
         name: train_until_finished(
-            "captioner", args.dataset, args.out / "runs" / name, {**models[name], **overrides}
+            "captioner",
+            args.dataset,
+            args.out / "runs" / name,
+            {**models[name], **overrides},
+            where=SUCCESSFUL,
         )
         for name in chosen
     }
