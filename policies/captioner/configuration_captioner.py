@@ -52,6 +52,9 @@ class CaptionerConfig(PolicyConfig):
     vocabulary: list[str] = field(default_factory=describe_vocabulary)
     max_words: int = config_field(28, minimum=2)
     beam_width: int = config_field(5, minimum=1)  # the research's beam of five
+    # a finished sentence's log-probability is divided by ((5 + length) / 6) ** this (GNMT's length
+    # penalty): 0 ranks by probability alone, which prefers sentences that leave features out
+    length_penalty: float = config_field(0.0, minimum=0)
     # --- the research's model, scaled from its 1024 units to two CPU cores
     embedding_size: int = config_field(64, minimum=1)  # trainable word embeddings
     hidden_size: int = config_field(128, minimum=1)  # the motion GRU, the decoder GRU, I^e and J^e

@@ -231,54 +231,77 @@ def reorder(tensors: Memory, order: torch.Tensor) -> Memory:
     return {k: v.index_select(0, order) for k, v in tensors.items()}
 
 
-def sayable(logits: torch.Tensor, vocabulary: Vocabulary) -> torch.Tensor:
-    """Logits with <pad>, <soc> and <unk> ruled out: no sentence says them."""
+def sayable(logits: torch.Tensor, vocabulary: Vocabulary, position: int = 1) -> torch.Tensor:
+    """Logits with <pad>, <soc> and <unk> ruled out (no sentence says them), and <eos> at the
+    first position (a description says at least one word)."""
     logits = logits.float().clone()
-    logits[..., [vocabulary.pad, vocabulary.start, vocabulary.unknown]] = float("-inf")
+    never = [vocabulary.pad, vocabulary.start, vocabulary.unknown] + (
+        [vocabulary.end] if position == 0 else []
+    )
+    logits[..., never] = float("-inf")
     return logits
 
 
+def greedy_search(
+    model: nn.Module, memory: Memory, vocabulary: Vocabulary, max_words: int
+) -> list[list[int]]:
+    """Per batch item, the most probable word at every position, up to <eos> (at most `max_words`
+    words before it)."""
+    batch = next(iter(memory.values())).shape[0]
+    state = model.start(memory)
+    words = torch.full((batch,), vocabulary.start, dtype=torch.long)
+    said, done = [], torch.zeros(batch, dtype=torch.bool)
+    for position in range(max_words + 1):
+        logits, state = model.step(memory, state, words)
+        words = sayable(logits, vocabulary, position).argmax(-1)
+        if position == max_words:
+            words = torch.full_like(words, vocabulary.end)
+        said.append(words)
+        done = done | (words == vocabulary.end)
+        if bool(done.all()):
+            break
+    rows = torch.stack(said, 1).tolist()
+    return [row[: row.index(vocabulary.end) + 1] for row in rows]
+
+
 def beam_search(
-    model: nn.Module, memory: Memory, vocabulary: Vocabulary, width: int, max_words: int
+    model: nn.Module,
+    memory: Memory,
+    vocabulary: Vocabulary,
+    width: int,
+    max_words: int,
+    length_penalty: float = 0.0,
 ) -> list[list[tuple[list[int], float]]]:
-    """Per batch item, the `width` most probable word-id sequences the beam keeps (ending in <eos>,
-    at most `max_words` words before it) and their log-probabilities, best first. A finished
-    sentence stays one of the beams and competes with the longer ones at its own score."""
+    """Per batch item, the `width` best sentences the beam finds (word ids ending in <eos>, 1 to
+    `max_words` words before it) and their scores, best first. The beam keeps the `width` most
+    probable unfinished sentences; every sentence that ends on the way is kept with its score, the
+    log-probability divided by ((5 + length) / 6) ** length_penalty (0: the log-probability itself;
+    above 0, longer sentences are less penalized for their extra words)."""
     batch = next(iter(memory.values())).shape[0]
     memory = reorder(memory, torch.arange(batch).repeat_interleave(width))
     state = model.start(memory)
     words = torch.full((batch * width,), vocabulary.start, dtype=torch.long)
     scores = torch.full((batch, width), float("-inf"))
     scores[:, 0] = 0.0  # one live beam at the start: the others would repeat it
-    finished = torch.zeros(batch * width, dtype=torch.bool)
     history = torch.zeros(batch * width, 0, dtype=torch.long)
+    ended: list[list[tuple[float, list[int]]]] = [[] for _ in range(batch)]
     for position in range(max_words + 1):
         logits, state = model.step(memory, state, words)
-        log_probs = torch.log_softmax(sayable(logits, vocabulary), -1)
-        if position == max_words:  # the longest sentence ends here
-            log_probs = torch.where(
-                torch.arange(log_probs.shape[1]) == vocabulary.end, log_probs, torch.tensor(float("-inf"))
-            )
-        log_probs[finished] = float("-inf")
-        log_probs[finished, vocabulary.pad] = 0.0  # a finished sentence carries on unchanged
-        total = (scores.reshape(-1, 1) + log_probs).reshape(batch, -1)
-        scores, index = total.topk(width, dim=1)
-        vocab = log_probs.shape[1]
+        total = scores.reshape(-1, 1) + torch.log_softmax(sayable(logits, vocabulary, position), -1)
+        for row in torch.nonzero(torch.isfinite(total[:, vocabulary.end])).reshape(-1).tolist():
+            ids = [*history[row].tolist(), vocabulary.end]
+            score = float(total[row, vocabulary.end]) / ((5 + len(ids)) / 6) ** length_penalty
+            ended[row // width].append((score, ids))
+        if position == max_words:
+            break
+        total[:, vocabulary.end] = float("-inf")  # the live beams go on
+        scores, index = total.reshape(batch, -1).topk(width, dim=1)
+        vocab = total.shape[1]
         order = (torch.arange(batch)[:, None] * width + index // vocab).reshape(-1)
         words = (index % vocab).reshape(-1)
-        state, history, finished = reorder(state, order), history[order], finished[order]
+        state, history = reorder(state, order), history[order]
         history = torch.cat([history, words[:, None]], 1)
-        finished = finished | (words == vocabulary.end)
-        if bool(finished.all()):
-            break
-    results = []
-    for b in range(batch):
-        beams = []
-        for k in range(width):
-            ids = history[b * width + k].tolist()
-            beams.append((ids[: ids.index(vocabulary.end) + 1], float(scores[b, k])))
-        results.append(beams)
-    return results
+    return [[(ids, score) for score, ids in sorted(found, key=lambda e: -e[0])[:width]] for found in ended]
 
 
 class CaptionerPolicy(Policy):
@@ -392,9 +415,13 @@ class CaptionerPolicy(Policy):
     def describe_batch(self, batch: dict[str, Any], beam: bool = True) -> list[str]:
         """A sentence per batch item: the best of the beam search (or greedy decoding)."""
         self.eval()
-        memory = self.model.encode(batch)
-        width = self.config.beam_width if beam else 1
-        beams = beam_search(self.model, memory, self.vocabulary, width, self.config.max_words)
+        memory, c = self.model.encode(batch), self.config
+        if not beam:
+            return [
+                self.vocabulary.decode(ids)
+                for ids in greedy_search(self.model, memory, self.vocabulary, c.max_words)
+            ]
+        beams = beam_search(self.model, memory, self.vocabulary, c.beam_width, c.max_words, c.length_penalty)
         return [self.vocabulary.decode(found[0][0]) for found in beams]
 
     @torch.no_grad()
@@ -419,7 +446,7 @@ class CaptionerPolicy(Policy):
             for position in range(self.config.max_words + 1):
                 words = torch.full((samples,), word, dtype=torch.long)
                 logits, state = self.model.step(memory, state, words)
-                probs = torch.softmax(sayable(logits, self.vocabulary), -1)
+                probs = torch.softmax(sayable(logits, self.vocabulary, position), -1)
                 mean = probs.mean(0)
                 if position == self.config.max_words:
                     mean = F.one_hot(torch.tensor(self.vocabulary.end), mean.shape[0]).float()
