@@ -61,6 +61,7 @@ CONDITIONS = {  # Table 5.2: option, research's "All", goal
 }
 # a description says what the expert was asked to do: only the episodes where it did are labelled right
 SUCCESSFUL = {"expert_success": "true"}
+LENGTH_PENALTIES = (0.0, 1.0)  # the validation table's candidates (2.0 did no better than 1.0)
 CASE_SEED = 7_000_000
 BLUE_LIGHT = (0.25, 0.35, 1.0)
 FAILED_OFFSET = 0.12  # rad on the acting arm's shoulder pan: the fingers come down beside the mug
@@ -78,6 +79,13 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("outputs/captioner"))
     parser.add_argument("--samples", type=int, default=500, help="Monte Carlo passes (Fig. 5.8)")
     parser.add_argument("--failed-picks", type=int, default=10, help="scenes for good vs failed picks")
+    parser.add_argument(
+        "--candidates",
+        nargs="*",
+        default=[],
+        metavar="NAME=RUN",
+        help="more trained runs for the validation table (e.g. another attention_dropout)",
+    )
     parser.add_argument("--smoke", action="store_true", help="a tiny collection and budgets (minutes)")
     args = parser.parse_args()
     overrides: dict[str, str] = {}
@@ -119,6 +127,8 @@ def main() -> None:
         "which no training or selection saw; Table 5.2 on every successful episode of collections recorded "
         "from other seeds."
     )
+    candidates = {name: Path(run) for name, _, run in (c.partition("=") for c in args.candidates)}
+    report.metrics["validation"] = validation_table(report, {**runs, **candidates})
     report.metrics["table_5_1"] = table_5_1(report, runs)
     if "both" in runs:
         report.metrics["table_5_2"] = table_5_2(report, runs["both"], args)
@@ -128,17 +138,38 @@ def main() -> None:
     print(write_report(report, args.out))
 
 
-def held_out_metrics(run: Path, dataset: Path | None = None) -> dict[str, float]:
-    """A run's caption metrics on its test split, or on every successful episode of `dataset`."""
-    policy = load_policy(run)
+def held_out_metrics(
+    run: Path, dataset: Path | None = None, split: str = "test", overrides: dict | None = None
+) -> dict[str, float]:
+    """A run's caption metrics on one of its splits, or on every successful episode of `dataset`."""
+    policy = load_policy(run, overrides)
     info = read_run_info(run)
     table = FrameTable(dataset or info["dataset"], keys=list(policy.config.windows()))
-    episodes = select_episodes(table.root, SUCCESSFUL) if dataset else info["splits"]["test"]
+    episodes = select_episodes(table.root, SUCCESSFUL) if dataset else info["splits"][split]
     return policy.caption_metrics(evaluation_samples(policy, table, episodes))["summary"]
 
 
 def percent(value: float | None) -> str:
     return "-" if value is None or not np.isfinite(value) else f"{100 * value:.1f}"
+
+
+def validation_table(report: Report, runs: dict[str, Path]) -> dict:
+    """Every run on its validation split under each length penalty of the beam search: where the
+    defaults are chosen (the test split stays unseen)."""
+    metrics, rows = {}, []
+    for name, run in runs.items():
+        for penalty in LENGTH_PENALTIES:
+            m = held_out_metrics(run, split="val", overrides={"length_penalty": str(penalty)})
+            metrics[f"{name}/length_penalty={penalty}"] = m
+            rows.append([name, penalty, *(percent(m.get(f"features/{c}")) for c in ("all", "parsed"))])
+    report.tables.append(
+        Table(
+            "Validation split: the beam's length penalty (%)",
+            ["model", "length penalty", "all", "parsed"],
+            rows,
+        )
+    )
+    return metrics
 
 
 def table_5_1(report: Report, runs: dict[str, Path]) -> dict:

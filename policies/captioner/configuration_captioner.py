@@ -60,14 +60,17 @@ class CaptionerConfig(PolicyConfig):
     hidden_size: int = config_field(128, minimum=1)  # the motion GRU, the decoder GRU, I^e and J^e
     # the inner width of f_C (eq. 5.3); its self-attention costs (elements^2 x this) per word
     attention_size: int = config_field(32, minimum=1)
-    attention_dropout: float = config_field(0.7, check=_fraction_below_one)  # the research's 70%
+    # the research's 70% gave validation loss 0.869 and All 14.3% against 0.817 and 16.3% at 30%
+    # (600 steps on the README's collection; scripts/eval_captioner.py's validation table)
+    attention_dropout: float = config_field(0.3, check=_fraction_below_one)
     # --- the transformer baseline
     transformer_layers: int = config_field(2, minimum=1)  # encoder and decoder layers each
     transformer_heads: int = config_field(4, minimum=1)
     transformer_dropout: float = config_field(0.1, check=_fraction_below_one)
-    # --- optimisation: the research's Adam at 1e-3, batch 32, 25 epochs (of the README's collection:
-    # 500 episodes, about 340 of them successful training episodes, 11 batches an epoch)
-    steps: int = 300
+    # --- optimisation: the research's Adam at 1e-3 and batch 32; its 25 epochs (300 steps of the
+    # README's collection: 392 successful training episodes) left the validation loss falling, which
+    # flattens by 450-600 steps (50 epochs)
+    steps: int = 600
     batch_size: int = 32
     lr: float = 1e-3
     weight_decay: float = 0.0  # plain Adam, as the research
