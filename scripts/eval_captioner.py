@@ -27,7 +27,6 @@ Then writes metrics.json, report.md and report.html with:
 from __future__ import annotations
 
 import argparse
-import functools
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +35,7 @@ import numpy as np
 import torch
 from mmhub.envs.describe.language import feature_words, parse
 from mmhub.policies.captioner.configuration_captioner import IMAGE, JOINTS, OBJECTS
-from mmhub.policies.captioner.evaluation_captioner import COCO_COLUMNS, FEATURE_COLUMNS
+from mmhub.policies.captioner.evaluation_captioner import COCO_COLUMNS, FEATURE_COLUMNS, caption_metrics
 
 from mmhub.collect import collect
 from mmhub.datasets.loading import FrameTable, select_episodes
@@ -138,15 +137,19 @@ def main() -> None:
     print(write_report(report, args.out))
 
 
-def held_out_metrics(
-    run: Path, dataset: Path | None = None, split: str = "test", overrides: dict | None = None
-) -> dict[str, float]:
-    """A run's caption metrics on one of its splits, or on every successful episode of `dataset`."""
-    policy = load_policy(run, overrides)
+def held_out_samples(run: Path, dataset: Path | None = None, split: str = "test"):
+    """A run's policy and its samples of one of its splits, or of every successful episode of
+    `dataset`."""
+    policy = load_policy(run)
     info = read_run_info(run)
     table = FrameTable(dataset or info["dataset"], keys=list(policy.config.windows()))
     episodes = select_episodes(table.root, SUCCESSFUL) if dataset else info["splits"][split]
-    return policy.caption_metrics(evaluation_samples(policy, table, episodes))["summary"]
+    return policy, evaluation_samples(policy, table, episodes)
+
+
+def held_out_metrics(run: Path, dataset: Path | None = None) -> dict[str, float]:
+    policy, samples = held_out_samples(run, dataset)
+    return policy.caption_metrics(samples)["summary"]
 
 
 def percent(value: float | None) -> str:
@@ -158,9 +161,10 @@ def validation_table(report: Report, runs: dict[str, Path]) -> dict:
     defaults are chosen (the test split stays unseen)."""
     metrics, rows = {}, []
     for name, run in runs.items():
+        policy, samples = held_out_samples(run, split="val")  # the regions, once per run
         for penalty in LENGTH_PENALTIES:
-            m = held_out_metrics(run, split="val", overrides={"length_penalty": str(penalty)})
-            metrics[f"{name}/length_penalty={penalty}"] = m
+            policy.config.length_penalty = penalty
+            m = metrics[f"{name}/length_penalty={penalty}"] = caption_metrics(policy, samples)["summary"]
             rows.append([name, penalty, *(percent(m.get(f"features/{c}")) for c in ("all", "parsed"))])
     report.tables.append(
         Table(
@@ -243,26 +247,22 @@ class Case:
 def simulated_episode(case: Case) -> tuple[dict, dict]:
     """The left arm's pick of the mug in `case`: the captioner's observation (whole joint trace,
     first and last frames and their boxes) and what the suite measured."""
-    from mmhub.envs.describe.env import DescribeEnv
+    from mmhub.envs.describe.env import cached_env
 
-    env = DescribeEnv(
-        render=True, objects=case.objects, task="pick", agent="left", object="mug", rotate=case.rotate
-    )
-    try:
-        obs = env.reset(case.seed)
-        if case.light is not None:
-            env.world.mj_model.light_diffuse[:] = case.light
-            obs["observation.images.overview"] = env.world.render("overview")
-        frames = [obs]
-        for joints, grips in env.expert_plan():
-            if case.failed:
-                joints = joints.copy()
-                joints[0] += FAILED_OFFSET
-            frames.append(env.step(np.concatenate([joints, grips])).observation)
-        outcome = env.outcome()
-        colour = next(p.colour for p in env.plan.placements if p.kind == "mug")
-    finally:
-        env.close()
+    # one env per geometry and process; its reset restores the default light after a blue one
+    env = cached_env(case.objects, task="pick", agent="left", object="mug", rotate=case.rotate)
+    obs = env.reset(case.seed)
+    if case.light is not None:
+        env.world.mj_model.light_diffuse[:] = case.light
+        obs["observation.images.overview"] = env.world.render("overview")
+    frames = [obs]
+    for joints, grips in env.expert_plan():
+        if case.failed:
+            joints = joints.copy()
+            joints[0] += FAILED_OFFSET
+        frames.append(env.step(np.concatenate([joints, grips])).observation)
+    outcome = env.outcome()
+    colour = next(p.colour for p in env.plan.placements if p.kind == "mug")
     observation = {
         JOINTS: np.stack([f[JOINTS] for f in frames]),
         IMAGE: np.stack([frames[0][IMAGE], frames[-1][IMAGE]]),
@@ -276,25 +276,21 @@ def simulated_episode(case: Case) -> tuple[dict, dict]:
     }
 
 
-@functools.cache
 def arm_bases() -> dict[str, np.ndarray]:
-    from mmhub.envs.describe.env import DescribeEnv
+    from mmhub.envs.describe.env import cached_env
 
-    env = DescribeEnv()
-    try:
-        return {arm: env.world.base_xy(arm) for arm in ("left", "right")}
-    finally:
-        env.close()
+    world = cached_env("known").world
+    return {arm: world.base_xy(arm) for arm in ("left", "right")}
 
 
-def mug_seed(colour: str | None = None, avoid: str | None = None, start: int = CASE_SEED) -> int:
-    """The first seed from `start` whose left-arm mug pick has a mug of `colour` (or not `avoid`)."""
+def mug_seed(colour: str | None = None, start: int = CASE_SEED) -> int:
+    """The first seed from `start` whose left-arm mug pick has a mug of `colour` (any colour: None)."""
     from mmhub.envs.describe.scene import sample_scene
 
     for seed in range(start, start + 10_000):
         plan = sample_scene(np.random.default_rng(seed), "pick", "left", arm_bases(), acted="mug")
         found = next(p.colour for p in plan.placements if p.kind == "mug")
-        if (colour is None or found == colour) and found != avoid:
+        if colour is None or found == colour:
             return seed
     raise RuntimeError(f"no seed from {start} has a {colour} mug")
 

@@ -10,12 +10,13 @@ from typing import Any
 
 import numpy as np
 import torch
-from mmhub.envs.describe.language import parse
+from mmhub.envs.describe.language import FEATURE_COLUMNS as FEATURE_SLOTS
+from mmhub.envs.describe.language import Description, feature_accuracy, parse
 
 from mmhub.evaluation import evaluate_loss
 from mmhub.reports import Table
 
-FEATURE_COLUMNS = ("action", "agent", "direction", "object", "colour", "quantity", "object & colour", "all")
+FEATURE_COLUMNS = (*FEATURE_SLOTS, "object & colour", "all")  # the order `feature_accuracy` reports
 COCO_COLUMNS = ("BLEU-1", "BLEU-2", "BLEU-3", "BLEU-4", "METEOR", "ROUGE-L", "CIDEr")
 
 
@@ -28,20 +29,15 @@ def generated_descriptions(policy, samples, beam: bool = True, batch_size: int =
     return sentences
 
 
-def feature_table(truths: list[str], sentences: list[str]) -> dict[str, float]:
-    """Table 5.1's columns for (true description, generated sentence) pairs, plus the share of
-    generated sentences the parser reads at all."""
-    from mmhub.envs.describe.language import feature_accuracy
-
+def described_pairs(truths: list[str], sentences: list[str]) -> list[tuple[Description, str]]:
+    """(the recorded description read back by the parser, the generated sentence) per sample."""
     pairs = []
     for truth, sentence in zip(truths, sentences, strict=True):
         described = parse(truth)
         if described is None:
             raise ValueError(f"the recorded description {truth!r} is not one the describe templates say")
         pairs.append((described, sentence))
-    table = feature_accuracy(pairs)
-    table["parsed"] = float(np.mean([parse(s) is not None for s in sentences])) if sentences else 0.0
-    return table
+    return pairs
 
 
 def coco_metrics(truths: list[str], sentences: list[str]) -> dict[str, float]:
@@ -73,15 +69,15 @@ def caption_metrics(policy, samples) -> dict[str, Any]:
     """Sentences for every sample (beam search), the feature table, per-task "all", the COCO
     metrics and the teacher-forced loss."""
     sentences = generated_descriptions(policy, samples)
-    features = feature_table(samples.truth, sentences)
-    by_task: dict[str, list[bool]] = {}
-    for truth, sentence in zip(samples.truth, sentences, strict=True):
-        described, said = parse(truth), parse(sentence)
-        right = said is not None and said.features == described.features
-        by_task.setdefault(described.task, []).append(right)
+    pairs = described_pairs(samples.truth, sentences)
+    features = feature_accuracy(pairs)
+    features["parsed"] = float(np.mean([parse(s) is not None for s in sentences])) if sentences else 0.0
+    by_task: dict[str, list[tuple[Description, str]]] = {}
+    for pair in pairs:
+        by_task.setdefault(pair[0].task, []).append(pair)
     summary = {
         **{f"features/{k}": v for k, v in features.items()},
-        **{f"all/{task}": float(np.mean(hits)) for task, hits in sorted(by_task.items())},
+        **{f"all/{task}": feature_accuracy(group)["all"] for task, group in sorted(by_task.items())},
         **({f"coco/{k}": v for k, v in coco_metrics(samples.truth, sentences).items()} if sentences else {}),
         **evaluate_loss(policy, samples, policy.config.batch_size),
         "episodes": len(samples),

@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from mmhub.envs.describe.language import OBJECTS as DESCRIBE_OBJECTS
 from torch import nn
 
-from mmhub.errors import CheckpointError, ConfigError
+from mmhub.errors import CheckpointError
 from mmhub.normalize import Normalizer
 from mmhub.policy import Policy, Prediction, load_config
 
@@ -312,10 +312,6 @@ class CaptionerPolicy(Policy):
 
     def __init__(self, config: CaptionerConfig, stats: dict | None = None) -> None:
         super().__init__(config, stats)
-        if not config.vocabulary:
-            raise ConfigError(
-                "a captioner's vocabulary comes from its training descriptions: train it on a dataset"
-            )
         self.vocabulary = Vocabulary(config.vocabulary)
         self.register_buffer("vocabulary_sha256", vocabulary_digest(config.vocabulary))
         self.normalizer = Normalizer({JOINTS: [DOFS]}, stats)

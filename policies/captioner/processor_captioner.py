@@ -52,7 +52,7 @@ class Vocabulary:
         if list(words[: len(SPECIAL_WORDS)]) != list(SPECIAL_WORDS):
             raise CheckpointError(
                 f"captioner vocabulary must start with {list(SPECIAL_WORDS)}, got {list(words[:4])}; "
-                "train a new run (the vocabulary is built from the training descriptions)"
+                "train a new run (its vocabulary: the describe suite's words and the training descriptions')"
             )
         self.words = list(words)
         self.index = {w: i for i, w in enumerate(self.words)}
@@ -142,7 +142,7 @@ def episode_regions(policy, table, episodes: list[int], split: str) -> torch.Ten
         if not policy.config.detected:
             frames = table.episode_frames(episode)
             labels = table.columns[OBJECTS][[frames.start, frames.stop - 1]]
-        found.append(policy.image_regions(images, labels).reshape(1, -1, policy.region_size)[0])
+        found.append(policy.image_regions(images, labels).reshape(-1, policy.region_size))
     return torch.stack(found) if found else torch.zeros(0, 1, policy.region_size)
 
 
