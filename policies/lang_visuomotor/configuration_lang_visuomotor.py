@@ -59,6 +59,14 @@ class LangVisuomotorConfig(PolicyConfig):
     basis_functions: int = config_field(11, minimum=1)  # Gaussian kernels per controlled value
     basis_variance: float = config_field(0.012, above=0)  # exp(-(phi - mu)^2 / (2 * 0.012)), unnormalized
     basis_end: float = config_field(1.01, above=0)  # centres linspace(0, 1.01, 11): the last just past 1
+    # how the robot GRU is fed in training: free_running (the research's code) reads the start state
+    # and then the joints its own last action commanded, as in acting; teacher_forced reads the
+    # demonstrated states, one GRU call and faster, but its closed loop drifts off the demonstration
+    # within 30 steps (pick 0/20 on test-word scenes at 3000 steps)
+    feedback: str = config_field("free_running", check=one_of(("free_running", "teacher_forced")))
+    # what a free-running GRU reads while acting after the first step: command (the joints it
+    # commanded last, as in its training) or measured (the arm's joints, as the research's code)
+    acting_feedback: str = config_field("command", check=one_of(("command", "measured")))
     phase_hidden: int = config_field(16, minimum=1)  # phase head: dense(16, relu) -> 1 (half the GRU width)
     progression_sizes: list[int] = field(default_factory=lambda: [42, 64])  # Delta: 42, dropout, 64, 1
     dropout: float = config_field(0.25, minimum=0, check=_below_one)  # in Delta; MC dropout in `predict`

@@ -171,6 +171,19 @@ class Subtask:
     task: torch.Tensor  # (1, task_dim): [e; r_0]
     attention: torch.Tensor  # (slots,)
     hidden: torch.Tensor | tuple | None = None  # the robot GRU's (or the RNN controller's) state
+    command: torch.Tensor | None = None  # the last action: what a free-running GRU reads next
+
+
+def episode_steps(batch: dict[str, Any]) -> int:
+    """Steps up to the end of the batch's longest episode (its windows are padded to max_length)."""
+    padding = batch.get(f"{STATE}_is_pad")
+    return batch[STATE].shape[1] if padding is None else max(int((~padding.bool()).sum(1).max()), 1)
+
+
+def fed_state(action: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+    """The state a free-running robot GRU reads: the joints the last action commanded, and the
+    gripper opening as measured (the action holds a gripper command instead, in other units)."""
+    return torch.cat([action[..., :-1], state[..., -1:]], -1)
 
 
 def copy_std(x: torch.Tensor) -> torch.Tensor:
@@ -249,31 +262,56 @@ class LangVisuomotorPolicy(Policy):
         return torch.einsum("...k,...dk->...d", basis, weights)
 
     def rollout(self, batch: dict[str, Any]) -> Rollout:
-        """Whole episodes, the robot GRU fed the demonstrated states (teacher forcing)."""
-        states = batch[STATE].float()
+        """Whole episodes: the robot GRU fed the demonstrated states (teacher forcing), or, free
+        running, from the demonstrated start on its own previous joint targets (`fed_state`)."""
+        states = batch[STATE].float()[:, : episode_steps(batch)]
         detections = self._batch_detections(batch)[0]
         instructions = [self.instruction(text) for text in batch[TASK]]
         task, logits = self.task_embedding(instructions, detections, states[:, 0])
         if self.config.controller == "rnn":
             actions, _ = self.control(task, self.processor.state(states))
             return Rollout(None, None, None, actions, logits)
-        robot, _ = self.control.robot(self.processor.state(states))
-        steps = states.shape[1]
-        weights, reached = self.control.primitive(task[:, None].expand(-1, steps, -1), robot)
         progression = self.control.progression(task, sample=self.training)
-        phase = reached + self.phase_step(progression)[:, None]
+        step = self.phase_step(progression)
+        if self.config.feedback == "free_running":
+            weights, phase = self._free_running(task, states, step)
+        else:
+            robot, _ = self.control.robot(self.processor.state(states))
+            steps = states.shape[1]
+            weights, reached = self.control.primitive(task[:, None].expand(-1, steps, -1), robot)
+            phase = reached + step[:, None]
         return Rollout(weights, phase, progression, self.primitive_actions(weights, phase), logits)
+
+    def _free_running(
+        self, task: torch.Tensor, states: torch.Tensor, step: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The research's training recipe: the GRU reads the start state, then at each step the
+        state its own last action commanded, so training meets its own errors as acting does. Only
+        as many steps as the longest episode of the batch are run (the rest is padding)."""
+        steps = states.shape[1]
+        weights, phases = [], []
+        fed, hidden = states[:, 0], None
+        for t in range(steps):
+            robot, hidden = self.control.robot(self.processor.state(fed)[:, None], hidden)
+            w, reached = self.control.primitive(task, robot[:, 0])
+            weights.append(w)
+            phases.append(reached + step)
+            if t + 1 < steps:
+                action = self.processor.action_values(self.primitive_actions(w, phases[-1]))
+                fed = fed_state(action, states[:, t + 1])
+        return torch.stack(weights, 1), torch.stack(phases, 1)
 
     def forward(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         c = self.config
         out = self.rollout(batch)
-        valid = ~batch[f"{STATE}_is_pad"].bool()
+        steps = out.actions.shape[1]  # the longest episode of the batch: the rest is padding
+        valid = ~batch[f"{STATE}_is_pad"].bool()[:, :steps]
         lengths = valid.sum(1).float()
-        demonstrated = self.processor.action(batch[ACTION])
+        demonstrated = self.processor.action(batch[ACTION][:, :steps])
         error = ((out.actions - demonstrated) ** 2 * self.dof_weights).mean(-1)
         parts = {"trajectory": masked_mean(error, valid)}
         if out.weights is not None:  # the primitive's own losses
-            parts["phase"] = masked_mean((out.phase - batch[PHASE].float()[..., 0]) ** 2, valid)
+            parts["phase"] = masked_mean((out.phase - batch[PHASE].float()[:, :steps, 0]) ** 2, valid)
             parts["smoothness"] = masked_mean(
                 ((out.weights[:, 1:] - out.weights[:, :-1]) ** 2).mean((-2, -1)), valid[:, 1:] & valid[:, :-1]
             )
@@ -318,6 +356,10 @@ class LangVisuomotorPolicy(Policy):
         return loss, accuracy
 
     # --- acting ------------------------------------------------------------------------------------
+    @property
+    def _reads_command(self) -> bool:
+        return self.config.feedback == "free_running" and self.config.acting_feedback == "command"
+
     def reset(self) -> None:
         self._subtask: Subtask | None = None
 
@@ -347,7 +389,8 @@ class LangVisuomotorPolicy(Policy):
         sub = self._subtask
         if self.config.controller == "rnn":
             return self._rnn_step(sub, state, samples)
-        robot, sub.hidden = self.control.robot(self.processor.state(state)[None, None], sub.hidden)
+        fed = state if sub.command is None or not self._reads_command else fed_state(sub.command, state)
+        robot, sub.hidden = self.control.robot(self.processor.state(fed)[None, None], sub.hidden)
         weights, reached = self.control.primitive(sub.task, robot[:, 0])
         progression = self.control.progression(sub.task.expand(max(samples, 1), -1), sample=samples > 1)
         step = self.phase_step(progression)
@@ -364,6 +407,7 @@ class LangVisuomotorPolicy(Policy):
             "progression": float(progression.mean()),
             **self._subtask_extras(sub),
         }
+        sub.command = actions.mean(0)
         return Prediction(mean=actions.mean(0), std=spread(actions), samples=actions, extras=extras)
 
     def _rnn_step(self, sub: Subtask, state: torch.Tensor, samples: int) -> Prediction:

@@ -110,28 +110,60 @@ def test_unusable_instructions_are_refused_by_name(text, message):
 
 # --- the motor primitive -------------------------------------------------------------------------
 def test_the_basis_is_eleven_unnormalized_gaussians_and_the_action_is_psi_of_phi_times_w():
-    policy = small_policy()
+    policy = small_policy(feedback="teacher_forced")  # its GRU outputs are one call on the states
     torch.testing.assert_close(policy.centres, torch.linspace(0, 1.01, 11))
     basis = gaussian_basis(policy.centres, policy.centres, 0.012)
     assert basis.shape == (11, 11)
     torch.testing.assert_close(basis.diagonal(), torch.ones(11))  # each kernel is 1 at its centre
     assert gaussian_basis(torch.tensor([0.5]), policy.centres, 0.012).sum() > 1.5  # not normalized
-    out = policy.rollout(episode_batch(np.random.default_rng(0), 3))
+    batch = episode_batch(np.random.default_rng(0), 3, lengths=[LENGTH, 7, 9])
+    out = policy.rollout(batch)
     assert out.weights.shape == (3, LENGTH, 7, 11) and out.phase.shape == (3, LENGTH)
     psi = gaussian_basis(out.phase, policy.centres, 0.012)
     torch.testing.assert_close(out.actions, torch.einsum("btk,btdk->btd", psi, out.weights))
-    step = out.phase - policy.control.primitive(*_task_and_robot(policy, 3))[1]
+    step = out.phase - policy.control.primitive(*_task_and_robot(policy, batch))[1]
     torch.testing.assert_close(step, (1 / (LENGTH * out.progression))[:, None].expand(-1, LENGTH))
+    shorter = {k: v[1:] for k, v in batch.items()}  # its longest episode has 9 steps: only those run
+    assert policy.rollout(shorter).actions.shape == (2, 9, 7)
 
 
-def _task_and_robot(policy, n):
-    """The task embedding and robot GRU outputs of `episode_batch(rng 0, n)`, the way rollout makes them."""
-    batch = episode_batch(np.random.default_rng(0), n)
+def _task_and_robot(policy, batch):
+    """The task embedding and robot GRU outputs of `batch`, the way a teacher-forced rollout makes them."""
     instructions = [policy.instruction(t) for t in batch["task"]]
-    detections = batch[OBJECTS].reshape(n, 6, 5)
+    detections = batch[OBJECTS].reshape(len(instructions), 6, 5)
     task, _ = policy.task_embedding(instructions, detections, batch[STATE][:, 0])
     robot, _ = policy.control.robot(policy.processor.state(batch[STATE]))
     return task[:, None].expand(-1, LENGTH, -1), robot
+
+
+def test_free_running_training_feeds_the_gru_the_joints_its_own_actions_commanded():
+    batch = episode_batch(np.random.default_rng(0), 3, lengths=[LENGTH] * 3)
+    joints_moved, gripper_moved = dict(batch), dict(batch)
+    joints_moved[STATE] = batch[STATE].clone()
+    joints_moved[STATE][:, 1:, :6] += 1.0  # demonstrated joints after the start
+    gripper_moved[STATE] = batch[STATE].clone()
+    gripper_moved[STATE][:, 1:, 6] += 1.0  # the measured gripper opening, which it does read
+    free = small_policy().eval()
+    actions = free.rollout(batch).actions
+    torch.testing.assert_close(free.rollout(joints_moved).actions, actions)
+    assert not torch.allclose(free.rollout(gripper_moved).actions[:, 1:], actions[:, 1:])
+    teacher = small_policy(feedback="teacher_forced").eval()
+    assert not torch.allclose(teacher.rollout(joints_moved).actions[:, 1:], teacher.rollout(batch).actions[:, 1:])
+
+
+@pytest.mark.parametrize(("acting", "same"), [("command", True), ("measured", False)])
+def test_acting_feeds_the_gru_the_last_command_or_the_measured_joints(acting, same):
+    policy = small_policy(acting_feedback=acting)
+    rng = np.random.default_rng(0)
+    first, second = observation(rng), observation(rng)
+    second[OBJECTS] = first[OBJECTS]
+    moved = {**second, STATE: second[STATE] + np.array([1, 1, 1, 1, 1, 1, 0], np.float32)}
+    actions = []
+    for later in (second, moved):
+        policy.reset()
+        policy.select_action(first)
+        actions.append(policy.select_action(later))
+    assert np.allclose(*actions) == same
 
 
 def test_losses_ignore_padding_and_a_zero_weight_switches_one_off():
