@@ -96,7 +96,7 @@ TITLES = {
     "4.2": "Table 4.2 shape: new sentences and changes of illumination (closed loop)",
 }
 SMOKE_MODELS = ("ours", "ours_gt", "full_rnn", f"size_{SIZES[-1]:.3f}", ACT)
-MAE_EPISODES = 40  # held-out demonstrations for the teacher-forced joint error
+MAE_EPISODES = 40  # held-out demonstrations for the joint error against the demonstration
 
 
 def main() -> None:
@@ -133,8 +133,10 @@ def main() -> None:
     report.notes += [
         f"Training data: {args.dataset}. Every row: {args.scenes} new scenes per sub-task "
         f"(seeds {EVAL_SEED:,}+, never collected), closed loop, success by the suite's predicates.",
-        "MAE: joint error (rad) teacher-forced on up to "
-        f"{MAE_EPISODES} of the run's held-out test-split demonstrations (the research's GT mode).",
+        "MAE: joint error (rad) on up to "
+        f"{MAE_EPISODES} of the run's held-out test-split demonstrations, the policy fed each "
+        "demonstrated state as acting feeds it (the research's GT mode; a free-running policy reads "
+        "only the start joints and the gripper opening, so this is its generated trajectory's error).",
     ]
     if args.smoke:
         report.notes.append("--smoke: tiny data, cut-off rollouts; the numbers mean nothing")
@@ -264,14 +266,14 @@ def _plain(value):
 def mae_cell(run: Path, model: str) -> str:
     if model == ACT:
         return "-"  # it would need every frame's image decoded; its closed-loop rows say enough
-    value = teacher_forced_mae(run)
+    value = demonstration_mae(run)
     return f"{value:.3f}"
 
 
-def teacher_forced_mae(run: Path) -> float:
+def demonstration_mae(run: Path) -> float:
     """Mean absolute joint error (rad) of the policy's actions given the demonstrated states, on the
     run's held-out test-split episodes (the research's "GT" mode)."""
-    cache = run / "teacher_forced_mae.json"
+    cache = run / "demonstration_mae.json"
     if cache.exists():
         return json.loads(cache.read_text())["mae"]
     policy = load_policy(run)

@@ -262,44 +262,45 @@ class LangVisuomotorPolicy(Policy):
         return torch.einsum("...k,...dk->...d", basis, weights)
 
     def rollout(self, batch: dict[str, Any]) -> Rollout:
-        """Whole episodes: the robot GRU fed the demonstrated states (teacher forcing), or, free
-        running, from the demonstrated start on its own previous joint targets (`fed_state`)."""
+        """Whole episodes: the controller fed the demonstrated states (teacher forcing), or, free
+        running, from the demonstrated start on the joints its own last action commanded."""
         states = batch[STATE].float()[:, : episode_steps(batch)]
         detections = self._batch_detections(batch)[0]
         instructions = [self.instruction(text) for text in batch[TASK]]
         task, logits = self.task_embedding(instructions, detections, states[:, 0])
         if self.config.controller == "rnn":
-            actions, _ = self.control(task, self.processor.state(states))
+            if self.config.feedback == "free_running":
+                actions = self._free_running(states, lambda fed, hidden: self.control(task, fed, hidden))[0]
+            else:
+                actions, _ = self.control(task, self.processor.state(states))
             return Rollout(None, None, None, actions, logits)
         progression = self.control.progression(task, sample=self.training)
         step = self.phase_step(progression)
-        if self.config.feedback == "free_running":
-            weights, phase = self._free_running(task, states, step)
-        else:
-            robot, _ = self.control.robot(self.processor.state(states))
-            steps = states.shape[1]
-            weights, reached = self.control.primitive(task[:, None].expand(-1, steps, -1), robot)
-            phase = reached + step[:, None]
-        return Rollout(weights, phase, progression, self.primitive_actions(weights, phase), logits)
 
-    def _free_running(
-        self, task: torch.Tensor, states: torch.Tensor, step: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """The research's training recipe: the GRU reads the start state, then at each step the
-        state its own last action commanded, so training meets its own errors as acting does. Only
-        as many steps as the longest episode of the batch are run (the rest is padding)."""
-        steps = states.shape[1]
-        weights, phases = [], []
-        fed, hidden = states[:, 0], None
-        for t in range(steps):
-            robot, hidden = self.control.robot(self.processor.state(fed)[:, None], hidden)
-            w, reached = self.control.primitive(task, robot[:, 0])
-            weights.append(w)
-            phases.append(reached + step)
-            if t + 1 < steps:
-                action = self.processor.action_values(self.primitive_actions(w, phases[-1]))
-                fed = fed_state(action, states[:, t + 1])
-        return torch.stack(weights, 1), torch.stack(phases, 1)
+        def primitive_step(fed: torch.Tensor, hidden):
+            robot, hidden = self.control.robot(fed, hidden)
+            weights, reached = self.control.primitive(task[:, None].expand(-1, fed.shape[1], -1), robot)
+            phase = reached + step[:, None]
+            return self.primitive_actions(weights, phase), hidden, weights, phase
+
+        if self.config.feedback == "free_running":
+            actions, weights, phase = self._free_running(states, primitive_step)
+        else:
+            actions, _, weights, phase = primitive_step(self.processor.state(states), None)
+        return Rollout(weights, phase, progression, actions, logits)
+
+    def _free_running(self, states: torch.Tensor, step_fn) -> list[torch.Tensor]:
+        """The research's training recipe: the recurrent controller reads the start state, then at
+        each step the state its own last action commanded (`fed_state`), so training meets its own
+        errors as acting does. `step_fn(normalized states (B, 1, D), hidden)` returns the normalized
+        actions (B, 1, dofs), the hidden state and any further outputs; each is stacked over time."""
+        fed, hidden, outputs = states[:, :1], None, []
+        for t in range(states.shape[1]):
+            actions, hidden, *rest = step_fn(self.processor.state(fed), hidden)
+            outputs.append((actions, *rest))
+            if t + 1 < states.shape[1]:
+                fed = fed_state(self.processor.action_values(actions), states[:, t + 1 : t + 2])
+        return [torch.cat(parts, 1) for parts in zip(*outputs, strict=True)]
 
     def forward(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         c = self.config
@@ -363,6 +364,12 @@ class LangVisuomotorPolicy(Policy):
     def reset(self) -> None:
         self._subtask: Subtask | None = None
 
+    def _fed(self, sub: Subtask, state: torch.Tensor) -> torch.Tensor:
+        """The controller's normalized input (1, 1, D) for this step: the measured state, or after
+        the first step of a free-running policy the joints it commanded last (`fed_state`)."""
+        fed = state if sub.command is None or not self._reads_command else fed_state(sub.command, state)
+        return self.processor.state(fed)[None, None]
+
     @property
     def detector(self) -> Policy:
         if "detector" not in self._loaded:
@@ -389,8 +396,7 @@ class LangVisuomotorPolicy(Policy):
         sub = self._subtask
         if self.config.controller == "rnn":
             return self._rnn_step(sub, state, samples)
-        fed = state if sub.command is None or not self._reads_command else fed_state(sub.command, state)
-        robot, sub.hidden = self.control.robot(self.processor.state(fed)[None, None], sub.hidden)
+        robot, sub.hidden = self.control.robot(self._fed(sub, state), sub.hidden)
         weights, reached = self.control.primitive(sub.task, robot[:, 0])
         progression = self.control.progression(sub.task.expand(max(samples, 1), -1), sample=samples > 1)
         step = self.phase_step(progression)
@@ -412,8 +418,9 @@ class LangVisuomotorPolicy(Policy):
 
     def _rnn_step(self, sub: Subtask, state: torch.Tensor, samples: int) -> Prediction:
         """The RNN controller's next joint targets: deterministic, so every copy is the same."""
-        action, sub.hidden = self.control(sub.task, self.processor.state(state)[None, None], sub.hidden)
+        action, sub.hidden = self.control(sub.task, self._fed(sub, state), sub.hidden)
         action = self.processor.action_values(action[0, 0])
+        sub.command = action
         copies = action.expand(max(samples, 1), -1)
         return Prediction(action, torch.zeros_like(action), copies, self._subtask_extras(sub))
 

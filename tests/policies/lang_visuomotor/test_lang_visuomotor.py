@@ -136,24 +136,27 @@ def _task_and_robot(policy, batch):
     return task[:, None].expand(-1, LENGTH, -1), robot
 
 
-def test_free_running_training_feeds_the_gru_the_joints_its_own_actions_commanded():
+@pytest.mark.parametrize("controller", ["primitive", "rnn"])
+def test_free_running_training_feeds_the_controller_the_joints_its_own_actions_commanded(controller):
     batch = episode_batch(np.random.default_rng(0), 3, lengths=[LENGTH] * 3)
     joints_moved, gripper_moved = dict(batch), dict(batch)
     joints_moved[STATE] = batch[STATE].clone()
     joints_moved[STATE][:, 1:, :6] += 1.0  # demonstrated joints after the start
     gripper_moved[STATE] = batch[STATE].clone()
     gripper_moved[STATE][:, 1:, 6] += 1.0  # the measured gripper opening, which it does read
-    free = small_policy().eval()
+    free = small_policy(controller=controller).eval()
     actions = free.rollout(batch).actions
     torch.testing.assert_close(free.rollout(joints_moved).actions, actions)
     assert not torch.allclose(free.rollout(gripper_moved).actions[:, 1:], actions[:, 1:])
-    teacher = small_policy(feedback="teacher_forced").eval()
-    assert not torch.allclose(teacher.rollout(joints_moved).actions[:, 1:], teacher.rollout(batch).actions[:, 1:])
+    teacher = small_policy(controller=controller, feedback="teacher_forced").eval()
+    fed_demonstration = teacher.rollout(joints_moved).actions[:, 1:]
+    assert not torch.allclose(fed_demonstration, teacher.rollout(batch).actions[:, 1:])
 
 
+@pytest.mark.parametrize("controller", ["primitive", "rnn"])
 @pytest.mark.parametrize(("acting", "same"), [("command", True), ("measured", False)])
-def test_acting_feeds_the_gru_the_last_command_or_the_measured_joints(acting, same):
-    policy = small_policy(acting_feedback=acting)
+def test_acting_feeds_the_controller_the_last_command_or_the_measured_joints(acting, same, controller):
+    policy = small_policy(acting_feedback=acting, controller=controller)
     rng = np.random.default_rng(0)
     first, second = observation(rng), observation(rng)
     second[OBJECTS] = first[OBJECTS]
