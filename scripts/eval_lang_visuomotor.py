@@ -122,11 +122,14 @@ def main() -> None:
     if args.smoke:
         args.scenes, args.act_steps = 1, 2
         args.dataset, args.detector = smoke_inputs(out / "smoke")
-    elif not (args.dataset and args.detector):
-        parser.error("--dataset and --detector are required (or --smoke)")
     chosen = set(SMOKE_MODELS if args.smoke else args.models or [*MODELS, ACT])
     rows = {t: [r for r in TABLES[t] if r[0] in chosen] for t in args.tables}
     needed = sorted({m for table in rows.values() for m, _, _ in table})
+    detected = [m for m in needed if MODELS.get(m, {}).get("detections") == "detector"]
+    if not args.dataset:
+        parser.error("--dataset is required (or --smoke)")
+    if detected and not args.detector:
+        parser.error(f"--detector is required for the rows of {', '.join(detected)} (or leave them out)")
     runs = {m: train_model(m, args, out, train_steps) for m in needed}
 
     report = Report("Language visuomotor policy on the tabletop suite (the research's Tables 4.1-4.3)")

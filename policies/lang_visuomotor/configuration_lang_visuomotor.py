@@ -89,11 +89,15 @@ class LangVisuomotorConfig(PolicyConfig):
     # per action value (6 joints, gripper); the research's for its 7-DoF arm, the last its gripper
     dof_weights: list[float] = config_field(factory=lambda: [3.0, 3.0, 3.0, 1.0, 0.5, 1.0, 0.1])
     # --- optimisation (the research's Adam, 1e-4, batch 16)
-    # chosen on the validation split of a 196-episode collection (outputs of 1000-step pilots):
-    # 1e-4 had not started to learn the attention or the phase by step 1000; 1e-3 had
-    steps: int = 3000
+    # lr chosen on the validation split of a 196-episode collection (outputs of 1000-step pilots):
+    # 1e-4 had not started to learn the attention or the phase by step 1000; 1e-3 had. Steps and
+    # schedule chosen closed loop on tuning seeds 2,000,000+ (20 picks, 20 pours, test words; the
+    # 2000-episode collection, free running): cosine over 10000 steps 18/20 and 10/20, constant
+    # (its best validation loss, at step 5600 of 6500) 17/20 and 8/20; 3000 constant steps 5/10 picks
+    steps: int = 10000
     batch_size: int = 16
     lr: float = 1e-3
+    lr_schedule: str = config_field("cosine", check=one_of(("constant", "cosine")))
     weight_decay: float = 0.0  # AdamW without decay is Adam
     eval_every: int = 200
 
