@@ -438,7 +438,7 @@ def curve_figure(report: Report, run: Path, out: Path, model: str) -> None:
     report.add_figure(
         out,
         "training.png",
-        f"Training curve of {model} ({seconds / 60:.0f} min on this CPU, one thread)",
+        f"Training curve of {model} ({seconds / 60:.0f} min of training on this CPU)",
         figure,
     )
 
