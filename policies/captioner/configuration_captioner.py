@@ -53,8 +53,9 @@ class CaptionerConfig(PolicyConfig):
     max_words: int = config_field(28, minimum=2)
     beam_width: int = config_field(5, minimum=1)  # the research's beam of five
     # a finished sentence's log-probability is divided by ((5 + length) / 6) ** this (GNMT's length
-    # penalty): 0 ranks by probability alone, which prefers sentences that leave features out
-    length_penalty: float = config_field(0.0, minimum=0)
+    # penalty): 0 ranks by probability alone, which prefers sentences that leave features out; 1
+    # chosen on the validation split (All 18.4% against 16.3% at 0, parsed 78% against 61%)
+    length_penalty: float = config_field(1.0, minimum=0)
     # --- the research's model, scaled from its 1024 units to two CPU cores
     embedding_size: int = config_field(64, minimum=1)  # trainable word embeddings
     hidden_size: int = config_field(128, minimum=1)  # the motion GRU, the decoder GRU, I^e and J^e
