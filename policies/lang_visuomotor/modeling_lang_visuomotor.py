@@ -10,7 +10,8 @@ motor primitive's weights W_t (7 values x 11 Gaussian kernels) and a head the ph
 on the task alone gives the phase progression Delta (episode length / max_length), whose dropout is
 the Monte Carlo uncertainty. As in the research's code the action is read one predicted step on,
 phi_t = phase reached + 1 / (max_length * Delta): a_t = sum_b psi_b(phi_t) W_t[:, b], and the
-primitive holds the whole remaining trajectory phi_t..1.
+primitive holds the whole remaining trajectory phi_t..1. As in the research's code the GRU free-runs:
+after the start state it reads the joints its own last action commanded, in training and acting.
 """
 
 from __future__ import annotations
