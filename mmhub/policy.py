@@ -70,6 +70,9 @@ def _not_empty(value: list) -> str | None:
     return None if value else "must name at least one feature"
 
 
+LR_SCHEDULES = ("constant", "cosine")  # cosine: from lr down to 0 at `steps`
+
+
 @dataclass
 class PolicyConfig:
     """Fields every family shares; families subclass it with their own hyper-parameters (a
@@ -87,8 +90,7 @@ class PolicyConfig:
     steps: int = config_field(2000, minimum=1, resumable=True)  # optimisation steps (gradient families)
     batch_size: int = config_field(256, minimum=1)
     lr: float = config_field(1e-3, above=0)
-    # cosine: from lr down to 0 at `steps`
-    lr_schedule: str = config_field("constant", check=one_of(("constant", "cosine")))
+    lr_schedule: str = config_field("constant", check=one_of(LR_SCHEDULES))
     weight_decay: float = config_field(0.0, minimum=0)
     # steps between validation passes and checkpoints
     eval_every: int = config_field(200, minimum=1, resumable=True)

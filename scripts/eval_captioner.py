@@ -164,6 +164,8 @@ def validation_table(report: Report, runs: dict[str, Path]) -> dict:
         policy, samples = held_out_samples(run, split="val")  # the regions, once per run
         for penalty in LENGTH_PENALTIES:
             policy.config.length_penalty = penalty
+            # the module's function: the policy's method keeps one result per sample set, whatever
+            # the penalty
             m = metrics[f"{name}/length_penalty={penalty}"] = caption_metrics(policy, samples)["summary"]
             rows.append([name, penalty, *(percent(m.get(f"features/{c}")) for c in ("all", "parsed"))])
     report.tables.append(

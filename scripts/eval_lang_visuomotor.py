@@ -274,8 +274,9 @@ def mae_cell(run: Path, model: str) -> str:
 
 
 def demonstration_mae(run: Path) -> float:
-    """Mean absolute joint error (rad) of the policy's actions given the demonstrated states, on the
-    run's held-out test-split episodes (the research's "GT" mode)."""
+    """Mean absolute joint error (rad) of the policy's actions against the demonstration's, each
+    demonstrated state fed as acting feeds it, on the run's held-out test-split episodes (the
+    research's "GT" mode; free running reads only the start joints and the gripper opening)."""
     cache = run / "demonstration_mae.json"
     if cache.exists():
         return json.loads(cache.read_text())["mae"]

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from mmhub.errors import ConfigError
-from mmhub.policy import PolicyConfig, config_field, one_of
+from mmhub.policy import LR_SCHEDULES, PolicyConfig, config_field, one_of
 
 STATE, ACTION = "observation.state", "action"
 PHASE, TARGET, OBJECTS = "annotation.phase", "annotation.target", "annotation.objects"
@@ -97,7 +97,7 @@ class LangVisuomotorConfig(PolicyConfig):
     steps: int = 10000
     batch_size: int = 16
     lr: float = 1e-3
-    lr_schedule: str = config_field("cosine", check=one_of(("constant", "cosine")))
+    lr_schedule: str = config_field("cosine", check=one_of(LR_SCHEDULES))
     weight_decay: float = 0.0  # AdamW without decay is Adam
     eval_every: int = 200
 
