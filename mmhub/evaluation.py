@@ -138,7 +138,7 @@ def _rollout_seeds(
             for key in record:
                 kept[key].append(np.asarray(observation[key]))
             if record:
-                kept["action"].append(np.asarray(action))
+                kept["action"].append(env.executed_action(action))
             result = env.step(action)
             observation, info = result.observation, result.info
             states.append(observation["observation.state"])

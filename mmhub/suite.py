@@ -143,6 +143,12 @@ class SuiteEnv(ABC):
     @abstractmethod
     def success(self) -> bool: ...
 
+    def executed_action(self, action: np.ndarray) -> np.ndarray:
+        """`action` as this env carries it out, in the dataset's terms (a discrete choice as its
+        one-hot, a gripper output as open or closed): what a rollout records, so that a model
+        trained on recorded actions (the reward model) scores what happened."""
+        return np.asarray(action, dtype=np.float32)
+
     def close(self) -> None:  # noqa: B027 - most suites hold nothing to release
         pass
 

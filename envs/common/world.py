@@ -42,6 +42,14 @@ OVERVIEW = {"pos": (0.95, 0.0, 1.45), "target": (0.0, 0.0, 0.85)}  # in front of
 ROBOT_COLOURS = {"gripper": (0.15, 0.15, 0.17, 1.0), "arm": (0.78, 0.8, 0.82, 1.0)}
 TABLE_COLOUR = (0.72, 0.66, 0.56, 1.0)
 GRIPPER_OPEN, GRIPPER_CLOSED = -1.0, 1.0
+
+
+def gripper_command(values: np.ndarray | float) -> np.ndarray:
+    """A policy's gripper outputs as the worlds execute (and the experts record) them: closed where
+    the output is positive, open elsewhere."""
+    return np.where(np.asarray(values) > 0, GRIPPER_CLOSED, GRIPPER_OPEN)
+
+
 DEFAULT_LIGHT = {"diffuse": (0.8, 0.8, 0.8), "ambient": (0.1, 0.1, 0.1)}  # from robosuite's direction
 JOINT_KP = 150  # stiffer than robosuite's default 50 so a carried load stays on its path
 HOLD_KP, HOLD_KD = 150.0, 20.0  # the joint PD that keeps a held (parked) arm in place

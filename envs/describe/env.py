@@ -17,7 +17,7 @@ from mmhub.language import instruction_rng
 from mmhub.suite import Episode, StepResult, SuiteEnv
 
 from ..common.features import ARMS, other_arm
-from ..common.world import GRIPPER_CLOSED, GRIPPER_OPEN
+from ..common.world import GRIPPER_OPEN, gripper_command
 from .expert import DescribeExpert
 from .language import HELD_OUT, TASKS, Description, describe, feature_codes
 from .scene import ScenePlan, sample_scene
@@ -100,10 +100,14 @@ class DescribeEnv(SuiteEnv):
                 f"got shape {action.shape}"
             )
         self.joints = action[:12]
-        self.grips = np.where(action[12:] > 0, GRIPPER_CLOSED, GRIPPER_OPEN)
+        self.grips = gripper_command(action[12:])
         self.world.act(self.joints, self.grips)
         self.steps += 1
         return StepResult(self.observation(), 0.0, False, {})
+
+    def executed_action(self, action: np.ndarray) -> np.ndarray:
+        action = np.asarray(action, dtype=np.float32).reshape(-1)
+        return np.concatenate([action[:12], gripper_command(action[12:])]).astype(np.float32)
 
     def outcome(self):
         return outcome(self.world, self.plan)

@@ -74,6 +74,11 @@ class ScriptedDriver:
         return 1.0 if velocity >= 0 else -1.0  # pump energy with the velocity
 
 
+def _discrete(action: np.ndarray) -> int:
+    """MountainCar-v0's push from a one-hot or from a policy's scores: the largest."""
+    return int(np.argmax(np.asarray(action).reshape(-1)))
+
+
 class MountainCarEnv(SuiteEnv):
     """MountainCar-v0 asked for one behaviour: `task` describes it, success is landing in its class."""
 
@@ -100,9 +105,11 @@ class MountainCarEnv(SuiteEnv):
         return self._observation(state)
 
     def step(self, action: np.ndarray) -> StepResult:
-        discrete = int(np.argmax(np.asarray(action).reshape(-1)))  # a one-hot, or a policy's scores
-        state, reward, terminated, truncated, info = self.env.step(discrete)
+        state, reward, terminated, truncated, info = self.env.step(_discrete(action))
         return StepResult(self._observation(state), float(reward), terminated or truncated, info)
+
+    def executed_action(self, action: np.ndarray) -> np.ndarray:
+        return np.eye(3, dtype=np.float32)[_discrete(action)]
 
     def success(self) -> bool:
         return bool(self._positions) and classify(np.asarray(self._positions)) == self.behaviour

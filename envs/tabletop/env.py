@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 from mmhub.envs.common.features import ARMS, TACTILE, other_arm
-from mmhub.envs.common.world import GRIPPER_CLOSED, GRIPPER_OPEN
+from mmhub.envs.common.world import GRIPPER_CLOSED, GRIPPER_OPEN, gripper_command
 
 from mmhub.language import instruction_rng
 from mmhub.suite import Episode, StepResult, SuiteEnv
@@ -112,7 +112,7 @@ class TabletopEnv(SuiteEnv):
             raise ValueError(
                 f"tabletop action must be 7 finite values (6 joints, gripper), got shape {action.shape}"
             )
-        grip = GRIPPER_CLOSED if action[6] > 0 else GRIPPER_OPEN
+        grip = float(gripper_command(action[6]))
         if grip == GRIPPER_CLOSED and not self._closed:
             self._closed = True
             tcp = self.world.tcp_pose(self.world.acting)[0]
@@ -128,6 +128,10 @@ class TabletopEnv(SuiteEnv):
             self.pick_ok, self.phase, done = self._pick_success(), "pour", False
             self.events.target_distance = None  # the sequence reports its pour's
         return StepResult(self.observation(), float(done and self.success()), done, self.info())
+
+    def executed_action(self, action: np.ndarray) -> np.ndarray:
+        action = np.asarray(action, dtype=np.float32).reshape(-1)
+        return np.concatenate([action[:6], gripper_command(action[6:])]).astype(np.float32)
 
     def _track_pour(self) -> None:
         cup = self.plan.cup.name

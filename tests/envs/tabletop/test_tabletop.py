@@ -105,6 +105,9 @@ def test_bad_options_and_actions_are_refused_by_name():
         env.reset(0)
         with pytest.raises(ValueError, match="7 finite values"):
             env.step(np.zeros(6))
+        executed = env.executed_action(np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.3]))
+        assert executed[6] == 1.0 and np.allclose(executed[:6], [0.1, 0.2, 0.3, 0.4, 0.5, 0.6])  # closes
+        assert env.executed_action(np.r_[np.zeros(6), -0.2])[6] == -1.0  # as the expert records it
     finally:
         env.close()
 

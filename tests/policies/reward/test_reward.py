@@ -282,7 +282,7 @@ def test_sarsa_lambda_learns_a_tiny_problem():
 
 
 def test_train_eval_and_rollout_scoring_on_a_mountaincar_collection(mountaincar_dataset, tmp_path):
-    from mmhub.evaluation import evaluate
+    from mmhub.evaluation import evaluate, rollout
     from mmhub.training import train
 
     small = {"language_encoder": "learned", "steps": "6", "eval_every": "3", "batch_size": "4"}
@@ -299,6 +299,9 @@ def test_train_eval_and_rollout_scoring_on_a_mountaincar_collection(mountaincar_
         overrides={"steps": "2", "eval_every": "2"},
         progress=False,
     )
+    (recorded,) = rollout(bc, "mountaincar", 1, progress=False, record=("observation.state",))
+    actions = recorded.trajectory["action"]  # BC regresses scores; the car takes the largest push
+    assert set(np.unique(actions)) <= {0.0, 1.0} and (actions.sum(1) == 1).all()  # recorded as taken
     scored = evaluate(bc, tmp_path / "rollouts", env="mountaincar", episodes=2, progress=False, reward=reward)
     metrics = json.loads((scored.parent / "metrics.json").read_text())
     assert all(isinstance(r["reward"], float) for r in metrics["rollouts"]) and "reward_auroc" in metrics
