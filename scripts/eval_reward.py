@@ -93,10 +93,11 @@ ROWS = [
 ]
 INSTRUCTION = "the car drives up to the top of the mountain"  # what the RL agent is asked for
 MOTION_SEED = 5_000_000
-# the first reward design (see LearnedReward) was run on training seeds 0.. and test seeds
-# 9,000,000..; the reported runs use seeds it never saw
-RL_SEED = 100_000
-TEST_SEED = 9_500_000
+# Sarsa(lambda) seeds: the reward's design (see LearnedReward) is chosen on tuning seeds (training
+# resets from 0, test resets from 9,000,000); the reported runs use seeds no choice saw
+TUNE_RL_SEED, TUNE_TEST_SEED = 0, 9_000_000
+RL_SEED, TEST_SEED = 100_000, 9_500_000
+CALIBRATIONS = ("episodes", "prefixes")
 NOVEL = Path(__file__).resolve().parents[1] / "dataset_cards" / "mountaincar_novel_descriptions.txt"
 
 
@@ -460,25 +461,31 @@ def success_detection(reward_run: Path, args, steps: str | None) -> dict:
 # --- Sarsa(lambda) on the learned reward -----------------------------------------------------------
 class LearnedReward(StepReward):
     """Every step, log p: p the probability that the trajectory so far matches `INSTRUCTION`, from
-    the reward model's score through a logistic fit (Platt scaling) on whole validation episodes,
-    matching (top) against the others. Never positive, so reaching the goal, which ends the episode,
-    is never worth avoiding: with a positive reward for top-like trajectories (the first design,
-    the score rescaled to about +1 / -1) the agents learned to swing near the goal and collect it
-    instead of ending the episode. Validation episodes (the training split's where the validation
-    split lacks a behaviour): nothing reported is used."""
+    the reward model's score through a logistic fit (Platt scaling) on validation episodes,
+    `calibration` saying on what: whole episodes, top against the others, or every prefix the agent
+    would be scored on, labelled by whether it has reached the top so far. Never positive, so
+    reaching the goal, which ends the episode, is never worth avoiding: with a positive reward for
+    top-like trajectories (the first design, the score rescaled to about +1 / -1) the agents learned
+    to swing near the goal and collect it instead of ending the episode. Validation episodes (the
+    training split's where the validation split lacks a behaviour): nothing reported is used."""
 
-    def __init__(self, run: Path) -> None:
+    def __init__(self, run: Path, calibration: str = "prefixes") -> None:
         from sklearn.linear_model import LogisticRegression
 
         self.policy = load_policy(run)
         samples = split_samples(self.policy, run, "val", None)
         if TOP not in samples.by_class or len(samples.by_class) < 2:  # tiny collections: the training split
             samples = split_samples(self.policy, run, "train", None)
-        scores = self.policy.behaviour_scores(
-            samples, descriptions={c: [INSTRUCTION] for c in samples.by_class}, own=False
-        )
-        top = scores["rewards"][:, scores["classes"].index(TOP)]
-        fit = LogisticRegression().fit(top[:, None], scores["behaviour"] == TOP)
+        if calibration == "prefixes":
+            score, so_far = self.policy.prefix_scores(samples, INSTRUCTION)
+            matching = so_far == TOP
+        else:
+            scores = self.policy.behaviour_scores(
+                samples, descriptions={c: [INSTRUCTION] for c in samples.by_class}, own=False
+            )
+            score = scores["rewards"][:, scores["classes"].index(TOP)]
+            matching = scores["behaviour"] == TOP
+        fit = LogisticRegression().fit(score[:, None], matching)
         self.slope, self.intercept = float(fit.coef_[0, 0]), float(fit.intercept_[0])
 
     def reset(self, state: np.ndarray) -> None:
@@ -497,9 +504,9 @@ class LearnedReward(StepReward):
 
 
 def _sarsa_job(job) -> dict:
-    kind, run, seed, episodes, test_episodes = job
+    kind, calibration, run, seed, test_seed, episodes, test_episodes = job
     torch.set_num_threads(1)
-    reward = LearnedReward(Path(run)) if kind == "learned" else None
+    reward = LearnedReward(Path(run), calibration) if kind == "learned" else None
     make_env = lambda: gym.make("MountainCar-v0")  # noqa: E731
     started = time.time()
     agent, curve = train_agent(make_env, reward, episodes, seed=seed)
@@ -508,7 +515,7 @@ def _sarsa_job(job) -> dict:
         "seed": seed,
         "curve": curve,
         "seconds": time.time() - started,
-        "test_success": success_rate(agent, make_env, test_episodes, TEST_SEED + seed),
+        "test_success": success_rate(agent, make_env, test_episodes, test_seed + seed),
     }
 
 
@@ -522,13 +529,9 @@ def episodes_to_solve(curve: list[dict], streak: int = 10) -> int | None:
     return None
 
 
-def reinforcement(run: Path, args) -> dict:
-    jobs = [
-        (kind, str(run), RL_SEED + 1000 * s, args.rl_episodes, args.test_episodes)
-        for kind in ("learned", "sparse")
-        for s in range(args.rl_seeds)
-    ]
-    cache = args.out / "sarsa_runs.json"  # finished runs, by job: a rerun only adds what is missing
+def run_sarsa_jobs(jobs: list[tuple], args) -> list[dict]:
+    """The results of `jobs` (see `_sarsa_job`), cached in --out: a rerun only adds what is missing."""
+    cache = args.out / "sarsa_runs.json"
     done = {tuple(r["job"]): r for r in json.loads(cache.read_text())} if cache.exists() else {}
     todo = [job for job in jobs if tuple(job) not in done]
     for job, result in zip(
@@ -540,35 +543,67 @@ def reinforcement(run: Path, args) -> dict:
     ):
         done[tuple(job)] = {**result, "job": list(job)}
         cache.write_text(json.dumps(list(done.values())))
-    results = [done[tuple(job)] for job in jobs]
-    curves, summary, rows = {}, {}, []
-    for kind in ("learned", "sparse"):
-        mine = [r for r in results if r["kind"] == kind]
-        curves[kind] = np.array([[c["env_return"] for c in r["curve"]] for r in mine])
-        solved = [episodes_to_solve(r["curve"]) for r in mine]
-        first = [next((i + 1 for i, c in enumerate(r["curve"]) if c["reached"]), None) for r in mine]
-        summary[kind] = {
-            "test_success": [r["test_success"] for r in mine],
-            "episodes_to_first_goal": first,
-            "episodes_to_10_in_a_row": solved,
-            "final_env_return_last_20": float(curves[kind][:, -20:].mean()),
-            "seconds_per_run": float(np.mean([r["seconds"] for r in mine])),
-        }
+    return [done[tuple(job)] for job in jobs]
+
+
+def sarsa_summary(results: list[dict]) -> dict:
+    first = [next((i + 1 for i, c in enumerate(r["curve"]) if c["reached"]), None) for r in results]
+    returns = np.array([[c["env_return"] for c in r["curve"]] for r in results])
+    return {
+        "test_success": [r["test_success"] for r in results],
+        "episodes_to_first_goal": first,
+        "episodes_to_10_in_a_row": [episodes_to_solve(r["curve"]) for r in results],
+        "final_env_return_last_20": float(returns[:, -20:].mean()),
+        "seconds_per_run": float(np.mean([r["seconds"] for r in results])),
+    }
+
+
+def reinforcement(run: Path, args) -> dict:
+    """Sarsa(lambda) on the learned reward, its calibration chosen by test success on the tuning
+    seeds, then the chosen one and the environment's reward on the reporting seeds."""
+
+    def jobs(kind: str, calibration: str, seed: int, test_seed: int) -> list[tuple]:
+        return [
+            (kind, calibration, str(run), seed + 1000 * s, test_seed, args.rl_episodes, args.test_episodes)
+            for s in range(args.rl_seeds)
+        ]
+
+    tuning = {
+        c: sarsa_summary(run_sarsa_jobs(jobs("learned", c, TUNE_RL_SEED, TUNE_TEST_SEED), args))
+        for c in CALIBRATIONS
+    }
+    chosen = max(CALIBRATIONS, key=lambda c: np.mean(tuning[c]["test_success"]))  # ties: the first
+    results = {
+        "learned": run_sarsa_jobs(jobs("learned", chosen, RL_SEED, TEST_SEED), args),
+        "sparse": run_sarsa_jobs(jobs("sparse", "", RL_SEED, TEST_SEED), args),
+    }
+    curves = {
+        kind: np.array([[c["env_return"] for c in r["curve"]] for r in mine])
+        for kind, mine in results.items()
+    }
+    summary = {kind: sarsa_summary(mine) for kind, mine in results.items()}
+    rows = []
+    labelled = [(f"learned, calibrated on {c} (tuning seeds)", tuning[c]) for c in CALIBRATIONS]
+    labelled += [
+        (f'learned reward ("{INSTRUCTION}", calibrated on {chosen})', summary["learned"]),
+        ("environment's reward (-1 a step)", summary["sparse"]),
+    ]
+    for label, s in labelled:
         rows.append(
             [
-                'learned reward ("' + INSTRUCTION + '")'
-                if kind == "learned"
-                else "environment's reward (-1 a step)",
-                f"{100 * np.mean(summary[kind]['test_success']):.0f}%",
-                _median(first),
-                _median(solved),
-                f"{summary[kind]['final_env_return_last_20']:.1f}",
-                f"{summary[kind]['seconds_per_run']:.0f}",
+                label,
+                f"{100 * np.mean(s['test_success']):.0f}%",
+                _median(s["episodes_to_first_goal"]),
+                _median(s["episodes_to_10_in_a_row"]),
+                f"{s['final_env_return_last_20']:.1f}",
+                f"{s['seconds_per_run']:.0f}",
             ]
         )
     table = Table(
         f"Sarsa(lambda) on MountainCar-v0: {args.rl_seeds} seeds x {args.rl_episodes} training episodes; "
-        f"success over {args.test_episodes} greedy test episodes (reset seeds from {TEST_SEED})",
+        f"success over {args.test_episodes} greedy test episodes. The calibration is chosen on tuning "
+        f"seeds (training resets from {TUNE_RL_SEED}, test from {TUNE_TEST_SEED}); the last two rows "
+        f"are on reporting seeds (training resets from {RL_SEED}, test from {TEST_SEED})",
         [
             "trained on",
             "test success",
@@ -579,6 +614,7 @@ def reinforcement(run: Path, args) -> dict:
         ],
         rows,
     )
+    summary = {**summary, "calibration": chosen, "tuning": tuning}
     return {"curves": curves, "summary": summary, "table": table}
 
 

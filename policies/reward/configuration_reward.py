@@ -14,7 +14,7 @@ from mmhub.policy import PolicyConfig, config_field, one_of
 LANGUAGE = "language"  # channel 0 is always the sentence
 TASK = "task"
 LANGUAGE_ENCODERS = ("minilm", "learned")
-LOSSES = ("contrastive", "mse")
+LOSSES = ("contrastive", "symmetric", "mse")
 IMAGE_POOLING = ("grid", "max")
 # "feature" or "feature[a:b]" (a slice of its dimensions); "d:" before it: its frame-to-frame
 # difference (joint velocities from joint positions); an image or video feature is a channel alone
@@ -147,8 +147,10 @@ class RewardConfig(PolicyConfig):
     feedforward_factor: int = config_field(2, minimum=1)  # hidden width of each block's GELU FFN
     mlp_hidden: int = config_field(64, minimum=1)  # the two-layer reward head
     dropout: float = config_field(0.1, minimum=0, check=lambda v: None if v < 1 else "must be below 1")
-    # --- loss: eq. 6.3 (contrastive pairs of different behaviours) or, for the ablation, MSE of
-    # R against +1 for matching and -1 for non-matching pairs
+    # --- loss: eq. 6.3 (contrastive pairs of different behaviours: for each sentence, its own
+    # trajectory above the other); "symmetric" adds, for each trajectory, its own sentence above the
+    # other one, so that scores compare across sentences (what a success detector thresholds); for
+    # the ablation, MSE of R against +1 for matching and -1 for non-matching pairs
     loss: str = config_field("contrastive", check=one_of(LOSSES))
     # --- optimisation (the research: Adam 1e-5 "until convergence"; chosen here on validation)
     steps: int = 800  # validation loss flat from step 400 on (a 200-episode collection); best kept

@@ -255,14 +255,19 @@ class RewardPolicy(Policy):
     # --- training ----------------------------------------------------------------------------------
     def forward(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         """Eq. 6.3 on pairs (tau_a, v_a), (tau_b, v_b): -log sigma(R(a, v_a) - R(b, v_a)) and
-        -log sigma(R(b, v_b) - R(a, v_b)), averaged; or (ablation) MSE to +1 / -1."""
+        -log sigma(R(b, v_b) - R(a, v_b)), averaged; `symmetric`: half that plus half the mean of
+        -log sigma(R(a, v_a) - R(a, v_b)) and -log sigma(R(b, v_b) - R(b, v_a)); or (ablation) MSE
+        to +1 / -1."""
         a, b, va, vb = batch["a"], batch["b"], batch["text_a"], batch["text_b"]
         n = len(a)
         rewards = self.score_channels(a + b + b + a, va + va + vb + vb)
         r_a_va, r_b_va, r_b_vb, r_a_vb = rewards.split(n)
-        if self.config.loss == "contrastive":
+        if self.config.loss in ("contrastive", "symmetric"):
             loss = 0.5 * (-F.logsigmoid(r_a_va - r_b_va).mean() - F.logsigmoid(r_b_vb - r_a_vb).mean())
-        else:
+        if self.config.loss == "symmetric":  # and each trajectory's own sentence above the other's
+            sentences = -F.logsigmoid(r_a_va - r_a_vb).mean() - F.logsigmoid(r_b_vb - r_b_va).mean()
+            loss = 0.5 * loss + 0.25 * sentences
+        if self.config.loss == "mse":
             matching, other = torch.cat([r_a_va, r_b_vb]), torch.cat([r_b_va, r_a_vb])
             loss = 0.5 * (((matching - 1) ** 2).mean() + ((other + 1) ** 2).mean())
         accuracy = 0.5 * ((r_a_va > r_b_va).float().mean() + (r_b_vb > r_a_vb).float().mean())
@@ -305,6 +310,22 @@ class RewardPolicy(Policy):
         rewards = self._score_batched(channels, sentences).reshape(len(samples.episodes), len(classes))
         behaviour = np.array([e.behaviour for e in samples.episodes])
         return {"classes": classes, "rewards": rewards.numpy(), "behaviour": behaviour}
+
+    def prefix_scores(self, samples: PairSamples, text: str) -> tuple[np.ndarray, np.ndarray]:
+        """Every `stride`-th prefix of each episode of `samples` (lengths 1, 1 + stride, ..., and
+        the whole episode) scored against `text`, and each prefix's class so far: what a reward
+        that rescores a growing trajectory sees."""
+        channels, so_far = [], []
+        for episode in samples.episodes:
+            if episode.so_far is None:
+                raise DatasetError(
+                    f"prefix scores need a per-frame class so far ({self.config.prefix_key!r})"
+                )
+            lengths = sorted({*range(1, episode.length + 1, self.config.stride), episode.length})
+            channels += [episode.cut(n, self.config.image_every) for n in lengths]
+            so_far += [int(episode.so_far[n - 1]) for n in lengths]
+        rewards = self._score_batched(channels, [text] * len(channels)).numpy()
+        return rewards, np.array(so_far)
 
     def aspect_scores(self, samples: PairSamples) -> dict[str, np.ndarray] | None:
         """Every whole episode of `samples` scored against the matching and the non-matching

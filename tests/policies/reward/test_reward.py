@@ -99,6 +99,22 @@ def test_contrastive_loss_rewards_the_matching_pair(monkeypatch):
     assert right == pytest.approx(expected, rel=1e-5)
 
 
+def test_symmetric_loss_also_ranks_each_trajectorys_own_sentence_first(monkeypatch):
+    policy = small_policy(loss="symmetric")
+    rng = np.random.default_rng(1)
+    channels = [policy.processor(trajectory(rng)) for _ in range(2)]
+    batch = {"a": channels[:1], "b": channels[1:], "text_a": ["the car reaches the top"], "text_b": ["stays"]}
+    # (a, va), (b, va), (b, vb), (a, vb): each sentence ranks its own trajectory first, but a scores
+    # higher with b's sentence than with its own; eq. 6.3 cannot see that, the symmetric loss can
+    scores = torch.tensor([3.0, -3.0, 6.0, 4.0])
+    monkeypatch.setattr(policy, "score_channels", lambda c, t: scores)
+    trajectories = 0.5 * (math.log1p(math.exp(-6)) + math.log1p(math.exp(-2)))
+    sentences = 0.5 * (math.log1p(math.exp(1)) + math.log1p(math.exp(-9)))  # a: 3 - 4, b: 6 - (-3)
+    assert float(policy(batch)["loss"]) == pytest.approx(0.5 * trajectories + 0.5 * sentences, rel=1e-5)
+    policy.config.loss = "contrastive"
+    assert float(policy(batch)["loss"]) == pytest.approx(trajectories, rel=1e-5)
+
+
 def _episodes(rng, per_class: int = 3) -> list[Episode]:
     policy = small_policy()
     episodes = []
@@ -128,6 +144,21 @@ def test_pairs_are_of_different_behaviours_and_prefixes_carry_their_class():
     assert first["text_b"] == again["text_b"] and torch.equal(first["class_b"], again["class_b"])
     with pytest.raises(DatasetError, match="at least two behaviours"):
         PairSamples([e for e in episodes if e.behaviour == 0], samples.config, random=True)
+
+
+def test_prefix_scores_are_every_strideth_prefix_with_its_class_so_far():
+    rng = np.random.default_rng(4)
+    policy = small_policy()
+    samples = PairSamples(_episodes(rng, per_class=1), policy.config, random=False)
+    rewards, so_far = policy.prefix_scores(samples, "the car reaches the top")
+    lengths = [*range(1, 31, policy.config.stride), 30]  # each 30-frame episode, its end included
+    assert len(rewards) == len(so_far) == 3 * len(lengths)
+    expected = torch.cat([e.so_far[torch.tensor(lengths) - 1] for e in samples.episodes])
+    assert (so_far == expected.numpy()).all()
+    cut = samples.episodes[2].cut(lengths[1], policy.config.image_every)  # a prefix scores as itself
+    assert rewards[len(lengths) * 2 + 1] == pytest.approx(
+        float(policy.score_channels([cut], ["the car reaches the top"])[0]), abs=1e-5
+    )
 
 
 def test_near_pairs_differ_in_one_behaviour_field():
