@@ -55,7 +55,7 @@ from mmhub.policies.reward.sarsa import StepReward, success_rate, train_agent
 
 from mmhub.collect import collect
 from mmhub.datasets.loading import FrameTable, WindowedDataset
-from mmhub.evaluation import EVAL_SEED, auroc, rollout
+from mmhub.evaluation import EVAL_SEED, TUNING_SEED, auroc, rollout
 from mmhub.parallel import progress_map, single_thread_torch
 from mmhub.policy import load_policy
 from mmhub.reports import Report, Table, plt, write_report
@@ -64,7 +64,8 @@ from mmhub.training import run_finished, train, train_until_finished
 
 NO_ROUTING = "[[0, 1, 1], [1, 0, 1], [1, 1, 0]]"  # every channel attends to every other
 MODELS = {
-    "full": {},
+    "full": {},  # the defaults: the symmetric loss, chosen by success detection on tuning seeds
+    "eq_6_3": {"loss": "contrastive"},  # the research's loss alone
     "mse": {"loss": "mse"},
     "no_routing": {"routing": NO_ROUTING},
     "learned_language": {"language_encoder": "learned"},
@@ -85,6 +86,7 @@ nan = float("nan")
 # (row, model, trajectories, descriptions, research's top / middle / bottom)
 ROWS = [
     ("1 Full model", "full", "test", "dataset", (9.40, -5.92, -10.91)),
+    ("1b The research's loss alone (eq. 6.3)", "eq_6_3", "test", "dataset", (9.40, -5.92, -10.91)),
     ("2 MSE instead of the contrastive loss", "mse", "test", "dataset", (-13.12, -12.68, -12.34)),
     ("3 No routing", "no_routing", "test", "dataset", (9.12, 3.41, 9.61)),
     ("4 Verbal generalization", "full", "test", "novel", (8.16, 7.88, 8.26)),
@@ -213,7 +215,7 @@ def mountaincar(report: Report, args, steps: str | None) -> None:
     report.tables.append(training_table(runs))
     report.tables.append(tuning_table(runs, metrics))
 
-    detection = success_detection(runs["full"], args, steps)
+    detection = success_detection({name: runs[name] for name in ("full", "eq_6_3")}, args, steps)
     metrics["success_detection"] = detection["summary"]
     report.tables.append(detection["table"])
 
@@ -411,48 +413,60 @@ def training_table(runs: dict[str, Path], title: str = "Training (validation spl
 
 
 # --- the reward model as a success detector ------------------------------------------------------
-def success_detection(reward_run: Path, args, steps: str | None) -> dict:
+def success_detection(reward_runs: dict[str, Path], args, steps: str | None) -> dict:
     """Behaviour cloning trained on the dataset's top episodes, rolled out asked for each behaviour
-    (`--option behaviour=...`; it mostly drives to the top whatever it is asked), each rollout scored
-    by the reward model against its instruction: the AUROC of that reward as a detector of the
-    suite's success predicate (landing in the asked behaviour's class)."""
+    (`--option behaviour=...`; it drives the same way whatever it is asked), each rollout scored
+    by each reward model against its instruction: the AUROC of that reward as a detector of the
+    suite's success predicate (landing in the asked behaviour's class), on the tuning seeds (which
+    chose the default loss) and on the reporting seeds."""
     overrides = {"steps": steps or "1500", "eval_every": steps or "250"}
     bc = args.out / "runs" / "bc_top"
     if not run_finished(bc):
         shutil.rmtree(bc, ignore_errors=True)
         train("bc", args.dataset, bc, overrides=overrides, where={"behaviour": "top"}, progress=False)
-    results = []
-    for behaviour in BEHAVIOURS:
-        results += rollout(
-            bc,
-            "mountaincar",
-            args.detection_episodes,
-            seed=EVAL_SEED,
-            progress=False,
-            record=("observation.state",),
-            behaviour=behaviour,
-        )
-    scorer = load_policy(reward_run)
-    rewards = scorer.score([r.trajectory for r in results], [r.task for r in results])
-    success = np.array([r.success for r in results])
-    asked = np.array([r.options["behaviour"] for r in results])
-    summary = {
-        "rollouts": len(results),
-        "successes": int(success.sum()),
-        "auroc": auroc(rewards, success),
-        "per_behaviour_success": {b: float(success[asked == b].mean()) for b in BEHAVIOURS},
-    }
-    mean = lambda values: f"{values.mean():.2f}" if len(values) else "-"  # noqa: E731
-    rows = []
-    for b in (*BEHAVIOURS, "all"):
-        mine = asked == b if b != "all" else np.ones(len(results), bool)
-        won = success & mine
-        rows.append([b, int(mine.sum()), int(won.sum()), mean(rewards[won]), mean(rewards[mine & ~success])])
+    scorers = {name: load_policy(run) for name, run in reward_runs.items()}
+    summary, rows = {}, []
+    for seeds, first in (("tuning", TUNING_SEED), ("reporting", EVAL_SEED)):
+        results = []
+        for behaviour in BEHAVIOURS:
+            results += rollout(
+                bc,
+                "mountaincar",
+                args.detection_episodes,
+                seed=first,
+                progress=False,
+                record=("observation.state",),
+                behaviour=behaviour,
+            )
+        success = np.array([r.success for r in results])
+        asked = np.array([r.options["behaviour"] for r in results])
+        for name, scorer in scorers.items():
+            rewards = scorer.score([r.trajectory for r in results], [r.task for r in results])
+            summary[f"{name} {seeds}"] = {
+                "rollouts": len(results),
+                "successes": int(success.sum()),
+                "auroc": auroc(rewards, success),
+                "per_behaviour_success": {b: float(success[asked == b].mean()) for b in BEHAVIOURS},
+            }
+            means = [
+                " / ".join(_mean(rewards[won & (asked == b)]) for won in (success, ~success))
+                for b in BEHAVIOURS
+            ]
+            rows.append(
+                [name, f"{seeds} (from {first:,})", f"{int(success.sum())} / {len(results)}", *means]
+                + [f"{summary[f'{name} {seeds}']['auroc']:.3f}"]
+            )
     table = Table(
         f"Success detection: BC (trained on top episodes) asked for each behaviour, "
-        f"{args.detection_episodes} rollouts each (seeds from {EVAL_SEED}); AUROC of the full "
-        f"model's reward as a detector of success: {summary['auroc']:.3f}",
-        ["asked for", "rollouts", "successes", "mean reward (success)", "mean reward (failure)"],
+        f"{args.detection_episodes} rollouts each; each rollout's reward against its instruction as a "
+        "detector of the suite's success (one threshold for every instruction)",
+        [
+            "reward model",
+            "seeds",
+            "successes",
+            *(f"asked {b}: mean reward success / failure" for b in BEHAVIOURS),
+            "AUROC",
+        ],
         rows,
     )
     return {"summary": summary, "table": table}
@@ -616,6 +630,10 @@ def reinforcement(run: Path, args) -> dict:
     )
     summary = {**summary, "calibration": chosen, "tuning": tuning}
     return {"curves": curves, "summary": summary, "table": table}
+
+
+def _mean(values: np.ndarray) -> str:
+    return f"{values.mean():.2f}" if len(values) else "-"
 
 
 def _median(values: list[int | None]) -> str:
