@@ -606,7 +606,7 @@ def reinforcement(run: Path, args) -> dict:
         rows.append(
             [
                 label,
-                f"{100 * np.mean(s['test_success']):.0f}%",
+                f"{100 * np.mean(s['test_success']):.1f}%",
                 _median(s["episodes_to_first_goal"]),
                 _median(s["episodes_to_10_in_a_row"]),
                 f"{s['final_env_return_last_20']:.1f}",
