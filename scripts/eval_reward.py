@@ -1,8 +1,9 @@
 """The reward model's results: Mountain Car (the research's Table 6.1, Figs. 6.3 and 6.4) and
 tabletop task separation (Fig. 6.5).
 
-Trains the models it needs on `--dataset` (`mmhub train reward`: the full model, the MSE and
-no-routing ablations, and the research's language input, trainable token embeddings), collects new
+Trains the models it needs on `--dataset` (`mmhub train reward`: the full model, the research's
+loss alone (eq. 6.3), the MSE and no-routing ablations, and the research's language input,
+trainable token embeddings), collects new
 trajectories for the motion-generalization row (seeds from 5,000,000, which no collection uses),
 then writes metrics.json, report.md and report.html with:
 - Table 6.1: the reward of a "top" description against top / middle / bottom trajectories of the
@@ -12,9 +13,11 @@ then writes metrics.json, report.md and report.html with:
 - the violins of matching vs non-matching descriptions per behaviour (Fig. 6.3);
 - Sarsa(lambda) with tile coding trained on the learned reward for "reach the top" and on the
   environment's own reward, same seeds and budget: learning curves (Fig. 6.4) and success over 100
-  greedy test episodes (reset seeds from 9,500,000).
+  greedy test episodes (reset seeds from 9,500,000); the learned reward's calibration is chosen on
+  tuning seeds first.
 - success detection: behaviour cloning asked for each behaviour, each rollout scored against its
-  instruction; the AUROC of that reward as a detector of the suite's success predicate.
+  instruction; the AUROC of that reward as a detector of the suite's success predicate, for the
+  full model and eq. 6.3 alone, on tuning seeds (which chose the default loss) and reporting seeds.
 With `--tabletop`, it trains the tabletop candidates and the no-image ablation under
 --out/tabletop/runs and writes Fig. 6.5: per aspect (quantity, shape, picking, action) the reward
 of each held-out episode's own description against a counterfactual one, the AUROC and the share
