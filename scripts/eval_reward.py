@@ -590,10 +590,10 @@ def reinforcement(run: Path, args) -> dict:
         for c in CALIBRATIONS
     }
     chosen = max(CALIBRATIONS, key=lambda c: np.mean(tuning[c]["test_success"]))  # ties: the first
-    results = {
-        "learned": run_sarsa_jobs(jobs("learned", chosen, RL_SEED, TEST_SEED), args),
-        "sparse": run_sarsa_jobs(jobs("sparse", "", RL_SEED, TEST_SEED), args),
-    }
+    reported = run_sarsa_jobs(
+        jobs("learned", chosen, RL_SEED, TEST_SEED) + jobs("sparse", "", RL_SEED, TEST_SEED), args
+    )
+    results = {"learned": reported[: args.rl_seeds], "sparse": reported[args.rl_seeds :]}
     curves = {
         kind: np.array([[c["env_return"] for c in r["curve"]] for r in mine])
         for kind, mine in results.items()
