@@ -85,7 +85,7 @@ def test_routing_mask_blocks_what_is_not_routed():
 
 
 def test_contrastive_loss_rewards_the_matching_pair(monkeypatch):
-    policy = small_policy()
+    policy = small_policy(loss="contrastive")  # eq. 6.3 alone
     rng = np.random.default_rng(1)
     channels = [policy.processor(trajectory(rng)) for _ in range(2)]
     batch = {"a": channels[:1], "b": channels[1:], "text_a": ["the car reaches the top"], "text_b": ["stays"]}
@@ -157,7 +157,7 @@ def test_prefix_scores_are_every_strideth_prefix_with_its_class_so_far():
     assert (so_far == expected.numpy()).all()
     cut = samples.episodes[2].cut(lengths[1], policy.config.image_every)  # a prefix scores as itself
     assert rewards[len(lengths) * 2 + 1] == pytest.approx(
-        float(policy.score_channels([cut], ["the car reaches the top"])[0]), abs=1e-5
+        float(policy.score_channels([cut], ["the car reaches the top"]).detach()[0]), abs=1e-5
     )
 
 
