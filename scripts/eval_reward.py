@@ -54,7 +54,7 @@ from mmhub.policies.reward.analysis import (
     violin_figure,
 )
 from mmhub.policies.reward.configuration_reward import TABLETOP as REWARD_TABLETOP
-from mmhub.policies.reward.sarsa import SarsaLambda, StepReward, success_rate, train_agent
+from mmhub.policies.reward.sarsa import StepReward, success_rate, train_agent
 
 from mmhub.collect import collect
 from mmhub.datasets.loading import FrameTable, WindowedDataset
@@ -521,12 +521,12 @@ class LearnedReward(StepReward):
 
 
 def _sarsa_job(job) -> dict:
-    kind, calibration, run, seed, test_seed, episodes, test_episodes, alpha = job
+    kind, calibration, run, seed, test_seed, episodes, test_episodes = job
     torch.set_num_threads(1)
     reward = LearnedReward(Path(run), calibration) if kind == "learned" else None
     make_env = lambda: gym.make("MountainCar-v0")  # noqa: E731
     started = time.time()
-    agent, curve = train_agent(make_env, reward, episodes, seed=seed, alpha=alpha)
+    agent, curve = train_agent(make_env, reward, episodes, seed=seed)
     return {
         "kind": kind,
         "seed": seed,
@@ -579,20 +579,9 @@ def reinforcement(run: Path, args) -> dict:
     """Sarsa(lambda) on the learned reward, its calibration chosen by test success on the tuning
     seeds, then the chosen one and the environment's reward on the reporting seeds."""
 
-    alpha = SarsaLambda.alpha  # the agent's step size, part of each cached job
-
     def jobs(kind: str, calibration: str, seed: int, test_seed: int) -> list[tuple]:
         return [
-            (
-                kind,
-                calibration,
-                str(run),
-                seed + 1000 * s,
-                test_seed,
-                args.rl_episodes,
-                args.test_episodes,
-                alpha,
-            )
+            (kind, calibration, str(run), seed + 1000 * s, test_seed, args.rl_episodes, args.test_episodes)
             for s in range(args.rl_seeds)
         ]
 

@@ -38,11 +38,7 @@ class SarsaLambda:
     actions: int = 3
     tilings: int = 8
     tiles: int = 8
-    # divided by the number of tilings (one step size per active tile). Chosen on tuning seeds for
-    # both rewards alike (scripts/eval_reward.py's, 5 x 200 episodes): 0.3 gave test success 100%
-    # on the learned reward and 99.2% on the environment's, against 99.6% (learned) at 0.5, and
-    # 99.2% and 97.8% at 0.7
-    alpha: float = 0.3
+    alpha: float = 0.5  # divided by the number of tilings (one step size per active tile)
     lam: float = 0.9
     gamma: float = 1.0
     epsilon: float = 0.0
