@@ -50,6 +50,13 @@ def gripper_command(values: np.ndarray | float) -> np.ndarray:
     return np.where(np.asarray(values) > 0, GRIPPER_CLOSED, GRIPPER_OPEN)
 
 
+def executed_arm_action(action: np.ndarray, joints: int) -> np.ndarray:
+    """An action of `joints` joint targets then gripper outputs, as the worlds carry it out: the
+    joints as given, each gripper open or closed (`gripper_command`)."""
+    action = np.asarray(action, dtype=np.float32).reshape(-1)
+    return np.concatenate([action[:joints], gripper_command(action[joints:])]).astype(np.float32)
+
+
 DEFAULT_LIGHT = {"diffuse": (0.8, 0.8, 0.8), "ambient": (0.1, 0.1, 0.1)}  # from robosuite's direction
 JOINT_KP = 150  # stiffer than robosuite's default 50 so a carried load stays on its path
 HOLD_KP, HOLD_KD = 150.0, 20.0  # the joint PD that keeps a held (parked) arm in place

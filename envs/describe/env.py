@@ -17,7 +17,7 @@ from mmhub.language import instruction_rng
 from mmhub.suite import Episode, StepResult, SuiteEnv
 
 from ..common.features import ARMS, other_arm
-from ..common.world import GRIPPER_OPEN, gripper_command
+from ..common.world import GRIPPER_OPEN, executed_arm_action, gripper_command
 from .expert import DescribeExpert
 from .language import HELD_OUT, TASKS, Description, describe, feature_codes
 from .scene import ScenePlan, sample_scene
@@ -106,8 +106,7 @@ class DescribeEnv(SuiteEnv):
         return StepResult(self.observation(), 0.0, False, {})
 
     def executed_action(self, action: np.ndarray) -> np.ndarray:
-        action = np.asarray(action, dtype=np.float32).reshape(-1)
-        return np.concatenate([action[:12], gripper_command(action[12:])]).astype(np.float32)
+        return executed_arm_action(action, joints=12)
 
     def outcome(self):
         return outcome(self.world, self.plan)

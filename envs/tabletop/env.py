@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 from mmhub.envs.common.features import ARMS, TACTILE, other_arm
-from mmhub.envs.common.world import GRIPPER_CLOSED, GRIPPER_OPEN, gripper_command
+from mmhub.envs.common.world import GRIPPER_CLOSED, GRIPPER_OPEN, executed_arm_action, gripper_command
 
 from mmhub.language import instruction_rng
 from mmhub.suite import Episode, StepResult, SuiteEnv
@@ -130,8 +130,7 @@ class TabletopEnv(SuiteEnv):
         return StepResult(self.observation(), float(done and self.success()), done, self.info())
 
     def executed_action(self, action: np.ndarray) -> np.ndarray:
-        action = np.asarray(action, dtype=np.float32).reshape(-1)
-        return np.concatenate([action[:6], gripper_command(action[6:])]).astype(np.float32)
+        return executed_arm_action(action, joints=6)
 
     def _track_pour(self) -> None:
         cup = self.plan.cup.name
