@@ -563,9 +563,14 @@ def run_sarsa_jobs(jobs: list[tuple], args) -> list[dict]:
     return [done[tuple(job)] for job in jobs]
 
 
+def env_returns(results: list[dict]) -> np.ndarray:
+    """(runs, training episodes): the environment's return of every training episode."""
+    return np.array([[c["env_return"] for c in r["curve"]] for r in results])
+
+
 def sarsa_summary(results: list[dict]) -> dict:
     first = [next((i + 1 for i, c in enumerate(r["curve"]) if c["reached"]), None) for r in results]
-    returns = np.array([[c["env_return"] for c in r["curve"]] for r in results])
+    returns = env_returns(results)
     return {
         "test_success": [r["test_success"] for r in results],
         "episodes_to_first_goal": first,
@@ -594,10 +599,7 @@ def reinforcement(run: Path, args) -> dict:
         jobs("learned", chosen, RL_SEED, TEST_SEED) + jobs("sparse", "", RL_SEED, TEST_SEED), args
     )
     results = {"learned": reported[: args.rl_seeds], "sparse": reported[args.rl_seeds :]}
-    curves = {
-        kind: np.array([[c["env_return"] for c in r["curve"]] for r in mine])
-        for kind, mine in results.items()
-    }
+    curves = {kind: env_returns(mine) for kind, mine in results.items()}
     summary = {kind: sarsa_summary(mine) for kind, mine in results.items()}
     rows = []
     labelled = [(f"learned, calibrated on {c} (tuning seeds)", tuning[c]) for c in CALIBRATIONS]

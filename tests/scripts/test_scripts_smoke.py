@@ -183,7 +183,7 @@ def test_eval_reward(smoke_runs):
         assert (out / figure).stat().st_size > 0
     assert "1b The research's loss alone" in report
     metrics = json.loads((out / "metrics.json").read_text())
-    assert {"learned", "sparse"} <= set(metrics["sarsa"])
+    assert set(metrics["sarsa"]) == {"learned", "sparse", "calibration", "tuning"}
     assert metrics["sarsa"]["calibration"] in {"episodes", "prefixes"}  # chosen on tuning seeds
     assert set(metrics["sarsa"]["tuning"]) == {"episodes", "prefixes"}
     detection = metrics["success_detection"]
