@@ -54,6 +54,9 @@ class ScriptedDriver:
         self.hesitation = int(rng.integers(0, 15))  # steps of doing nothing at the start
         self.target = rng.uniform(-0.2, 0.25)  # right turning point a `middle` car aims for
         self.pumping = True
+        # the first swing's direction: pumping with the velocity alone always starts to the right,
+        # and then no demonstration shows the often shorter way up that starts to the left
+        self.lead, self.leading = float(rng.choice([-1.0, 1.0])), True
 
     def __call__(self, step: int, position: float, velocity: float) -> float:
         if step < self.hesitation:
@@ -71,6 +74,9 @@ class ScriptedDriver:
                 if _right_turning_point(position, velocity) > self.target + 0.05:
                     return float(-np.sign(velocity))
                 return 0.0
+        if self.leading and velocity * self.lead <= 0:
+            return self.lead
+        self.leading = False
         return 1.0 if velocity >= 0 else -1.0  # pump energy with the velocity
 
 
@@ -120,7 +126,9 @@ class MountainCarEnv(SuiteEnv):
 
 def record_demonstration(seed: int) -> Episode:
     """One scripted driver's trajectory from `seed`, described by the class it landed in."""
-    rng = np.random.default_rng(seed)
+    # not default_rng(seed): gymnasium draws the start position from that very generator, so the
+    # driver's first draw (its noise) would equal the start position's and tie the two together
+    rng = np.random.default_rng([seed, 1])
     intended = BEHAVIOURS[seed % len(BEHAVIOURS)]  # classes balanced in expectation over seeds
     driver = ScriptedDriver(intended, rng)
     env = MountainCarEnv(render=True, behaviour=intended)

@@ -187,10 +187,10 @@ def test_eval_reward(smoke_runs):
     assert metrics["sarsa"]["calibration"] in {"episodes", "prefixes"}  # chosen on tuning seeds
     assert set(metrics["sarsa"]["tuning"]) == {"episodes", "prefixes"}
     detection = metrics["success_detection"]
-    assert set(detection) == {f"{m} {s}" for m in ("full", "eq_6_3") for s in ("tuning", "reporting")}
+    assert set(detection) == {f"{m} {s}" for m in ("full", "symmetric") for s in ("tuning", "reporting")}
     assert all(d["rollouts"] == 3 for d in detection.values())  # one per behaviour
     assert "Success detection" in report
-    assert set(metrics["training"]) == {"full", "eq_6_3", "mse", "no_routing", "learned_language"}
+    assert set(metrics["training"]) == {"full", "symmetric", "mse", "no_routing", "learned_language"}
 
 
 def test_bench_reward(smoke_runs):

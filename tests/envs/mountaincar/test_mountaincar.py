@@ -3,7 +3,7 @@ import re
 import numpy as np
 import pytest
 from mmhub.envs import make_env
-from mmhub.envs.mountaincar.env import classify
+from mmhub.envs.mountaincar.env import ScriptedDriver, classify
 from mmhub.envs.mountaincar.suite import TEMPLATES, VALLEY
 
 from mmhub.suite import OptionError
@@ -46,3 +46,14 @@ def test_classes_follow_the_research_thresholds():
 def test_an_unknown_behaviour_is_refused():
     with pytest.raises(OptionError, match="unknown behaviour 'sideways' for mountaincar"):
         make_env("mountaincar", behaviour="sideways")
+
+
+def test_scripted_drivers_start_their_swing_either_way():
+    """Pumping with the velocity alone always swings right first; from many starts the shorter way
+    up swings left first, and a reward model that never saw it misjudges policies that take it."""
+    first_push = set()
+    for seed in range(20):
+        driver = ScriptedDriver("top", np.random.default_rng(seed))
+        driver.noise = 0.0
+        first_push.add(driver(driver.hesitation, position=-0.5, velocity=0.0))
+    assert first_push == {-1.0, 1.0}
