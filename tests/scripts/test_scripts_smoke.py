@@ -181,7 +181,7 @@ def test_eval_reward(smoke_runs):
     assert "Sarsa(lambda) on MountainCar-v0" in report
     for figure in ("separation_full.png", "separation_verbal.png", "sarsa_curves.png"):
         assert (out / figure).stat().st_size > 0
-    assert "1b The research's loss alone" in report
+    assert "1b Eq. 6.3 and its sentence-side half" in report
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["sarsa"]) == {"learned", "sparse", "calibration", "tuning"}
     assert metrics["sarsa"]["calibration"] in {"episodes", "prefixes"}  # chosen on tuning seeds
