@@ -67,8 +67,8 @@ from mmhub.training import run_finished, train, train_until_finished
 
 NO_ROUTING = "[[0, 1, 1], [1, 0, 1], [1, 1, 0]]"  # every channel attends to every other
 MODELS = {
-    "full": {},  # the defaults: eq. 6.3, which detects success as well as the symmetric loss
-    "symmetric": {"loss": "symmetric"},  # eq. 6.3 and its sentence-side half
+    "full": {},  # the defaults: the symmetric loss (chosen on validation and tuning seeds: see its config)
+    "eq_6_3": {"loss": "contrastive"},  # the research's loss alone
     "mse": {"loss": "mse"},
     "no_routing": {"routing": NO_ROUTING},
     "learned_language": {"language_encoder": "learned"},
@@ -89,7 +89,7 @@ nan = float("nan")
 # (row, model, trajectories, descriptions, research's top / middle / bottom)
 ROWS = [
     ("1 Full model", "full", "test", "dataset", (9.40, -5.92, -10.91)),
-    ("1b Eq. 6.3 and its sentence-side half (loss=symmetric)", "symmetric", "test", "dataset", None),
+    ("1b The research's loss alone (eq. 6.3)", "eq_6_3", "test", "dataset", (9.40, -5.92, -10.91)),
     ("2 MSE instead of the contrastive loss", "mse", "test", "dataset", (-13.12, -12.68, -12.34)),
     ("3 No routing", "no_routing", "test", "dataset", (9.12, 3.41, 9.61)),
     ("4 Verbal generalization", "full", "test", "novel", (8.16, 7.88, 8.26)),
@@ -218,7 +218,7 @@ def mountaincar(report: Report, args, steps: str | None) -> None:
     report.tables.append(training_table(runs))
     report.tables.append(tuning_table(runs, metrics))
 
-    detection = success_detection({name: runs[name] for name in ("full", "symmetric")}, args, steps)
+    detection = success_detection({name: runs[name] for name in ("full", "eq_6_3")}, args, steps)
     metrics["success_detection"] = detection["summary"]
     report.tables.append(detection["table"])
 

@@ -87,6 +87,8 @@ TABLETOP = {
     # chosen on validation episodes (scripts/eval_reward.py --tabletop): mean aspect AUROC 0.764
     # against 0.733 with the grid, 0.683 with half the pairs one field apart
     "image_pooling": "max",
+    # what those numbers were measured with; the symmetric loss is not yet measured on tabletop
+    "loss": "contrastive",
 }
 
 
@@ -149,11 +151,11 @@ class RewardConfig(PolicyConfig):
     dropout: float = config_field(0.1, minimum=0, check=lambda v: None if v < 1 else "must be below 1")
     # --- loss: "contrastive" is eq. 6.3 (pairs of different behaviours: for each sentence, its own
     # trajectory above the other); "symmetric" adds, for each trajectory, its own sentence above the
-    # other one, so that scores compare across sentences; on Mountain Car the two detect success
-    # alike (scripts/eval_reward.py, BC rollouts of tuning seeds: AUROC 0.996 against 0.991), so
-    # the research's loss stays the default; for the ablation, MSE of R against +1 for matching and
-    # -1 for non-matching pairs
-    loss: str = config_field("contrastive", check=one_of(LOSSES))
+    # other one, so that scores compare across sentences and the sentence is read closely (Mountain
+    # Car, scripts/eval_reward.py, against eq. 6.3 alone: validation separation 5.4 against 3.8 std,
+    # with novel `tune` sentences AUROC 0.866 against 0.743, detection on BC rollouts of tuning
+    # seeds 0.991 against 0.996); for the ablation, MSE of R against +1 / -1
+    loss: str = config_field("symmetric", check=one_of(LOSSES))
     # --- optimisation (the research: Adam 1e-5 "until convergence"; chosen here on validation)
     steps: int = 800  # validation loss flat from step 400 on (a 200-episode collection); best kept
     batch_size: int = 32

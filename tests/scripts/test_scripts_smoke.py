@@ -181,16 +181,16 @@ def test_eval_reward(smoke_runs):
     assert "Sarsa(lambda) on MountainCar-v0" in report
     for figure in ("separation_full.png", "separation_verbal.png", "sarsa_curves.png"):
         assert (out / figure).stat().st_size > 0
-    assert "1b Eq. 6.3 and its sentence-side half" in report
+    assert "1b The research's loss alone" in report
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["sarsa"]) == {"learned", "sparse", "calibration", "tuning"}
     assert metrics["sarsa"]["calibration"] in {"episodes", "prefixes"}  # chosen on tuning seeds
     assert set(metrics["sarsa"]["tuning"]) == {"episodes", "prefixes"}
     detection = metrics["success_detection"]
-    assert set(detection) == {f"{m} {s}" for m in ("full", "symmetric") for s in ("tuning", "reporting")}
+    assert set(detection) == {f"{m} {s}" for m in ("full", "eq_6_3") for s in ("tuning", "reporting")}
     assert all(d["rollouts"] == 3 for d in detection.values())  # one per behaviour
     assert "Success detection" in report
-    assert set(metrics["training"]) == {"full", "symmetric", "mse", "no_routing", "learned_language"}
+    assert set(metrics["training"]) == {"full", "eq_6_3", "mse", "no_routing", "learned_language"}
 
 
 def test_bench_reward(smoke_runs):
