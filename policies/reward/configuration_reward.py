@@ -151,10 +151,10 @@ class RewardConfig(PolicyConfig):
     dropout: float = config_field(0.1, minimum=0, check=lambda v: None if v < 1 else "must be below 1")
     # --- loss: "contrastive" is eq. 6.3 (pairs of different behaviours: for each sentence, its own
     # trajectory above the other); "symmetric" adds, for each trajectory, its own sentence above the
-    # other one, so that scores compare across sentences and the sentence is read closely (Mountain
-    # Car, scripts/eval_reward.py, against eq. 6.3 alone: validation separation 5.4 against 3.8 std,
-    # with novel `tune` sentences AUROC 0.866 against 0.743, detection on BC rollouts of tuning
-    # seeds 0.991 against 0.996); for the ablation, MSE of R against +1 / -1
+    # other one, so that scores compare across sentences (Mountain Car, against eq. 6.3 alone, mean
+    # of three training seeds: success detection on BC rollouts of tuning seeds AUROC 0.971
+    # against 0.937, validation episodes with the novel `tune` sentences 0.846 against 0.789;
+    # validation separation 6.5 against 8.5 std, both far past 3); for the ablation, MSE to +1 / -1
     loss: str = config_field("symmetric", check=one_of(LOSSES))
     # --- optimisation (the research: Adam 1e-5 "until convergence"; chosen here on validation)
     steps: int = 800  # validation loss flat from step 400 on (a 200-episode collection); best kept
