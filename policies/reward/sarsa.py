@@ -1,7 +1,8 @@
 """Sarsa(lambda) with tile coding (Sutton & Barto, ch. 10.1 and 12.7) on gymnasium's MountainCar-v0,
 trained on a reward given per step: the environment's own (-1 per step until the goal) or a learned
 one. Replacing traces, gamma 1, greedy with optimistic zero-initialised values, as the book's
-Mountain Car example; the environment's 200-step limit truncates episodes (and is bootstrapped)."""
+Mountain Car example, but with a step size that decays over the training episodes; the
+environment's 200-step limit truncates episodes (and is bootstrapped)."""
 
 from __future__ import annotations
 
@@ -39,6 +40,10 @@ class SarsaLambda:
     tilings: int = 8
     tiles: int = 8
     alpha: float = 0.5  # divided by the number of tilings (one step size per active tile)
+    # the step size of training episode i is alpha * halving / (halving + i): a constant step size
+    # keeps the greedy policy moving, and 1 agent in 5 ended at 99% on either reward (tuning seeds
+    # in scripts/eval_reward.py: with halving 50, 10 agents of 10 at 100%); 0 keeps it constant
+    halving: float = 50.0
     lam: float = 0.9
     gamma: float = 1.0
     epsilon: float = 0.0
@@ -49,6 +54,7 @@ class SarsaLambda:
         self.coder = TileCoder(self.tilings, self.tiles)
         self.weights = np.zeros((self.actions, self.coder.size))
         self.rng = np.random.default_rng(self.seed)
+        self.learned_episodes = 0
 
     def values(self, state: np.ndarray) -> np.ndarray:
         return self.weights[:, self.coder(state)].sum(1)
@@ -67,6 +73,10 @@ class SarsaLambda:
         if reward is not None:
             reward.reset(state)
         traces = np.zeros_like(self.weights)
+        step = self.alpha / self.tilings
+        if learn:
+            step *= self.halving / (self.halving + self.learned_episodes) if self.halving else 1.0
+            self.learned_episodes += 1
         action = self.act(state, explore=learn)
         env_return, trained_return, steps, reached = 0.0, 0.0, 0, False
         while True:
@@ -82,7 +92,7 @@ class SarsaLambda:
                 traces *= self.gamma * self.lam
                 traces[:, active] = 0.0  # replacing traces: clear the other actions of this state
                 traces[action, active] = 1.0
-                self.weights += (self.alpha / self.tilings) * error * traces
+                self.weights += step * error * traces
             if terminated or truncated:
                 break
             state, action = next_state, next_action

@@ -312,6 +312,19 @@ def test_sarsa_lambda_learns_a_tiny_problem():
     assert greedy["reached"] and greedy["length"] == 10 < first
 
 
+def test_sarsa_step_size_decays_with_training_episodes_only():
+    agent, env = SarsaLambda(seed=0, halving=1.0), Corridor()
+    agent.episode(env, None, seed=0, learn=False)  # a test episode changes nothing
+    assert agent.learned_episodes == 0 and not agent.weights.any()
+    agent.episode(env, None, seed=0)
+    once = agent.weights.copy()
+    assert agent.learned_episodes == 1 and once.any()
+    constant = SarsaLambda(seed=0, halving=0.0)
+    constant.episode(env, None, seed=0, learn=False)  # the same draws for the ties
+    constant.episode(env, None, seed=0)
+    np.testing.assert_array_equal(constant.weights, once)  # the first episode learns at alpha
+
+
 def test_train_eval_and_rollout_scoring_on_a_mountaincar_collection(mountaincar_dataset, tmp_path):
     from mmhub.evaluation import evaluate, rollout
     from mmhub.training import train
