@@ -34,6 +34,7 @@ trained runs under --out/runs are reused (an interrupted one resumes), so rerun 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import shutil
 import tempfile
@@ -54,7 +55,7 @@ from mmhub.policies.reward.analysis import (
     violin_figure,
 )
 from mmhub.policies.reward.configuration_reward import TABLETOP as REWARD_TABLETOP
-from mmhub.policies.reward.sarsa import StepReward, success_rate, train_agent
+from mmhub.policies.reward.sarsa import SarsaLambda, StepReward, success_rate, train_agent
 
 from mmhub.collect import collect
 from mmhub.datasets.loading import FrameTable, WindowedDataset
@@ -103,6 +104,11 @@ MOTION_SEED = 5_000_000
 TUNE_RL_SEED, TUNE_TEST_SEED = 0, 9_000_000
 RL_SEED, TEST_SEED = 100_000, 9_500_000
 CALIBRATIONS = ("episodes", "prefixes")
+# the agent's settings, part of every Sarsa job (and so of its cache key): a rerun after a change
+# to them trains again instead of reporting the cached runs of the old settings
+AGENT = json.dumps(
+    {f.name: f.default for f in dataclasses.fields(SarsaLambda) if f.init and f.name != "seed"}
+)
 NOVEL = Path(__file__).resolve().parents[1] / "dataset_cards" / "mountaincar_novel_descriptions.txt"
 
 
@@ -521,12 +527,12 @@ class LearnedReward(StepReward):
 
 
 def _sarsa_job(job) -> dict:
-    kind, calibration, run, seed, test_seed, episodes, test_episodes = job
+    kind, calibration, run, seed, test_seed, episodes, test_episodes, settings = job
     torch.set_num_threads(1)
     reward = LearnedReward(Path(run), calibration) if kind == "learned" else None
     make_env = lambda: gym.make("MountainCar-v0")  # noqa: E731
     started = time.time()
-    agent, curve = train_agent(make_env, reward, episodes, seed=seed)
+    agent, curve = train_agent(make_env, reward, episodes, seed=seed, **json.loads(settings))
     return {
         "kind": kind,
         "seed": seed,
@@ -586,7 +592,16 @@ def reinforcement(run: Path, args) -> dict:
 
     def jobs(kind: str, calibration: str, seed: int, test_seed: int) -> list[tuple]:
         return [
-            (kind, calibration, str(run), seed + 1000 * s, test_seed, args.rl_episodes, args.test_episodes)
+            (
+                kind,
+                calibration,
+                str(run),
+                seed + 1000 * s,
+                test_seed,
+                args.rl_episodes,
+                args.test_episodes,
+                AGENT,
+            )
             for s in range(args.rl_seeds)
         ]
 

@@ -40,9 +40,10 @@ class SarsaLambda:
     tilings: int = 8
     tiles: int = 8
     alpha: float = 0.5  # divided by the number of tilings (one step size per active tile)
-    # the step size of training episode i is alpha * halving / (halving + i): a constant step size
-    # keeps the greedy policy moving, and 1 agent in 5 ended at 99% on either reward (tuning seeds
-    # in scripts/eval_reward.py: with halving 50, 10 agents of 10 at 100%); 0 keeps it constant
+    # the step size of training episode i is alpha * halving / (halving + i); 0 keeps it constant.
+    # A constant step size keeps the greedy policy moving (in scripts/eval_reward.py one agent in
+    # five ended at 99% test success on either reward); halving 50 was chosen on its tuning seeds,
+    # where it brought 10 agents of 10 to 100%
     halving: float = 50.0
     lam: float = 0.9
     gamma: float = 1.0
