@@ -294,6 +294,12 @@ class Policy(nn.Module, ABC):
         """Whether `tune` searches anything for a run of `config` (the default searches nothing)."""
         return False
 
+    @classmethod
+    def tune_settings(cls, config: PolicyConfig) -> dict[str, Any]:
+        """The config fields `tune`'s search depends on: a run whose settings changed since its
+        search (a resumed run with a new candidate list, an old run after a new one) searches again."""
+        return {}
+
     def tune(self, run: Path, train_episodes: list[dict], progress: bool = True) -> None:  # noqa: B027
         """After training: settings chosen by trying the trained policy out (the DPM's controller),
         written into the run. `train_episodes` is the training split's episode metadata."""

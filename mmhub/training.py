@@ -312,13 +312,15 @@ def train(
 
 
 def _tune_once(run: Path, train_episodes: list[dict], progress: bool) -> None:
-    """The run's policy tuned by its family's search, unless that very policy was tuned already: a
-    resumed run that found no better step keeps its search (and does not repeat minutes of
-    rollouts), one that crashed mid-search searches again."""
+    """The run's policy tuned by its family's search, unless that very policy was tuned already
+    with the same search settings: a resumed run that found no better step keeps its search (and
+    does not repeat minutes of rollouts), one that crashed mid-search searches again."""
     if _tuned(run):
         return
-    load_policy(run).tune(run, train_episodes, progress)
-    log_metrics(run, {"split": TUNED, "step": _best_step(read_metrics(run))})
+    policy = load_policy(run)
+    policy.tune(run, train_episodes, progress)
+    settings = type(policy).tune_settings(policy.config)
+    log_metrics(run, {"split": TUNED, "step": _best_step(read_metrics(run)), "settings": settings})
 
 
 def _best_step(records: list[dict]) -> int:
@@ -328,13 +330,18 @@ def _best_step(records: list[dict]) -> int:
 
 
 def _tuned(run: Path) -> bool:
-    """Whether the run's policy was tuned after training, or its config asks for no search."""
+    """Whether the run's policy was tuned after training with its config's search settings, or its
+    config asks for no search."""
     config = load_config(run)
-    if not POLICIES.get(config.type).tunes(config):
+    family = POLICIES.get(config.type)
+    if not family.tunes(config):
         return True
     records = read_metrics(run)
-    best = _best_step(records)
-    return any(r.get("split") == TUNED and r.get("step") == best for r in records)
+    best, settings = _best_step(records), family.tune_settings(config)
+    return any(
+        r.get("split") == TUNED and r.get("step") == best and r.get("settings", {}) == settings
+        for r in records
+    )
 
 
 def _accelerator():

@@ -77,6 +77,18 @@ def train_runs(data: Path, out: Path, steps: int, training: dict[str, str]) -> d
     return {n: train_until_finished("dpm", data, out / n, settings, where=w) for n, w in RUNS.items()}
 
 
+def kept(args, path: Path, *runs: Path) -> bool:
+    """Whether `--resume` keeps a finished step's output: it exists and is newer than the config of
+    every run it came from (a run searched again since, e.g. with new candidates, writes its config)."""
+    from mmhub.policy import CONFIG_NAME
+
+    return (
+        args.resume
+        and path.exists()
+        and all(path.stat().st_mtime > (r / CONFIG_NAME).stat().st_mtime for r in runs)
+    )
+
+
 def latest_search(run: Path) -> list[dict]:
     """The candidates of the run's latest braking search: the controller records logged just before
     its last "tuned" mark (a resumed run that trained on to a better step searched again)."""
@@ -136,7 +148,9 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=10, help="trials per object in the final evaluation")
     parser.add_argument("--search-trials", type=int, default=5, help="trials per condition and lookahead")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--resume", action="store_true", help="keep every finished step's outputs")
+    parser.add_argument(
+        "--resume", action="store_true", help="keep every finished step's outputs still current"
+    )
     parser.add_argument("--smoke", action="store_true", help="every step on tiny data (sets the counts)")
     args = parser.parse_args()
     if args.smoke:
@@ -148,10 +162,10 @@ def main() -> None:
 
     data = collect_data(out / "data" / "train", args.episodes)
     runs = train_runs(data, out, args.steps, training)
-    if not (args.resume and (out / "offline" / "metrics.json").exists()):
+    if not kept(args, out / "offline" / "metrics.json"):  # the network's, whatever the search
         evaluate(runs["dpm"], out / "offline", dataset=data)
     curve_file = out / "lookahead.json"
-    if args.resume and curve_file.exists():
+    if kept(args, curve_file, runs["dpm"]):
         best, curve = (json.loads(curve_file.read_text())[k] for k in ("chosen", "curve"))
     else:
         best, curve = lookahead_curve(runs["dpm"], args.search_trials, lookaheads, trial)
@@ -160,12 +174,21 @@ def main() -> None:
     braking = latest_search(runs["dpm"])
     if braking:
         chosen = float(next(r["braking"] for r in braking if r["chosen"]))
-        exponents = sorted({r["braking_force_exponent"] for r in braking if float(r["braking"]) > 0})
+        series = sorted(
+            {
+                (r["braking_force_exponent"], r.get("velocity_source", "forecast"))
+                for r in braking
+                if float(r["braking"]) > 0
+            }
+        )
         curves = {
-            f", force exponent {e}": [
-                r for r in braking if r["braking_force_exponent"] == e or r["braking"] == "0"
+            f", exponent {e}, {v} v": [
+                r
+                for r in braking
+                if r["braking"] == "0"
+                or (r["braking_force_exponent"], r.get("velocity_source", "forecast")) == (e, v)
             ]
-            for e in exponents
+            for e, v in series
         }
         _plot_curve(
             curves, "braking", chosen, "braking at 10 N (deg/s^2; 0 = not modelled)", out / "braking.png"
@@ -176,7 +199,7 @@ def main() -> None:
     for name, run in runs.items():
         for variant, options in VARIANTS.items():
             target = out / "objects" / name / variant
-            if not (args.resume and (target / "metrics.json").exists()):
+            if not kept(args, target / "metrics.json", run):
                 evaluate(
                     run,
                     target,
@@ -267,13 +290,13 @@ def _summary(out: Path, runs: dict, best: int, curve: list[dict], braking: list[
     if braking:
         lines += ["", "## Braking search (`mmhub train dpm`, training conditions)", ""]
         lines += [
-            "| braking at 10 N (deg/s^2) | force exponent | trials | mean offset | mean abs offset "
-            "| within 8 deg |"
+            "| braking at 10 N (deg/s^2) | force exponent | velocity | trials | mean offset "
+            "| mean abs offset | within 8 deg |"
         ]
-        lines += ["|---|---|---|---|---|---|"]
+        lines += ["|---|---|---|---|---|---|---|"]
         lines += [
             f"| {c['braking']}{' (chosen)' if c['chosen'] else ''} | {c['braking_force_exponent']} | "
-            f"{c['trials']} | "
+            f"{c.get('velocity_source', 'forecast') if float(c['braking']) > 0 else '-'} | {c['trials']} | "
             f"{c['mean_offset_deg']:+.1f} | {c['mean_abs_offset_deg']:.1f} | "
             f"{100 * c['within_tolerance']:.0f}% |"
             for c in braking
@@ -291,7 +314,7 @@ def _summary(out: Path, runs: dict, best: int, curve: list[dict], braking: list[
         lines += [
             "",
             f"## `{name}`: trained on {TRAINED_ON[name]}; braking {config.braking:g} deg/s^2 at 10 N, "
-            f"force exponent {config.braking_force_exponent:g}",
+            f"force exponent {config.braking_force_exponent:g}, {config.velocity_source} velocity",
         ]
         for variant in VARIANTS:
             per_object = per_run[name, variant]

@@ -10,6 +10,9 @@ from mmhub.policy import PolicyConfig, config_field, one_of
 TACTILE, ANGLE = "observation.tactile", "annotation.object_angle"
 STEP_SECONDS = 0.01  # one predicted step: the slip suite's 100 Hz
 REFERENCE_FORCE = 10.0  # N on both pads together, where `braking` holds as set
+# where the controller's angular velocity comes from: the forecast's first `velocity_steps` steps,
+# or the change of the model's current-angle estimate over the last `velocity_steps` steps
+VELOCITY_SOURCES = ("forecast", "measured")
 
 
 @dataclass
@@ -46,21 +49,32 @@ class DPMConfig(PolicyConfig):
     lookahead: int = 0
     # the object turns on while the grip force rises after the close, the faster it turned the
     # further: the controller closes once the predicted angle plus v^2 / (2 b) reaches the target,
-    # v the angular velocity the model predicts (deg/s, over `velocity_steps`). A heavier object
-    # brakes more slowly and was calibrated to slip under a firmer squeeze, so b is `braking` at
-    # 10 N on the pads, scaled by (pad force / 10 N)^-braking_force_exponent. braking 0 = not
-    # modelled. `mmhub train dpm` picks both (below); the defaults are what it picked for the
-    # README's data (mean |offset| 1.5 deg on the training conditions; README: the slip numbers)
+    # v the object's angular velocity (deg/s, over `velocity_steps`, from `velocity_source`). A
+    # heavier object brakes more slowly and was calibrated to slip under a firmer squeeze, so b is
+    # `braking` at 10 N on the pads, scaled by (pad force / 10 N)^-braking_force_exponent. braking
+    # 0 = not modelled. `mmhub train dpm` picks all three (below); the defaults are what it picked
+    # for the README's data (README: the slip numbers)
     braking: float = config_field(4500.0, minimum=0)  # deg/s^2
     braking_force_exponent: float = config_field(0.5, minimum=0)
     velocity_steps: int = config_field(5, minimum=1)
+    # the forecast's velocity ran 10-20% above the object's on soft light objects (tuning seeds),
+    # and the run-on it predicts grows with its square; the measured one lags by `velocity_steps`
+    velocity_source: str = config_field("forecast", check=one_of(VELOCITY_SOURCES))
     # after training: `tune_trials` rollouts to `target_angle` per training condition (the objects
     # of the training split, static or dynamic as recorded) and candidate, on tuning seeds: no
-    # braking, then every braking x exponent. The least mean |offset| is written to the run's config
-    # and every candidate to its metrics. 0 keeps `braking` and its exponent as set
+    # braking, then every braking x exponent x velocity source. The least mean |offset| is written
+    # to the run's config and every candidate to its metrics. 0 keeps the settings as set
     tune_trials: int = config_field(5, minimum=0)
     tune_brakings: list[float] = field(default_factory=lambda: [2000.0, 3000.0, 4500.0, 7000.0])
     tune_braking_force_exponents: list[float] = field(default_factory=lambda: [0.0, 0.5])
+    tune_velocity_sources: list[str] = config_field(
+        factory=lambda: list(VELOCITY_SOURCES),
+        check=lambda v: (
+            None
+            if v and set(v) <= set(VELOCITY_SOURCES)
+            else f"must list some of {', '.join(VELOCITY_SOURCES)}, got {v!r}"
+        ),
+    )
     confirm_steps: int = 5  # grasp validated: predictions below the target for this many steps
     eval_targets: list[float] = field(default_factory=lambda: [20.0 * i for i in range(1, 9)])  # 20..160
 

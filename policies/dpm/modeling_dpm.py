@@ -4,7 +4,8 @@ Two recurrent layers read the window of static taxels and dynamic channels, thei
 flattened and three dense layers separated by dropout predict the object's angle for the next 20
 steps. Control is deterministic (dropout off); `predict(samples=500)` keeps dropout on for Monte
 Carlo dropout. The controller (eq. 2.3) closes the gripper once the predicted angle `lookahead`
-steps ahead, plus the distance the object needs to brake at its predicted speed, reaches the target.
+steps ahead, plus the distance the object needs to brake at its speed (forecast, or measured from
+the model's recent current-angle estimates), reaches the target.
 """
 
 from __future__ import annotations
@@ -88,21 +89,33 @@ class DPMPolicy(Policy):
     # --- the controller (eq. 2.3) -----------------------------------------------------------
     def reset(self) -> None:
         self._window: deque[np.ndarray] = deque(maxlen=self.config.history + 1)
+        self._estimates: deque[float] = deque(maxlen=self.config.velocity_steps + 1)  # predicted[0]s
         self._confirmed = 0
         self._closed = False
         self.last_prediction: np.ndarray | None = None
 
+    def velocity(self, predicted: np.ndarray) -> float:
+        """The object's angular velocity (deg/s, >= 0): over the forecast's first `velocity_steps`
+        steps, or ("measured") over the current-angle estimates of the last ones `select_action`
+        made (fewer at a rollout's start; 0 before the second)."""
+        if self.config.velocity_source == "measured":
+            if len(self._estimates) < 2:
+                return 0.0
+            change, steps = self._estimates[-1] - self._estimates[0], len(self._estimates) - 1
+        else:
+            steps = self.config.velocity_steps
+            change = float(predicted[steps] - predicted[0])
+        return max(0.0, change / (steps * STEP_SECONDS))
+
     def stopping_angle(self, predicted: np.ndarray, pad_force: float = REFERENCE_FORCE) -> float:
         """Where the object would come to rest if the gripper closed now: the angle predicted
-        `lookahead` steps ahead plus v^2 / (2 b), v the predicted angular velocity (deg/s) and b the
+        `lookahead` steps ahead plus v^2 / (2 b), v its angular velocity (`velocity`) and b the
         braking at this total `pad_force` (N)."""
         ahead = float(predicted[self.config.lookahead])
         if self.config.braking <= 0:
             return ahead
-        k = self.config.velocity_steps
-        velocity = max(0.0, float(predicted[k] - predicted[0]) / (k * STEP_SECONDS))
         scale = (max(pad_force, 0.1) / REFERENCE_FORCE) ** -self.config.braking_force_exponent
-        return ahead + velocity**2 / (2 * self.config.braking * scale)
+        return ahead + self.velocity(predicted) ** 2 / (2 * self.config.braking * scale)
 
     @torch.no_grad()
     def select_action(self, observation: dict[str, Any]) -> np.ndarray:
@@ -114,6 +127,7 @@ class DPMPolicy(Policy):
         target = float(observation.get("goal.angle", self.config.target_angle))
         if not self._closed and len(self._window) == self._window.maxlen:
             self.last_prediction = self.predict({TACTILE: np.stack(self._window)}).mean.numpy()
+            self._estimates.append(float(self.last_prediction[0]))
             pad_force = float(self._window[-1][: PADS * TAXELS].sum())
             stopping = self.stopping_angle(self.last_prediction, pad_force)
             if self._confirmed < self.config.confirm_steps:  # the grasp is validated first
@@ -126,11 +140,19 @@ class DPMPolicy(Policy):
     def tunes(cls, config: DPMConfig) -> bool:
         return config.tune_trials > 0
 
+    @classmethod
+    def tune_settings(cls, config: DPMConfig) -> dict[str, Any]:
+        return {
+            k: getattr(config, k)
+            for k in ("tune_trials", "tune_brakings", "tune_braking_force_exponents", "tune_velocity_sources")
+        }
+
     def tune(self, run: Path, train_episodes: list[dict], progress: bool = True) -> None:
-        """Pick `braking` and its force exponent (no braking, or `tune_brakings` x
-        `tune_braking_force_exponents`) by rollouts in the training split's conditions (each object,
-        static or dynamic as recorded; `controller_search`, tuning seeds); write them to the run's
-        config, every candidate to its metrics (split "controller")."""
+        """Pick `braking`, its force exponent and the velocity source (no braking, or
+        `tune_brakings` x `tune_braking_force_exponents` x `tune_velocity_sources`) by rollouts in
+        the training split's conditions (each object, static or dynamic as recorded;
+        `controller_search`, tuning seeds); write them to the run's config, every candidate to its
+        metrics (split "controller")."""
         from mmhub.runs import log_metrics
 
         from .controller_search import TARGET_KEY, search
@@ -143,10 +165,12 @@ class DPMPolicy(Policy):
         if not recorded:
             raise ValueError(f"{run}: the training episodes name no slip object to tune the controller on")
         conditions = [{"object": obj, "dynamic": dynamic} for obj, dynamic in sorted(recorded)]
-        candidates = [{"braking": "0", "braking_force_exponent": "0"}] + [
-            {"braking": str(b), "braking_force_exponent": str(e)}
+        sources = self.config.tune_velocity_sources
+        candidates = [{"braking": "0", "braking_force_exponent": "0", "velocity_source": sources[0]}] + [
+            {"braking": str(b), "braking_force_exponent": str(e), "velocity_source": v}
             for b in self.config.tune_brakings
             for e in self.config.tune_braking_force_exponents
+            for v in sources
         ]
         best, curve = search(
             run, candidates, conditions, self.config.tune_trials, self.config.target_angle, progress=progress
@@ -155,13 +179,15 @@ class DPMPolicy(Policy):
             log_metrics(
                 run, {"split": "controller", "conditions": conditions, "chosen": i == best, **outcome}
             )
-        chosen = {k: float(curve[best][k]) for k in candidates[0]}
+        chosen = {k: float(curve[best][k]) for k in ("braking", "braking_force_exponent")}
+        chosen["velocity_source"] = curve[best]["velocity_source"]
         self.config = dataclasses.replace(self.config, **chosen)
         self.save_pretrained(run)
         if progress:
             print(
                 f"controller: braking {self.config.braking:g} deg/s^2 at {REFERENCE_FORCE:g} N, force "
-                f"exponent {self.config.braking_force_exponent:g} ({TARGET_KEY} "
+                f"exponent {self.config.braking_force_exponent:g}, {self.config.velocity_source} "
+                f"velocity ({TARGET_KEY} "
                 f"{curve[best][TARGET_KEY]:.1f} over {conditions}, tuning seeds)"
             )
 

@@ -123,6 +123,31 @@ def test_braking_closes_earlier_the_faster_the_object_is_predicted_to_turn(dpm_r
     assert closing_angle(200.0) == 80 and closing_angle(20.0) == 90
 
 
+def test_measured_velocity_comes_from_the_current_angle_estimates_not_the_forecast(dpm_run, monkeypatch):
+    policy = load_policy(dpm_run)
+    policy.config.confirm_steps, policy.config.braking, policy.config.braking_force_exponent = 1, 2000.0, 0.0
+    current = []
+
+    def fake_predict(observation, samples=1):  # 2 degrees more at every 10 ms step: 200 deg/s
+        current.append(40 + 2 * len(current))
+        return Prediction(mean=torch.full((21,), float(current[-1])))  # a forecast standing still
+
+    monkeypatch.setattr(policy, "predict", fake_predict)
+    obs = {TACTILE: np.zeros(58, np.float32), "grip.loosened": np.float32(243), "goal.angle": np.float32(90)}
+
+    def closing_angle(source: str) -> float:
+        policy.config.velocity_source = source
+        policy.reset()
+        current.clear()
+        while policy.select_action(obs)[0] < 255:
+            pass
+        return current[-1]
+
+    # measured: 200^2 / (2 * 2000) = 10 degrees of run-on, so it closes at 80; the forecast's 0 at 90
+    assert closing_angle("measured") == 80 and closing_angle("forecast") == 90
+    assert policy.velocity(np.zeros(21)) == 0.0, "the forecast's velocity"
+
+
 def test_braking_is_slower_under_the_firmer_squeeze_of_a_heavier_object(dpm_run):
     policy = load_policy(dpm_run)
     policy.config.braking, policy.config.braking_force_exponent = 2000.0, 0.5
@@ -165,6 +190,8 @@ def test_cli_collects_trains_and_evaluates_on_the_slip_suite(tmp_path, capsys):
         "tune_brakings=[3000]",
         "--set",
         "tune_braking_force_exponents=[0]",
+        "--set",
+        'tune_velocity_sources=["forecast"]',
     ]
     assert (
         main(["train", "dpm", "--dataset", str(data), "--out", str(run), "--set", "steps=20", *tuning]) == 0
@@ -183,6 +210,21 @@ def test_cli_collects_trains_and_evaluates_on_the_slip_suite(tmp_path, capsys):
     searched_once = (run / "metrics.jsonl").read_text()
     assert main(["train", "dpm", "--dataset", str(data), "--out", str(run), "--resume"]) == 0
     assert (run / "metrics.jsonl").read_text() == searched_once, "a finished run is not searched again"
+    config = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(
+        json.dumps({**config, "tune_velocity_sources": ["forecast", "measured"]})
+    )
+    assert main(["train", "dpm", "--dataset", str(data), "--out", str(run), "--resume"]) == 0
+    searched_again = [
+        r
+        for r in map(json.loads, (run / "metrics.jsonl").read_text().splitlines())
+        if r["split"] == "controller"
+    ][len(searched) :]
+    assert [(float(r["braking"]), r["velocity_source"]) for r in searched_again] == [
+        (0, "forecast"),
+        (3000, "forecast"),
+        (3000, "measured"),
+    ], "a run whose search settings changed searches again"
     args = ["eval", str(run), "--env", "slip", "--target", "90", "--trials", "1", "--object", "5"]
     assert main([*args, "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
