@@ -295,10 +295,15 @@ class Policy(nn.Module, ABC):
         return False
 
     @classmethod
+    def tune_fields(cls) -> tuple[str, ...]:
+        """The config fields `tune`'s search depends on: a run whose values of them changed since
+        its search (`train --resume --set` of new candidates, an old run after a new field) searches
+        its trained policy again."""
+        return ()
+
+    @classmethod
     def tune_settings(cls, config: PolicyConfig) -> dict[str, Any]:
-        """The config fields `tune`'s search depends on: a run whose settings changed since its
-        search (a resumed run with a new candidate list, an old run after a new one) searches again."""
-        return {}
+        return {k: getattr(config, k) for k in cls.tune_fields()}
 
     def tune(self, run: Path, train_episodes: list[dict], progress: bool = True) -> None:  # noqa: B027
         """After training: settings chosen by trying the trained policy out (the DPM's controller),

@@ -164,8 +164,8 @@ def train(
     """Train `family` on `dataset` into the run folder `out`; return `out`, which then holds a policy.
 
     `resume` continues from the latest checkpoint with the run's config, episodes and split; of
-    `overrides`, only the config's resumable fields (`steps`, `eval_every`) may change then, and
-    anything else is refused (ConfigError) rather than ignored."""
+    `overrides`, only the config's resumable fields (`steps`, `eval_every`, a search's candidates)
+    may change then, and anything else is refused (ConfigError) rather than ignored."""
     run = Path(out)
     policy_cls = POLICIES.get(family)
     if policy_cls.scripted:
@@ -306,18 +306,22 @@ def train(
             f"(last: {last.get('loss')} at step {last.get('step')}); try a smaller lr"
         )
     if main:
-        _tune_once(run, [table.episode_info[e] for e in splits["train"]], progress)
+        # a resume's overrides reach the search too (e.g. new candidates for the trained model)
+        searched = (
+            {k: v for k, v in (overrides or {}).items() if k in policy_cls.tune_fields()} if resume else {}
+        )
+        _tune_once(run, [table.episode_info[e] for e in splits["train"]], progress, searched)
     accelerator.wait_for_everyone()
     return run
 
 
-def _tune_once(run: Path, train_episodes: list[dict], progress: bool) -> None:
+def _tune_once(run: Path, train_episodes: list[dict], progress: bool, overrides: dict[str, str]) -> None:
     """The run's policy tuned by its family's search, unless that very policy was tuned already
     with the same search settings: a resumed run that found no better step keeps its search (and
     does not repeat minutes of rollouts), one that crashed mid-search searches again."""
-    if _tuned(run):
+    if _tuned(run, overrides):
         return
-    policy = load_policy(run)
+    policy = load_policy(run, overrides)
     policy.tune(run, train_episodes, progress)
     settings = type(policy).tune_settings(policy.config)
     log_metrics(run, {"split": TUNED, "step": _best_step(read_metrics(run)), "settings": settings})
@@ -329,10 +333,10 @@ def _best_step(records: list[dict]) -> int:
     return min(finite, key=lambda r: r["loss"])["step"] if finite else 0
 
 
-def _tuned(run: Path) -> bool:
-    """Whether the run's policy was tuned after training with its config's search settings, or its
-    config asks for no search."""
-    config = load_config(run)
+def _tuned(run: Path, overrides: dict[str, str] | None = None) -> bool:
+    """Whether the run's policy was tuned after training with its config's search settings (with
+    `overrides`), or its config asks for no search."""
+    config = load_config(run).with_overrides(overrides or {})
     family = POLICIES.get(config.type)
     if not family.tunes(config):
         return True

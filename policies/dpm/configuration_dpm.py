@@ -63,12 +63,16 @@ class DPMConfig(PolicyConfig):
     # after training: `tune_trials` rollouts to `target_angle` per training condition (the objects
     # of the training split, static or dynamic as recorded) and candidate, on tuning seeds: no
     # braking, then every braking x exponent x velocity source. The least mean |offset| is written
-    # to the run's config and every candidate to its metrics. 0 keeps the settings as set
-    tune_trials: int = config_field(5, minimum=0)
-    tune_brakings: list[float] = field(default_factory=lambda: [2000.0, 3000.0, 4500.0, 7000.0])
-    tune_braking_force_exponents: list[float] = field(default_factory=lambda: [0.0, 0.5])
+    # to the run's config and every candidate to its metrics. 0 keeps the settings as set.
+    # Resumable: `train --resume --set tune_...` searches the trained model again
+    tune_trials: int = config_field(5, minimum=0, resumable=True)
+    tune_brakings: list[float] = config_field(
+        factory=lambda: [2000.0, 3000.0, 4500.0, 5500.0, 7000.0], resumable=True
+    )
+    tune_braking_force_exponents: list[float] = config_field(factory=lambda: [0.0, 0.5], resumable=True)
     tune_velocity_sources: list[str] = config_field(
         factory=lambda: list(VELOCITY_SOURCES),
+        resumable=True,
         check=lambda v: (
             None
             if v and set(v) <= set(VELOCITY_SOURCES)

@@ -141,11 +141,8 @@ class DPMPolicy(Policy):
         return config.tune_trials > 0
 
     @classmethod
-    def tune_settings(cls, config: DPMConfig) -> dict[str, Any]:
-        return {
-            k: getattr(config, k)
-            for k in ("tune_trials", "tune_brakings", "tune_braking_force_exponents", "tune_velocity_sources")
-        }
+    def tune_fields(cls) -> tuple[str, ...]:
+        return ("tune_trials", "tune_brakings", "tune_braking_force_exponents", "tune_velocity_sources")
 
     def tune(self, run: Path, train_episodes: list[dict], progress: bool = True) -> None:
         """Pick `braking`, its force exponent and the velocity source (no braking, or

@@ -210,11 +210,8 @@ def test_cli_collects_trains_and_evaluates_on_the_slip_suite(tmp_path, capsys):
     searched_once = (run / "metrics.jsonl").read_text()
     assert main(["train", "dpm", "--dataset", str(data), "--out", str(run), "--resume"]) == 0
     assert (run / "metrics.jsonl").read_text() == searched_once, "a finished run is not searched again"
-    config = json.loads((run / "config.json").read_text())
-    (run / "config.json").write_text(
-        json.dumps({**config, "tune_velocity_sources": ["forecast", "measured"]})
-    )
-    assert main(["train", "dpm", "--dataset", str(data), "--out", str(run), "--resume"]) == 0
+    more = ["--set", 'tune_velocity_sources=["forecast", "measured"]']
+    assert main(["train", "dpm", "--dataset", str(data), "--out", str(run), "--resume", *more]) == 0
     searched_again = [
         r
         for r in map(json.loads, (run / "metrics.jsonl").read_text().splitlines())
@@ -224,7 +221,7 @@ def test_cli_collects_trains_and_evaluates_on_the_slip_suite(tmp_path, capsys):
         (0, "forecast"),
         (3000, "forecast"),
         (3000, "measured"),
-    ], "a run whose search settings changed searches again"
+    ], "--resume with new search settings searches the trained model again"
     args = ["eval", str(run), "--env", "slip", "--target", "90", "--trials", "1", "--object", "5"]
     assert main([*args, "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
