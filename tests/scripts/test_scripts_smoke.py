@@ -293,9 +293,11 @@ def test_eval_slip(smoke_runs):
         assert config["lookahead"] == DPMConfig().lookahead, "the curve must not rewrite the run's config"
         searched = [json.loads(line) for line in (out / run / "metrics.jsonl").read_text().splitlines()]
         chosen = [r for r in searched if r["split"] == "controller" and r["chosen"]]
-        assert [(float(r["braking"]), float(r["braking_force_exponent"])) for r in chosen] == [
-            (config["braking"], config["braking_force_exponent"])
-        ], "training chose the run's braking"
+        assert [
+            (float(r["braking"]), float(r["braking_force_exponent"]), r["velocity_source"]) for r in chosen
+        ] == [(config["braking"], config["braking_force_exponent"], config["velocity_source"])], (
+            "training chose the run's braking"
+        )
         for variant in ("static", "dynamic"):
             final = json.loads((out / "objects" / run / variant / "metrics.json").read_text())
             assert final["config_overrides"] == {} and list(final["per_object"]) == ["1"]
@@ -303,7 +305,7 @@ def test_eval_slip(smoke_runs):
 
     def tuned_on(run: str) -> set[tuple[int, bool]]:
         records = [json.loads(line) for line in (out / run / "metrics.jsonl").read_text().splitlines()]
-        assert records[-1] == {"split": "tuned", "step": records[-1]["step"]}, "the search is marked done"
+        assert records[-1]["split"] == "tuned" and "settings" in records[-1], "the search is marked done"
         searched = next(r for r in reversed(records) if r["split"] == "controller")
         return {(c["object"], c["dynamic"]) for c in searched["conditions"]}
 
