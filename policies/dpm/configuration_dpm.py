@@ -58,7 +58,9 @@ class DPMConfig(PolicyConfig):
     braking_force_exponent: float = config_field(0.5, minimum=0)
     velocity_steps: int = config_field(5, minimum=1)
     # the forecast's velocity ran 10-20% above the object's on soft light objects (tuning seeds),
-    # and the run-on it predicts grows with its square; the measured one lags by `velocity_steps`
+    # and the run-on it predicts grows with its square; the measured one lags by `velocity_steps`.
+    # Searched with both (README's data), training chose the forecast's for every run: the search
+    # tries only it unless `tune_velocity_sources` names both (half the rollouts)
     velocity_source: str = config_field("forecast", check=one_of(VELOCITY_SOURCES))
     # after training: `tune_trials` rollouts to `target_angle` per training condition (the objects
     # of the training split, static or dynamic as recorded) and candidate, on tuning seeds: no
@@ -71,7 +73,7 @@ class DPMConfig(PolicyConfig):
     )
     tune_braking_force_exponents: list[float] = config_field(factory=lambda: [0.0, 0.5], resumable=True)
     tune_velocity_sources: list[str] = config_field(
-        factory=lambda: list(VELOCITY_SOURCES),
+        factory=lambda: ["forecast"],
         resumable=True,
         check=lambda v: (
             None
