@@ -77,16 +77,22 @@ def train_runs(data: Path, out: Path, steps: int, training: dict[str, str]) -> d
     return {n: train_until_finished("dpm", data, out / n, settings, where=w) for n, w in RUNS.items()}
 
 
-def kept(args, path: Path, *runs: Path) -> bool:
+def kept(resume: bool, path: Path, *runs: Path) -> bool:
     """Whether `--resume` keeps a finished step's output: it exists and is newer than the config of
     every run it came from (a run searched again since, e.g. with new candidates, writes its config)."""
     from mmhub.policy import CONFIG_NAME
 
     return (
-        args.resume
+        resume
         and path.exists()
         and all(path.stat().st_mtime > (r / CONFIG_NAME).stat().st_mtime for r in runs)
     )
+
+
+def braking_series(candidate: dict) -> tuple[str, str]:
+    """A braking candidate's line in the figure: its force exponent and velocity source (searches
+    recorded before the source existed used the forecast)."""
+    return candidate["braking_force_exponent"], candidate.get("velocity_source", "forecast")
 
 
 def latest_search(run: Path) -> list[dict]:
@@ -162,10 +168,10 @@ def main() -> None:
 
     data = collect_data(out / "data" / "train", args.episodes)
     runs = train_runs(data, out, args.steps, training)
-    if not kept(args, out / "offline" / "metrics.json"):  # the network's, whatever the search
+    if not kept(args.resume, out / "offline" / "metrics.json"):  # the network's, whatever the search
         evaluate(runs["dpm"], out / "offline", dataset=data)
     curve_file = out / "lookahead.json"
-    if kept(args, curve_file, runs["dpm"]):
+    if kept(args.resume, curve_file, runs["dpm"]):
         best, curve = (json.loads(curve_file.read_text())[k] for k in ("chosen", "curve"))
     else:
         best, curve = lookahead_curve(runs["dpm"], args.search_trials, lookaheads, trial)
@@ -174,19 +180,10 @@ def main() -> None:
     braking = latest_search(runs["dpm"])
     if braking:
         chosen = float(next(r["braking"] for r in braking if r["chosen"]))
-        series = sorted(
-            {
-                (r["braking_force_exponent"], r.get("velocity_source", "forecast"))
-                for r in braking
-                if float(r["braking"]) > 0
-            }
-        )
+        series = sorted({braking_series(r) for r in braking if float(r["braking"]) > 0})
         curves = {
             f", exponent {e}, {v} v": [
-                r
-                for r in braking
-                if r["braking"] == "0"
-                or (r["braking_force_exponent"], r.get("velocity_source", "forecast")) == (e, v)
+                r for r in braking if r["braking"] == "0" or braking_series(r) == (e, v)
             ]
             for e, v in series
         }
@@ -199,7 +196,7 @@ def main() -> None:
     for name, run in runs.items():
         for variant, options in VARIANTS.items():
             target = out / "objects" / name / variant
-            if not kept(args, target / "metrics.json", run):
+            if not kept(args.resume, target / "metrics.json", run):
                 evaluate(
                     run,
                     target,
@@ -296,7 +293,7 @@ def _summary(out: Path, runs: dict, best: int, curve: list[dict], braking: list[
         lines += ["|---|---|---|---|---|---|---|"]
         lines += [
             f"| {c['braking']}{' (chosen)' if c['chosen'] else ''} | {c['braking_force_exponent']} | "
-            f"{c.get('velocity_source', 'forecast') if float(c['braking']) > 0 else '-'} | {c['trials']} | "
+            f"{braking_series(c)[1] if float(c['braking']) > 0 else '-'} | {c['trials']} | "
             f"{c['mean_offset_deg']:+.1f} | {c['mean_abs_offset_deg']:.1f} | "
             f"{100 * c['within_tolerance']:.0f}% |"
             for c in braking

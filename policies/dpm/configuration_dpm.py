@@ -52,8 +52,9 @@ class DPMConfig(PolicyConfig):
     # v the object's angular velocity (deg/s, over `velocity_steps`, from `velocity_source`). A
     # heavier object brakes more slowly and was calibrated to slip under a firmer squeeze, so b is
     # `braking` at 10 N on the pads, scaled by (pad force / 10 N)^-braking_force_exponent. braking
-    # 0 = not modelled. `mmhub train dpm` picks all three (below); the defaults are what it picked
-    # for the README's data (README: the slip numbers)
+    # 0 = not modelled. `mmhub train dpm` picks the braking and its exponent, and the velocity
+    # source where asked (below); the defaults are what it picked for the README's data (README:
+    # the slip numbers)
     braking: float = config_field(4500.0, minimum=0)  # deg/s^2
     braking_force_exponent: float = config_field(0.5, minimum=0)
     velocity_steps: int = config_field(5, minimum=1)
