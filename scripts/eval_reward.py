@@ -76,16 +76,18 @@ MODELS = {
 }
 TOP = BEHAVIOURS.index("top")
 # tabletop: the suite's defaults (joints, velocities, gripper, image; eq. 6.3 pairs of any two
-# behaviours), half the pairs one behaviour field apart, the image max-pooled instead of kept as a
-# grid (the candidates, chosen on validation), and the defaults without the image
+# behaviours) with the image kept as a grid, half the pairs one behaviour field apart, the image
+# max-pooled, max-pooled beside its difference from the first image (the candidates, chosen on
+# validation), and the defaults without the image
 NO_IMAGE = json.dumps(json.loads(REWARD_TABLETOP["channels"])[:-1])
 TABLETOP_MODELS = {
     "any_pairs": {"image_pooling": "grid"},
     "near_pairs": {"image_pooling": "grid", "near_fraction": "0.5"},
-    "max_pooled_image": {},  # the suite's defaults: chosen this way on validation
+    "max_pooled_image": {"image_pooling": "max", "image_motion": "false"},
+    "motion_image": {"image_pooling": "max", "image_motion": "true"},
     "no_image": {"channels": NO_IMAGE},
 }
-CANDIDATES = ("any_pairs", "near_pairs", "max_pooled_image")
+CANDIDATES = ("any_pairs", "near_pairs", "max_pooled_image", "motion_image")
 nan = float("nan")
 # (row, model, trajectories, descriptions, research's top / middle / bottom)
 ROWS = [

@@ -132,6 +132,9 @@ class RewardConfig(PolicyConfig):
     # keeps where things are) or "max" (the strongest response of each channel anywhere: what is
     # in the image wherever it is)
     image_pooling: str = config_field("grid", check=one_of(IMAGE_POOLING))
+    # each image also as its difference from the trajectory's first image: what moved since the
+    # start (the picked cup, the poured balls) stands out from what stayed (6 planes into the CNN)
+    image_motion: bool = False
     max_length: int = config_field(200, minimum=2)  # frames per trajectory (mountaincar's step limit)
     # --- language: WordPiece tokens of the MiniLM wheel's tokenizer.json (no padding), then either
     # the frozen MiniLM encoder's token states ("minilm": meaning shared across synonyms) or a

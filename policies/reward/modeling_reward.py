@@ -52,8 +52,17 @@ class ChannelEmbedding(nn.Module):
         return tokens, torch.cat([valid.new_ones(len(valid), 1), valid], 1)
 
 
+def frame_planes(frames: torch.Tensor, keep: int, motion: bool) -> torch.Tensor:
+    """A trajectory's last `keep` uint8 frames (N, 3, h, w) as the CNN's input planes in [0, 1], with
+    `motion` also their difference from the trajectory's first frame, in [-1, 1]: (N, 3 or 6, h, w)."""
+    planes = frames[-keep:].float() / 255
+    if not motion:
+        return planes
+    return torch.cat([planes, planes - frames[0].float() / 255], 1)
+
+
 class FrameEncoder(nn.Module):
-    """An image channel's small CNN: uint8 frames (N, 3, h, w) -> (N, image_features). A 4x4 patch
+    """An image channel's small CNN: input planes (N, 3 or 6, h, w) -> (N, image_features). A 4x4 patch
     convolution, two stride-2 convolutions, then the last feature map flattened (`grid`: where things
     are) or max-pooled per channel (`max`: what is there), and a linear map. Sized by measurement:
     1,600 72x128 frames forward and backward take 0.4 s on this CPU, 4.7 s with a 5x5 stride-2 first
@@ -62,7 +71,7 @@ class FrameEncoder(nn.Module):
     def __init__(self, config: RewardConfig) -> None:
         super().__init__()
         self.convolutions = nn.Sequential(
-            nn.Conv2d(3, 8, 4, stride=4),
+            nn.Conv2d(6 if config.image_motion else 3, 8, 4, stride=4),
             nn.ReLU(),
             nn.Conv2d(8, 16, 3, stride=2, padding=1),
             nn.ReLU(),
@@ -75,11 +84,12 @@ class FrameEncoder(nn.Module):
             else nn.Sequential(nn.AdaptiveMaxPool2d(1), nn.Flatten(1))
         )
         with torch.no_grad():
-            cells = self.pool(self.convolutions(torch.zeros(1, 3, *config.image_size))).shape[1]
+            planes = self.convolutions[0].in_channels
+            cells = self.pool(self.convolutions(torch.zeros(1, planes, *config.image_size))).shape[1]
         self.project = nn.Linear(cells, config.image_features)
 
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        return self.project(self.pool(self.convolutions(frames.float() / 255)))
+    def forward(self, planes: torch.Tensor) -> torch.Tensor:
+        return self.project(self.pool(self.convolutions(planes)))
 
 
 class AttentionBlock(nn.Module):
@@ -211,7 +221,7 @@ class RewardPolicy(Policy):
         """Per trajectory its frames through the CNN, padded: each distinct sequence once (a training
         batch scores every trajectory against two sentences)."""
         keep = -(-self.config.max_length // self.config.image_every)
-        unique = {id(s): s[-keep:] for s in sequences}
+        unique = {id(s): frame_planes(s, keep, self.config.image_motion) for s in sequences}
         encoded = self.frame_encoders[name](torch.cat(list(unique.values())))
         by_id = dict(zip(unique, encoded.split([len(s) for s in unique.values()]), strict=True))
         return pad_sequences([by_id[id(s)] for s in sequences])

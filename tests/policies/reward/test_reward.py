@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 from mmhub.policies.reward.configuration_reward import RewardConfig
-from mmhub.policies.reward.modeling_reward import RewardPolicy
+from mmhub.policies.reward.modeling_reward import RewardPolicy, frame_planes
 from mmhub.policies.reward.processor_reward import Episode, PairSamples, SentenceFeatures, token_ids
 from mmhub.policies.reward.sarsa import SarsaLambda, TileCoder
 
@@ -209,7 +209,8 @@ def test_training_separates_behaviours_and_round_trips(tmp_path):
     assert float(loaded.predict((t, "the car reaches the top")).std) == 0
 
 
-def test_image_and_difference_channels_score_and_round_trip(tmp_path):
+@pytest.mark.parametrize("motion", [False, True])
+def test_image_and_difference_channels_score_and_round_trip(tmp_path, motion):
     torch.manual_seed(0)
     shapes = {"observation.state": [2], "observation.images.overview": [3, 16, 24]}
     config = RewardConfig(
@@ -222,6 +223,7 @@ def test_image_and_difference_channels_score_and_round_trip(tmp_path):
         **{"language_encoder": "learned", "max_length": 40, "model_size": 16, "mlp_hidden": 16},
         image_every=4,
         image_size=[8, 12],
+        image_motion=motion,
     )
     policy = RewardPolicy(config, stats=STATS).eval()
     rng = np.random.default_rng(5)
@@ -254,6 +256,18 @@ def test_image_and_difference_channels_score_and_round_trip(tmp_path):
                 feature_shapes=shapes, channels=["both=observation.state,observation.images.overview"]
             )
         )
+
+
+def test_motion_planes_show_what_moved_since_the_trajectorys_first_image():
+    frames = torch.zeros(3, 3, 4, 4, dtype=torch.uint8)
+    frames[2, 0, 1, 1] = 255  # one pixel turns red in the last frame
+    assert torch.equal(frame_planes(frames, 3, motion=False), frames.float() / 255)
+    planes = frame_planes(frames, 2, motion=True)  # the last two frames, against the very first
+    assert planes.shape == (2, 6, 4, 4)
+    assert not planes[0, 3:].any()  # nothing moved yet
+    assert planes[1, 3, 1, 1] == 1 and planes[1, 3:].abs().sum() == 1
+    frames[0, 0, 1, 1] = 255  # the pixel was red at the start: the later frames show it gone
+    assert frame_planes(frames, 2, motion=True)[0, 3, 1, 1] == -1
 
 
 def test_the_tabletop_layout_parses_into_the_researchs_four_channels():
