@@ -86,6 +86,11 @@ class LangVisuomotorConfig(PolicyConfig):
     phase_weight: float = config_field(20.0, minimum=0)
     smoothness_weight: float = config_field(50.0, minimum=0)  # mean squared change of W between steps
     progression_weight: float = config_field(14.0, minimum=0)  # MSE of Delta against length / max_length
+    # beyond the research: W_t's far future, each `future_stride`-th step's weights read at the
+    # demonstrated phases of every later step against the demonstrated actions there (the per-DoF
+    # weighted MSE); reported always, trained when the weight is above 0
+    future_weight: float = config_field(0.0, minimum=0)
+    future_stride: int = config_field(10, minimum=1)
     # per action value (6 joints, gripper); the research's for its 7-DoF arm, the last its gripper
     dof_weights: list[float] = config_field(factory=lambda: [3.0, 3.0, 3.0, 1.0, 0.5, 1.0, 0.1])
     # --- optimisation (the research's Adam, 1e-4, batch 16)

@@ -318,6 +318,8 @@ class LangVisuomotorPolicy(Policy):
                 ((out.weights[:, 1:] - out.weights[:, :-1]) ** 2).mean((-2, -1)), valid[:, 1:] & valid[:, :-1]
             )
             parts["progression"] = ((out.progression - lengths / c.max_length) ** 2).mean()
+            phase = batch[PHASE].float()[:, :steps, 0]
+            parts["future"] = self._future_loss(out.weights, phase, demonstrated, valid)
         labels = self._batch_detections(batch)[1]
         accuracy = torch.zeros(())
         if c.attention == "gated":
@@ -328,9 +330,22 @@ class LangVisuomotorPolicy(Policy):
             "phase": c.phase_weight,
             "smoothness": c.smoothness_weight,
             "progression": c.progression_weight,
+            "future": c.future_weight,
         }
         loss = sum((weights[k] * v for k, v in parts.items() if weights[k] > 0), torch.zeros(()))
         return {"loss": loss, **{k: v.detach() for k, v in parts.items()}, "attention_accuracy": accuracy}
+
+    def _future_loss(
+        self, weights: torch.Tensor, phase: torch.Tensor, demonstrated: torch.Tensor, valid: torch.Tensor
+    ) -> torch.Tensor:
+        """The weights (B, T, dofs, kernels) of every `future_stride`-th step t read at the
+        demonstrated phases (B, T) of the steps s >= t, against the demonstrated actions there: what
+        the primitive of step t says of the rest of the sub-task (`predict`'s future trajectory)."""
+        starts = torch.arange(0, weights.shape[1], self.config.future_stride, device=weights.device)
+        future = self.primitive_actions(weights[:, starts, None], phase[:, None])  # (B, starts, T, dofs)
+        error = ((future - demonstrated[:, None]) ** 2 * self.dof_weights).mean(-1)
+        later = torch.arange(weights.shape[1], device=weights.device)[None] >= starts[:, None]
+        return masked_mean(error, valid[:, None, :] & valid[:, starts, None] & later[None])
 
     def _batch_detections(self, batch: dict[str, Any]) -> tuple[torch.Tensor, torch.Tensor]:
         """The candidates (B, slots, 5) and attention labels (B,): those `select_samples` computed, or

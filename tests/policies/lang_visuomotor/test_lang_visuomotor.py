@@ -191,6 +191,27 @@ def test_losses_ignore_padding_and_a_zero_weight_switches_one_off():
     torch.testing.assert_close(losses["progression"], ((rollout.progression - lengths) ** 2).mean())
 
 
+def test_the_future_loss_reads_each_strideth_primitive_at_the_later_demonstrated_phases():
+    policy = small_policy(future_stride=4).eval()
+    batch = episode_batch(np.random.default_rng(2), 3, lengths=[5, LENGTH, 9])
+    with torch.no_grad():
+        rollout = policy.rollout(batch)
+    demonstrated = policy.processor.action(batch[ACTION])
+    errors, counts = 0.0, 0
+    for b, length in enumerate([5, LENGTH, 9]):
+        for t in range(0, LENGTH, 4):
+            for s in range(t, length):
+                if t < length:  # a start in the padding reads nothing
+                    action = policy.primitive_actions(rollout.weights[b, t], batch[PHASE][b, s, 0])
+                    errors += float(((action - demonstrated[b, s]) ** 2 * policy.dof_weights).mean())
+                    counts += 1
+    losses = policy(batch)
+    assert float(losses["future"]) == pytest.approx(errors / counts, rel=1e-5)
+    assert float(small_policy(future_stride=4, future_weight=2.0).eval()(batch)["loss"]) == pytest.approx(
+        float(losses["loss"] + 2.0 * losses["future"]), rel=1e-5
+    )
+
+
 def test_attention_learns_to_pick_the_slot_the_instruction_names():
     policy = small_policy(
         trajectory_weight=0.0, phase_weight=0.0, smoothness_weight=0.0, progression_weight=0.0
