@@ -75,19 +75,27 @@ MODELS = {
     "learned_language": {"language_encoder": "learned"},
 }
 TOP = BEHAVIOURS.index("top")
-# tabletop: the suite's defaults (joints, velocities, gripper, image; eq. 6.3 pairs of any two
+# tabletop: the suite's layout (joints, velocities, gripper, image; eq. 6.3 pairs of any two
 # behaviours) with the image kept as a grid, half the pairs one behaviour field apart, the image
-# max-pooled, max-pooled beside its difference from the first image (the candidates, chosen on
-# validation), and the defaults without the image
+# max-pooled, max-pooled beside its difference from the first image, that with the symmetric loss,
+# and also with half the pairs one field apart (the candidates, chosen on validation), and the
+# layout without the image
 NO_IMAGE = json.dumps(json.loads(REWARD_TABLETOP["channels"])[:-1])
 TABLETOP_MODELS = {
     "any_pairs": {"image_pooling": "grid"},
     "near_pairs": {"image_pooling": "grid", "near_fraction": "0.5"},
     "max_pooled_image": {"image_pooling": "max", "image_motion": "false"},
     "motion_image": {"image_pooling": "max", "image_motion": "true"},
+    "motion_symmetric": {"image_pooling": "max", "image_motion": "true", "loss": "symmetric"},
+    "motion_near_symmetric": {
+        "image_pooling": "max",
+        "image_motion": "true",
+        "loss": "symmetric",
+        "near_fraction": "0.5",
+    },
     "no_image": {"channels": NO_IMAGE},
 }
-CANDIDATES = ("any_pairs", "near_pairs", "max_pooled_image", "motion_image")
+CANDIDATES = tuple(name for name in TABLETOP_MODELS if name != "no_image")
 nan = float("nan")
 # (row, model, trajectories, descriptions, research's top / middle / bottom)
 ROWS = [

@@ -84,11 +84,15 @@ TABLETOP = {
     "behaviour_key": EPISODE + "subtask,target,amount",
     "prefix_key": "",
     "behaviour_names": "[]",
-    # chosen on validation episodes (scripts/eval_reward.py --tabletop): mean aspect AUROC 0.764
-    # against 0.733 with the grid, 0.683 with half the pairs one field apart
+    # chosen on validation episodes of the 2,000-episode collection (scripts/eval_reward.py
+    # --tabletop): the max-pooled image beside its motion, the symmetric loss, half the pairs one
+    # field apart, mean aspect AUROC 0.757; the max-pooled image alone 0.756, the grid 0.745, grid
+    # and near pairs 0.751, with motion 0.746, and the symmetric loss 0.739 (within the noise of
+    # 300 episodes: no candidate tells shape or picking apart)
     "image_pooling": "max",
-    # what those numbers were measured with; the symmetric loss is not yet measured on tabletop
-    "loss": "contrastive",
+    "image_motion": "true",
+    "loss": "symmetric",
+    "near_fraction": "0.5",
 }
 
 
