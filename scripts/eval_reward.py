@@ -305,9 +305,9 @@ def tabletop(report: Report, args, steps: str | None) -> dict:
         f"Tabletop: dataset {args.tabletop} ({table.num_episodes} episodes); per held-out episode its "
         "description and a counterfactual one that differs in one aspect, drawn from the same template "
         "with one word swapped (quantity, bowl shape, which cup) or a pick against a pour of the same "
-        "scene (action); envs/tabletop/counterfactuals.py. The pair sampling (`near_fraction`) and the "
-        f"image pooling are chosen on the validation split ({chosen}); every reported number is on the "
-        "test split."
+        "scene (action); envs/tabletop/counterfactuals.py. The image's pooling and motion planes, the loss "
+        f"and the pair sampling are chosen on the validation split ({chosen}); every reported number is "
+        "on the test split."
     )
     report.tables.append(
         Table(
