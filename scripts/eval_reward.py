@@ -75,24 +75,30 @@ MODELS = {
     "learned_language": {"language_encoder": "learned"},
 }
 TOP = BEHAVIOURS.index("top")
-# tabletop: the suite's layout (joints, velocities, gripper, image; eq. 6.3 pairs of any two
-# behaviours) with the image kept as a grid, half the pairs one behaviour field apart, the image
-# max-pooled, max-pooled beside its difference from the first image, that with the symmetric loss,
-# and also with half the pairs one field apart (the candidates, chosen on validation), and the
-# layout without the image
+# tabletop: the suite's layout (joints, velocities, gripper, image) with the image kept as a grid
+# or max-pooled, with or without its motion planes, eq. 6.3 or the symmetric loss, pairs of any two
+# behaviours or half of them one field apart (the candidates, chosen on validation), and the
+# suite's defaults without the image. Each candidate names every setting the choice is between, so
+# that a change of the defaults does not change what it trains.
 NO_IMAGE = json.dumps(json.loads(REWARD_TABLETOP["channels"])[:-1])
+
+
+def tabletop_candidate(pooling: str, motion: bool, loss: str, near: float) -> dict[str, str]:
+    return {
+        "image_pooling": pooling,
+        "image_motion": json.dumps(motion),
+        "loss": loss,
+        "near_fraction": str(near),
+    }
+
+
 TABLETOP_MODELS = {
-    "any_pairs": {"image_pooling": "grid"},
-    "near_pairs": {"image_pooling": "grid", "near_fraction": "0.5"},
-    "max_pooled_image": {"image_pooling": "max", "image_motion": "false"},
-    "motion_image": {"image_pooling": "max", "image_motion": "true"},
-    "motion_symmetric": {"image_pooling": "max", "image_motion": "true", "loss": "symmetric"},
-    "motion_near_symmetric": {
-        "image_pooling": "max",
-        "image_motion": "true",
-        "loss": "symmetric",
-        "near_fraction": "0.5",
-    },
+    "any_pairs": tabletop_candidate("grid", False, "contrastive", 0.0),
+    "near_pairs": tabletop_candidate("grid", False, "contrastive", 0.5),
+    "max_pooled_image": tabletop_candidate("max", False, "contrastive", 0.0),
+    "motion_image": tabletop_candidate("max", True, "contrastive", 0.0),
+    "motion_symmetric": tabletop_candidate("max", True, "symmetric", 0.0),
+    "motion_near_symmetric": tabletop_candidate("max", True, "symmetric", 0.5),  # the suite's defaults
     "no_image": {"channels": NO_IMAGE},
 }
 CANDIDATES = tuple(name for name in TABLETOP_MODELS if name != "no_image")

@@ -70,8 +70,9 @@ class FrameEncoder(nn.Module):
 
     def __init__(self, config: RewardConfig) -> None:
         super().__init__()
+        planes = 6 if config.image_motion else 3
         self.convolutions = nn.Sequential(
-            nn.Conv2d(6 if config.image_motion else 3, 8, 4, stride=4),
+            nn.Conv2d(planes, 8, 4, stride=4),
             nn.ReLU(),
             nn.Conv2d(8, 16, 3, stride=2, padding=1),
             nn.ReLU(),
@@ -84,7 +85,6 @@ class FrameEncoder(nn.Module):
             else nn.Sequential(nn.AdaptiveMaxPool2d(1), nn.Flatten(1))
         )
         with torch.no_grad():
-            planes = self.convolutions[0].in_channels
             cells = self.pool(self.convolutions(torch.zeros(1, planes, *config.image_size))).shape[1]
         self.project = nn.Linear(cells, config.image_features)
 

@@ -200,11 +200,10 @@ def test_the_future_loss_reads_each_strideth_primitive_at_the_later_demonstrated
     errors, counts = 0.0, 0
     for b, length in enumerate([5, LENGTH, 9]):
         for t in range(0, LENGTH, 4):
-            for s in range(t, length):
-                if t < length:  # a start in the padding reads nothing
-                    action = policy.primitive_actions(rollout.weights[b, t], batch[PHASE][b, s, 0])
-                    errors += float(((action - demonstrated[b, s]) ** 2 * policy.dof_weights).mean())
-                    counts += 1
+            for s in range(t, length):  # none for a start in the padding
+                action = policy.primitive_actions(rollout.weights[b, t], batch[PHASE][b, s, 0])
+                errors += float(((action - demonstrated[b, s]) ** 2 * policy.dof_weights).mean())
+                counts += 1
     losses = policy(batch)
     assert float(losses["future"]) == pytest.approx(errors / counts, rel=1e-5)
     assert float(small_policy(future_stride=4, future_weight=2.0).eval()(batch)["loss"]) == pytest.approx(
