@@ -4,6 +4,8 @@ Trains the rows' models on `--dataset` (`mmhub train captioner`; a run under --o
 reused, an interrupted one resumes, so rerun to continue):
 - `both`, `images`, `joints`: the research's model on both inputs or one of them;
 - `transformer`: the baseline (torch.nn.Transformer) on both inputs;
+- `unpaired`: the research's model on both inputs with the research's regions, the first and the
+  last image's as two sets, rather than each object's two regions side by side;
 - with `--detector RUN`: `both_detector`, regions from that trained detector instead of the
   recorded boxes.
 Then writes metrics.json, report.md and report.html with:
@@ -45,11 +47,15 @@ from mmhub.reports import Report, Table, plt, write_report
 from mmhub.runs import read_run_info, run_seconds
 from mmhub.training import train_until_finished
 
+# each row names the settings it is compared on: a run under --out/runs is reused whatever its config
+PAIRED = {"pair_regions": "true"}
 MODELS = {
-    "both": {},
-    "images": {"inputs": "images"},
+    "both": {**PAIRED},
+    "images": {"inputs": "images", **PAIRED},
     "joints": {"inputs": "joints"},
-    "transformer": {"architecture": "transformer"},
+    "transformer": {"architecture": "transformer", **PAIRED},
+    # the research's regions: the first and the last image's as two unordered sets
+    "unpaired": {"pair_regions": "false"},
 }
 RESEARCH_51 = {"both": 93.2, "images": 83.4, "joints": 47.1}  # Table 5.1's "All"
 CONDITIONS = {  # Table 5.2: option, research's "All", goal

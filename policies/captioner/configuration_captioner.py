@@ -42,6 +42,13 @@ class CaptionerConfig(PolicyConfig):
     # the objects' recorded boxes (`annotation.objects`), or with `detector_run` (a detector trained
     # on describe frames, `mmhub train detector`) its most confident detections and their features
     detector_run: str = ""
+    # with the recorded boxes, each object's region in the first image beside its region in the
+    # last (one element per object, left to right at the start), so what moved and what it covers
+    # after (a bowl's colour under the balls poured into it) is one element's own difference rather
+    # than a match the attention would have to find between two unordered sets; false: the
+    # research's two sets of regions. A detector's detections carry no identity across the frames:
+    # with `detector_run` the regions are never paired
+    pair_regions: bool = True
     regions: int = config_field(25, minimum=1)  # detections per image, the research's 25
     # --- the joint trace: every `trace_stride`-th frame (2.5 Hz: the trace is smooth, and the
     # self-attention's cost per word grows with the square of its length), at most `max_frames`
@@ -95,6 +102,11 @@ class CaptionerConfig(PolicyConfig):
     def detected(self) -> bool:
         """Regions from a trained detector rather than the recorded boxes."""
         return bool(self.detector_run)
+
+    @property
+    def paired(self) -> bool:
+        """Each object's first and last region as one element (recorded boxes only)."""
+        return self.pair_regions and not self.detected
 
     def windows(self) -> dict[str, list[int]]:
         """Current frames only: `select_samples` reads each episode's first and last images and

@@ -163,7 +163,9 @@ class TransformerCaptioner(nn.Module):
             self.trace_position = nn.Embedding(-(-c.max_frames // c.trace_stride) + 1, d)
         if self.reads_images:
             self.region_in = nn.Linear(region_size, d)
-            self.image_index = nn.Embedding(2, d)  # before / after the action
+            self.paired = c.paired  # a paired element holds both images
+            if not self.paired:
+                self.image_index = nn.Embedding(2, d)  # before / after the action
         self.embedding = nn.Embedding(words, d)
         self.word_position = nn.Embedding(c.max_words + 2, d)
         layer = nn.TransformerEncoderLayer(
@@ -191,9 +193,11 @@ class TransformerCaptioner(nn.Module):
             masks.append(lengths_mask(batch["trace_length"], trace.shape[1]))
         if self.reads_images:
             regions = batch["regions"]
-            half = regions.shape[1] // 2
-            which = (torch.arange(regions.shape[1], device=regions.device) >= half).long()
-            tokens.append(self.region_in(regions) + self.image_index(which))
+            tokens.append(self.region_in(regions))
+            if not self.paired:
+                half = regions.shape[1] // 2
+                which = (torch.arange(regions.shape[1], device=regions.device) >= half).long()
+                tokens[-1] = tokens[-1] + self.image_index(which)
             masks.append(torch.ones(regions.shape[:2], dtype=torch.bool, device=regions.device))
         source, mask = torch.cat(tokens, 1), torch.cat(masks, 1)
         return {"encoded": self.transformer.encoder(source, src_key_padding_mask=~mask), "mask": mask}
@@ -319,7 +323,7 @@ class CaptionerPolicy(Policy):
             detector = load_config(config.detector_run)
             self.region_size = region_width(detector.num_classes, detector.feature_dim)
         else:
-            self.region_size = region_width(len(DESCRIBE_OBJECTS))
+            self.region_size = region_width(len(DESCRIBE_OBJECTS), paired=config.paired)
         self.model = ARCHITECTURES[config.architecture](config, len(self.vocabulary), self.region_size)
         self._loaded: dict[str, Policy] = {}
         self._evaluated: tuple[Any, dict[str, Any]] | None = None
@@ -350,15 +354,15 @@ class CaptionerPolicy(Policy):
 
     def image_regions(self, images: torch.Tensor, labels: torch.Tensor | None = None) -> torch.Tensor:
         """(B, k, region_size) regions of (B, ...) overview images: the detector's, or those of the
-        recorded `labels` (B, slots * 5)."""
+        recorded `labels` (B, slots * 5); paired (config.paired), (1, k, region_size) of an
+        episode's first and last image."""
         from mmhub.policies.detector.processor_detector import image_batch
 
         if self.config.detected:
             images = image_batch(images, self.detector.image_hw)
             return detected_regions(self.detector, images, self.config.regions)
-        return recorded_regions(
-            image_batch(images, tuple(self.config.feature_shapes[IMAGE][1:])), labels, len(DESCRIBE_OBJECTS)
-        )
+        images = image_batch(images, tuple(self.config.feature_shapes[IMAGE][1:]))
+        return recorded_regions(images, labels, len(DESCRIBE_OBJECTS), self.config.paired)
 
     def normalized_trace(self, trace: torch.Tensor) -> torch.Tensor:
         if trace.ndim != 2 or trace.shape[1] != DOFS:

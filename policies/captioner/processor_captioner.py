@@ -82,8 +82,8 @@ class Vocabulary:
 # the detector's stride-4 feature and its score, or for a recorded box no feature and score 1. The
 # mean colour inside the box is added because the detector learns classes, which colour does not
 # tell apart (it is trained under colour jitter), while the descriptions name colours.
-def region_width(num_classes: int, feature_dim: int = 0) -> int:
-    return feature_dim + 4 + 1 + num_classes + 3
+def region_width(num_classes: int, feature_dim: int = 0, paired: bool = False) -> int:
+    return (feature_dim + 4 + 1 + num_classes + 3) * (2 if paired else 1)
 
 
 def region_vectors(images, boxes, scores, classes, num_classes, features=None) -> torch.Tensor:
@@ -107,16 +107,25 @@ def detected_regions(detector, images: torch.Tensor, regions: int) -> torch.Tens
     )
 
 
-def recorded_regions(images: torch.Tensor, labels: torch.Tensor, num_classes: int) -> torch.Tensor:
-    """The recorded objects of each image from its (B, slots * 5) `annotation.objects`, left to right
-    in the image: the suite records the acted object in slot 0, an order that would tell the
-    captioner which object was acted on without looking."""
+def recorded_regions(
+    images: torch.Tensor, labels: torch.Tensor, num_classes: int, paired: bool = False
+) -> torch.Tensor:
+    """The recorded objects of B images from their (B, slots * 5) `annotation.objects`: (B, slots,
+    width), each image's regions left to right; or with `paired`, of an episode's first and last
+    image (B = 2), (1, slots, 2 * width): each object's region in the first image beside its region
+    in the last, left to right as they stood at the start. Left to right, not in slot order: the suite records
+    the acted object in slot 0, an order that would tell the captioner which object was acted on
+    without looking."""
     labels = labels.float().reshape(labels.shape[0], -1, 5)
-    centre_x = torch.where(labels[..., 0] > 0, (labels[..., 2] + labels[..., 4]) / 2, torch.inf)
-    order = torch.sort(centre_x, dim=1, stable=True).indices
-    labels = labels.gather(1, order.unsqueeze(-1).expand_as(labels))
     classes = labels[..., 0].round().long()
-    return region_vectors(images, labels[..., 1:], (classes > 0).float(), classes, num_classes)
+    regions = region_vectors(images, labels[..., 1:], (classes > 0).float(), classes, num_classes)
+    centre_x = torch.where(classes > 0, (labels[..., 2] + labels[..., 4]) / 2, torch.inf)
+    if paired:
+        if labels.shape[0] != 2:
+            raise ValueError(f"paired regions: an episode's first and last image, got {labels.shape[0]}")
+        regions, centre_x = torch.cat([regions[0], regions[1]], -1)[None], centre_x[:1]
+    order = torch.sort(centre_x, dim=1, stable=True).indices
+    return regions.gather(1, order.unsqueeze(-1).expand_as(regions))
 
 
 def box_colours(images: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:

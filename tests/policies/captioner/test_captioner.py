@@ -170,6 +170,22 @@ def test_recorded_regions_run_left_to_right_not_in_the_suites_slot_order():
     assert classes.tolist()[:2] == [4, 2] and regions[0, 2].abs().sum() == 0  # empty slot last
 
 
+def test_paired_regions_put_each_objects_first_and_last_region_side_by_side():
+    """One element per object, left to right as the scene started, its last box beside its first:
+    the acted object (slot 0) is the one whose halves differ, wherever it went."""
+    first, last = torch.zeros(15), torch.zeros(15)
+    first[:5] = torch.tensor([3, 0.1, 0.7, 0.3, 0.9])  # acted object, right at the start
+    last[:5] = torch.tensor([3, 0.0, 0.0, 0.2, 0.2])  # ... carried to the far left
+    first[5:10] = last[5:10] = torch.tensor([5, 0.1, 0.3, 0.3, 0.5])  # a distractor, unmoved
+    regions = recorded_regions(torch.zeros(2, 3, 8, 8), torch.stack([first, last]), 10, paired=True)
+    width = regions.shape[-1] // 2
+    assert regions.shape == (1, 3, 2 * width)
+    distractor, acted = regions[0, 0], regions[0, 1]
+    assert acted[5:15].argmax() == 2 and distractor[5:15].argmax() == 4
+    torch.testing.assert_close(acted[width : width + 4], last[1:5])
+    assert torch.equal(distractor[:width], distractor[width:]) and regions[0, 2].abs().sum() == 0
+
+
 def test_box_colours_average_inside_each_box():
     images = torch.zeros(1, 3, 8, 8)
     images[0, 0, :4, :4] = 1.0  # a red top-left quarter
