@@ -58,6 +58,11 @@ class CaptionerConfig(PolicyConfig):
     # (added when a run starts); at most `max_words` generated (the research's 28)
     vocabulary: list[str] = field(default_factory=describe_vocabulary)
     max_words: int = config_field(28, minimum=2)
+    # each training step reads one of an episode's sentences at random: its recorded description or
+    # one of this many more the suite's templates say of the same features. The wording carries no
+    # information about the episode, so a model can no longer lower its loss by remembering which
+    # words each training episode's sentence used, only by reading the features from the inputs
+    paraphrases: int = config_field(0, minimum=0)
     beam_width: int = config_field(5, minimum=1)  # the research's beam of five
     # a finished sentence's log-probability is divided by ((5 + length) / 6) ** this (GNMT's length
     # penalty): 0 ranks by probability alone, which prefers sentences that leave features out; 1

@@ -7,6 +7,7 @@ import hashlib
 import re
 from typing import Any
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
@@ -194,7 +195,15 @@ class CaptionSamples(Dataset):
         return {k: v[0] for k, v in self.get_batch(torch.as_tensor([i])).items()}
 
     def get_batch(self, rows: torch.Tensor) -> dict[str, Any]:
-        return {"index": rows, **{k: v[rows] for k, v in self.tensors.items()}}
+        batch = {"index": rows, **{k: v[rows] for k, v in self.tensors.items() if k != "paraphrases"}}
+        if "paraphrases" in self.tensors:  # a training batch: one of each episode's sentences at random
+            words, lengths = self.tensors["paraphrases"][rows], self.tensors["paraphrase_lengths"][rows]
+            pick = torch.randint(words.shape[1], (len(rows),))
+            batch["words"], batch["word_length"] = (
+                words[torch.arange(len(rows)), pick],
+                lengths.gather(1, pick[:, None])[:, 0],
+            )
+        return batch
 
 
 def caption_samples(policy, dataset, split: str) -> CaptionSamples:
@@ -232,6 +241,27 @@ def caption_samples(policy, dataset, split: str) -> CaptionSamples:
         "words": words.long(),
         "word_length": word_length,
     }
+    if split == "train" and config.paraphrases:
+        tensors["paraphrases"], tensors["paraphrase_lengths"] = paraphrase_words(policy, truth)
     if config.reads_images:
         tensors["regions"] = episode_regions(policy, table, episodes, split)
     return CaptionSamples(table, episodes, tensors, truth)
+
+
+def paraphrase_words(policy, truth: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
+    """(N, 1 + paraphrases, L) word ids and (N, 1 + paraphrases) lengths: each description, then
+    `paraphrases` more sentences the suite's templates say of the same features (random templates
+    and synonyms, seeded by the run's seed)."""
+    from mmhub.envs.describe.language import describe, parse
+
+    config, rng = policy.config, np.random.default_rng(policy.config.seed)
+    sentences = []
+    for text in truth:
+        said = parse(text)
+        if said is None:
+            raise DatasetError(f"the description {text!r} is not one the describe templates say")
+        more = [describe(said.task, said.features, rng).text for _ in range(config.paraphrases)]
+        sentences += [text, *more]
+    ids = [torch.tensor(policy.vocabulary.encode(s, config.max_words), dtype=torch.long) for s in sentences]
+    words, lengths = pad_stack(ids, policy.vocabulary.pad)
+    return words.long().reshape(len(truth), -1, words.shape[1]), lengths.reshape(len(truth), -1)

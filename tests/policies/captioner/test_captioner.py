@@ -10,9 +10,11 @@ import torch
 from mmhub.policies.captioner.configuration_captioner import JOINTS, CaptionerConfig
 from mmhub.policies.captioner.modeling_captioner import CaptionerPolicy, beam_search, sayable
 from mmhub.policies.captioner.processor_captioner import (
+    CaptionSamples,
     Vocabulary,
     box_colours,
     build_vocabulary,
+    paraphrase_words,
     recorded_regions,
 )
 
@@ -184,6 +186,32 @@ def test_paired_regions_put_each_objects_first_and_last_region_side_by_side():
     assert acted[5:15].argmax() == 2 and distractor[5:15].argmax() == 4
     torch.testing.assert_close(acted[width : width + 4], last[1:5])
     assert torch.equal(distractor[:width], distractor[width:]) and regions[0, 2].abs().sum() == 0
+
+
+def test_paraphrases_say_the_same_features_in_other_words():
+    """A training batch draws each episode's sentence from its description and paraphrases of it:
+    other templates and synonyms, never other features."""
+    from mmhub.envs.describe.language import describe, parse
+
+    rng = np.random.default_rng(0)
+    truth = [
+        describe("pick", {"agent": "left", "direction": "left", "object": "cup", "colour": "red"}, rng).text,
+        describe("open", {"agent": "right", "direction": "middle", "object": "saucepan"}, rng).text,
+    ]
+    policy = CaptionerPolicy(CaptionerConfig(inputs="joints", paraphrases=6))
+    words, lengths = paraphrase_words(policy, truth)
+    assert words.shape[:2] == lengths.shape == (2, 7)
+    samples = CaptionSamples(None, [0, 1], {"paraphrases": words, "paraphrase_lengths": lengths}, truth)
+    said = {0: set(), 1: set()}
+    for _ in range(20):
+        batch = samples.get_batch(torch.tensor([0, 1]))
+        for row in (0, 1):
+            ids = batch["words"][row, : int(batch["word_length"][row])]
+            said[row].add(policy.vocabulary.decode(ids[1:]))
+    for row in (0, 1):
+        assert policy.vocabulary.decode(words[row, 0, 1:]) == truth[row]  # the recorded one first
+        assert len(said[row]) > 1
+        assert all(parse(s).features == parse(truth[row]).features for s in said[row])
 
 
 def test_box_colours_average_inside_each_box():
