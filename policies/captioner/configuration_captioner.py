@@ -49,6 +49,8 @@ class CaptionerConfig(PolicyConfig):
     # research's two sets of regions. A detector's detections carry no identity across the frames:
     # with `detector_run` the regions are never paired
     pair_regions: bool = True
+    # each region's mean colour also as its hue, a unit vector (processor_captioner.hue_vector)
+    hue: bool = False
     regions: int = config_field(25, minimum=1)  # detections per image, the research's 25
     # --- the joint trace: every `trace_stride`-th frame (2.5 Hz: the trace is smooth, and the
     # self-attention's cost per word grows with the square of its length), at most `max_frames`

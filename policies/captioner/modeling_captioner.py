@@ -321,9 +321,9 @@ class CaptionerPolicy(Policy):
         self.normalizer = Normalizer({JOINTS: [DOFS]}, stats)
         if config.detected:
             detector = load_config(config.detector_run)
-            self.region_size = region_width(detector.num_classes, detector.feature_dim)
+            self.region_size = region_width(detector.num_classes, detector.feature_dim, hue=config.hue)
         else:
-            self.region_size = region_width(len(DESCRIBE_OBJECTS), paired=config.paired)
+            self.region_size = region_width(len(DESCRIBE_OBJECTS), paired=config.paired, hue=config.hue)
         self.model = ARCHITECTURES[config.architecture](config, len(self.vocabulary), self.region_size)
         self._loaded: dict[str, Policy] = {}
         self._evaluated: tuple[Any, dict[str, Any]] | None = None
@@ -360,9 +360,9 @@ class CaptionerPolicy(Policy):
 
         if self.config.detected:
             images = image_batch(images, self.detector.image_hw)
-            return detected_regions(self.detector, images, self.config.regions)
+            return detected_regions(self.detector, images, self.config.regions, self.config.hue)
         images = image_batch(images, tuple(self.config.feature_shapes[IMAGE][1:]))
-        return recorded_regions(images, labels, len(DESCRIBE_OBJECTS), self.config.paired)
+        return recorded_regions(images, labels, len(DESCRIBE_OBJECTS), self.config.paired, self.config.hue)
 
     def normalized_trace(self, trace: torch.Tensor) -> torch.Tensor:
         if trace.ndim != 2 or trace.shape[1] != DOFS:

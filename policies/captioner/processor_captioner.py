@@ -79,37 +79,49 @@ class Vocabulary:
 
 
 # --- image regions -------------------------------------------------------------------------------
-# A region is [feature..., box (4), score, class indicator (num_classes) x score, mean colour (3)]:
-# the detector's stride-4 feature and its score, or for a recorded box no feature and score 1. The
-# mean colour inside the box is added because the detector learns classes, which colour does not
-# tell apart (it is trained under colour jitter), while the descriptions name colours.
-def region_width(num_classes: int, feature_dim: int = 0, paired: bool = False) -> int:
-    return (feature_dim + 4 + 1 + num_classes + 3) * (2 if paired else 1)
+# A region is [feature..., box (4), score, class indicator (num_classes) x score, mean colour (3),
+# with `hue` also its hue (cos, sin)]: the detector's stride-4 feature and its score, or for a
+# recorded box no feature and score 1. The mean colour inside the box is added because the detector
+# learns classes, which colour does not tell apart (it is trained under colour jitter), while the
+# descriptions name colours. The six colours differ in the mean by 0.15-0.3 in one channel (the
+# table around the object dilutes them), in hue by 20-100 degrees: as a unit vector the hue is as
+# large an input as the class indicator.
+def region_width(num_classes: int, feature_dim: int = 0, paired: bool = False, hue: bool = False) -> int:
+    return (feature_dim + 4 + 1 + num_classes + 3 + (2 if hue else 0)) * (2 if paired else 1)
 
 
-def region_vectors(images, boxes, scores, classes, num_classes, features=None) -> torch.Tensor:
+def region_vectors(images, boxes, scores, classes, num_classes, features=None, hue=False) -> torch.Tensor:
     """(B, k, width) from (B, 3, H, W) images in [0, 1], (B, k, 4) boxes, (B, k) scores and class
     ids (1..num_classes; 0: an empty slot, all zeros), optional (B, k, f) features."""
     present = (classes > 0).float().unsqueeze(-1)
     indicator = F.one_hot((classes - 1).clamp_min(0).long(), num_classes).float() * present
     score = scores.float().unsqueeze(-1)
-    parts = [boxes.float(), score, indicator * score, box_colours(images, boxes.float())]
+    colour = box_colours(images, boxes.float())
+    parts = [boxes.float(), score, indicator * score, colour, *([hue_vector(colour)] if hue else [])]
     if features is not None:
         parts.insert(0, features)
     return torch.cat(parts, -1) * present
 
 
-def detected_regions(detector, images: torch.Tensor, regions: int) -> torch.Tensor:
+def hue_vector(rgb: torch.Tensor) -> torch.Tensor:
+    """(..., 2) the hue of (..., 3) colours as a unit vector: the direction of the colour in the
+    chroma plane (R - (G + B) / 2, sqrt(3) / 2 (G - B)); (0, 0) for a grey."""
+    r, g, b = rgb.unbind(-1)
+    chroma = torch.stack([r - (g + b) / 2, (3**0.5 / 2) * (g - b)], -1)
+    return chroma / chroma.norm(dim=-1, keepdim=True).clamp_min(1e-3)
+
+
+def detected_regions(detector, images: torch.Tensor, regions: int, hue: bool = False) -> torch.Tensor:
     """The detector's `regions` most confident detections of each image."""
     found = detector.detect(images, top_k=regions)
     c = detector.config
     return region_vectors(
-        images, found["boxes"], found["scores"], found["classes"], c.num_classes, found["features"]
+        images, found["boxes"], found["scores"], found["classes"], c.num_classes, found["features"], hue
     )
 
 
 def recorded_regions(
-    images: torch.Tensor, labels: torch.Tensor, num_classes: int, paired: bool = False
+    images: torch.Tensor, labels: torch.Tensor, num_classes: int, paired: bool = False, hue: bool = False
 ) -> torch.Tensor:
     """The recorded objects of B images from their (B, slots * 5) `annotation.objects`: (B, slots,
     width), each image's regions left to right; or with `paired`, of an episode's first and last
@@ -119,7 +131,7 @@ def recorded_regions(
     without looking."""
     labels = labels.float().reshape(labels.shape[0], -1, 5)
     classes = labels[..., 0].round().long()
-    regions = region_vectors(images, labels[..., 1:], (classes > 0).float(), classes, num_classes)
+    regions = region_vectors(images, labels[..., 1:], (classes > 0).float(), classes, num_classes, hue=hue)
     centre_x = torch.where(classes > 0, (labels[..., 2] + labels[..., 4]) / 2, torch.inf)
     if paired:
         if labels.shape[0] != 2:

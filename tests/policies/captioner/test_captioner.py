@@ -14,6 +14,7 @@ from mmhub.policies.captioner.processor_captioner import (
     Vocabulary,
     box_colours,
     build_vocabulary,
+    hue_vector,
     paraphrase_words,
     recorded_regions,
 )
@@ -212,6 +213,17 @@ def test_paraphrases_say_the_same_features_in_other_words():
         assert policy.vocabulary.decode(words[row, 0, 1:]) == truth[row]  # the recorded one first
         assert len(said[row]) > 1
         assert all(parse(s).features == parse(truth[row]).features for s in said[row])
+
+
+def test_hue_is_a_unit_vector_at_the_colours_angle():
+    colours = torch.tensor(
+        [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.9, 0.6, 0.6], [0.5, 0.5, 0.5]]
+    )
+    hue = hue_vector(colours)
+    degrees = torch.rad2deg(torch.atan2(hue[:4, 1], hue[:4, 0]))
+    torch.testing.assert_close(degrees, torch.tensor([0.0, 120.0, -120.0, 0.0]), atol=1e-3, rtol=0)
+    torch.testing.assert_close(hue[:4].norm(dim=-1), torch.ones(4))  # pale red: as large as red
+    assert hue[4].abs().sum() == 0  # a grey has no hue
 
 
 def test_box_colours_average_inside_each_box():
