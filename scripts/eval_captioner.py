@@ -4,8 +4,10 @@ Trains the rows' models on `--dataset` (`mmhub train captioner`; a run under --o
 reused, an interrupted one resumes, so rerun to continue):
 - `both`, `images`, `joints`: the research's model on both inputs or one of them;
 - `transformer`: the baseline (torch.nn.Transformer) on both inputs;
-- `unpaired`: the research's model on both inputs with the research's regions, the first and the
-  last image's as two sets, rather than each object's two regions side by side;
+- `unpaired`, `no_paraphrases`, `no_hue`: the research's model on both inputs without one of the
+  choices: the research's regions (the first and the last image's as two sets rather than each
+  object's two regions side by side), only the recorded description of each training episode, the
+  regions' mean colour without its hue;
 - with `--detector RUN`: `both_detector`, regions from that trained detector instead of the
   recorded boxes.
 Then writes metrics.json, report.md and report.html with:
@@ -48,14 +50,16 @@ from mmhub.runs import read_run_info, run_seconds
 from mmhub.training import train_until_finished
 
 # each row names the settings it is compared on: a run under --out/runs is reused whatever its config
-PAIRED = {"pair_regions": "true"}
+CHOSEN = {"pair_regions": "true", "paraphrases": "20", "hue": "true", "steps": "1500"}
 MODELS = {
-    "both": {**PAIRED},
-    "images": {"inputs": "images", **PAIRED},
-    "joints": {"inputs": "joints"},
-    "transformer": {"architecture": "transformer", **PAIRED},
-    # the research's regions: the first and the last image's as two unordered sets
-    "unpaired": {"pair_regions": "false"},
+    "both": CHOSEN,
+    "images": {**CHOSEN, "inputs": "images"},
+    "joints": {**CHOSEN, "inputs": "joints"},
+    "transformer": {**CHOSEN, "architecture": "transformer"},
+    # ablations of the research's model on both inputs, each without one of the choices
+    "unpaired": {**CHOSEN, "pair_regions": "false"},  # the research's two sets of regions
+    "no_paraphrases": {**CHOSEN, "paraphrases": "0"},
+    "no_hue": {**CHOSEN, "hue": "false"},
 }
 RESEARCH_51 = {"both": 93.2, "images": 83.4, "joints": 47.1}  # Table 5.1's "All"
 CONDITIONS = {  # Table 5.2: option, research's "All", goal
@@ -164,7 +168,8 @@ def percent(value: float | None) -> str:
 
 def validation_table(report: Report, runs: dict[str, Path]) -> dict:
     """Every run on its validation split under each length penalty of the beam search: where the
-    defaults are chosen (the test split stays unseen)."""
+    defaults (the penalty, and the choices the ablation rows leave out) are chosen; the test split
+    stays unseen."""
     metrics, rows = {}, []
     for name, run in runs.items():
         policy, samples = held_out_samples(run, split="val")  # the regions, once per run
@@ -173,11 +178,13 @@ def validation_table(report: Report, runs: dict[str, Path]) -> dict:
             # the module's function: the policy's method keeps one result per sample set, whatever
             # the penalty
             m = metrics[f"{name}/length_penalty={penalty}"] = caption_metrics(policy, samples)["summary"]
-            rows.append([name, penalty, *(percent(m.get(f"features/{c}")) for c in ("all", "parsed"))])
+            rows.append(
+                [name, penalty, *(percent(m.get(f"features/{c}")) for c in (*FEATURE_COLUMNS, "parsed"))]
+            )
     report.tables.append(
         Table(
-            "Validation split: the beam's length penalty (%)",
-            ["model", "length penalty", "all", "parsed"],
+            "Validation split: every model under each length penalty of the beam (%)",
+            ["model", "length penalty", *FEATURE_COLUMNS, "parsed"],
             rows,
         )
     )

@@ -49,8 +49,9 @@ class CaptionerConfig(PolicyConfig):
     # research's two sets of regions. A detector's detections carry no identity across the frames:
     # with `detector_run` the regions are never paired
     pair_regions: bool = True
-    # each region's mean colour also as its hue, a unit vector (processor_captioner.hue_vector)
-    hue: bool = False
+    # each region's mean colour also as its hue, a unit vector (processor_captioner.hue_vector): on
+    # the validation split colour 79.6% against 14.8% without it, All 67.3% against 22.4%
+    hue: bool = True
     regions: int = config_field(25, minimum=1)  # detections per image, the research's 25
     # --- the joint trace: every `trace_stride`-th frame (2.5 Hz: the trace is smooth, and the
     # self-attention's cost per word grows with the square of its length), at most `max_frames`
@@ -63,8 +64,9 @@ class CaptionerConfig(PolicyConfig):
     # each training step reads one of an episode's sentences at random: its recorded description or
     # one of this many more the suite's templates say of the same features. The wording carries no
     # information about the episode, so a model can no longer lower its loss by remembering which
-    # words each training episode's sentence used, only by reading the features from the inputs
-    paraphrases: int = config_field(0, minimum=0)
+    # words each training episode's sentence used, only by reading the features from the inputs.
+    # 20 on the validation split: loss 0.61 against 0.80, object 80% against 52%, All 22% against 14%
+    paraphrases: int = config_field(20, minimum=0)
     beam_width: int = config_field(5, minimum=1)  # the research's beam of five
     # a finished sentence's log-probability is divided by ((5 + length) / 6) ** this (GNMT's length
     # penalty): 0 ranks by probability alone, which prefers sentences that leave features out; 1
@@ -83,9 +85,10 @@ class CaptionerConfig(PolicyConfig):
     transformer_heads: int = config_field(4, minimum=1)
     transformer_dropout: float = config_field(0.1, check=_fraction_below_one)
     # --- optimisation: the research's Adam at 1e-3 and batch 32; its 25 epochs (300 steps of the
-    # README's collection: 392 successful training episodes) left the validation loss falling, which
-    # flattens by 450-600 steps (50 epochs)
-    steps: int = 600
+    # README's collection: 392 successful training episodes) left the validation loss falling. With
+    # paraphrases it falls to 1,500 steps (0.51, against a minimum of 0.80 near 600 steps without
+    # them) and was still falling there
+    steps: int = 1500
     batch_size: int = 32
     lr: float = 1e-3
     weight_decay: float = 0.0  # plain Adam, as the research
