@@ -126,9 +126,9 @@ def recorded_regions(
     """The recorded objects of B images from their (B, slots * 5) `annotation.objects`: (B, slots,
     width), each image's regions left to right; or with `paired`, of an episode's first and last
     image (B = 2), (1, slots, 2 * width): each object's region in the first image beside its region
-    in the last, left to right as they stood at the start. Left to right, not in slot order: the suite records
-    the acted object in slot 0, an order that would tell the captioner which object was acted on
-    without looking."""
+    in the last, left to right as they stood at the start. Left to right, not in slot order: the
+    suite records the acted object in slot 0, an order that would tell the captioner which object
+    was acted on without looking."""
     labels = labels.float().reshape(labels.shape[0], -1, 5)
     classes = labels[..., 0].round().long()
     regions = region_vectors(images, labels[..., 1:], (classes > 0).float(), classes, num_classes, hue=hue)
