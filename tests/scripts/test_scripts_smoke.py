@@ -128,7 +128,8 @@ def test_eval_captioner(smoke_runs):
     report = (out / "report.md").read_text()
     assert "Table 5.1" in report and "Table 5.2" in report and "good against failed picks" in report
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics["table_5_1"]) == {"both", "images", "joints", "transformer"}
+    rows = {"both", "images", "joints", "transformer", "unpaired", "no_paraphrases", "no_hue"}
+    assert set(metrics["table_5_1"]) == rows and set(metrics["training_seconds"]) == rows
     assert 0 <= metrics["table_5_1"]["both"]["features/all"] <= 1
     assert (out / "word_distributions.png").exists() and (out / "feature_spread.png").exists()
 
