@@ -65,7 +65,7 @@ class CaptionerConfig(PolicyConfig):
     # one of this many more the suite's templates say of the same features. The wording carries no
     # information about the episode, so a model can no longer lower its loss by remembering which
     # words each training episode's sentence used, only by reading the features from the inputs.
-    # 20 on the validation split: loss 0.61 against 0.80, object 80% against 52%, All 22% against 14%
+    # 20 on the validation split: All 67.3% against 14.3% without (eval_captioner's no_paraphrases row)
     paraphrases: int = config_field(20, minimum=0)
     beam_width: int = config_field(5, minimum=1)  # the research's beam of five
     # a finished sentence's log-probability is divided by ((5 + length) / 6) ** this (GNMT's length

@@ -207,7 +207,8 @@ class CaptionSamples(Dataset):
         return {k: v[0] for k, v in self.get_batch(torch.as_tensor([i])).items()}
 
     def get_batch(self, rows: torch.Tensor) -> dict[str, Any]:
-        batch = {"index": rows, **{k: v[rows] for k, v in self.tensors.items() if k != "paraphrases"}}
+        drawn = ("paraphrases", "paraphrase_lengths")  # a batch carries only the drawn sentence
+        batch = {"index": rows, **{k: v[rows] for k, v in self.tensors.items() if k not in drawn}}
         if "paraphrases" in self.tensors:  # a training batch: one of each episode's sentences at random
             words, lengths = self.tensors["paraphrases"][rows], self.tensors["paraphrase_lengths"][rows]
             pick = torch.randint(words.shape[1], (len(rows),))
