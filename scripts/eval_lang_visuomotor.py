@@ -31,7 +31,7 @@ from mmhub.policies.lang_visuomotor.configuration_lang_visuomotor import ACTION,
 
 from mmhub.datasets.loading import FrameTable
 from mmhub.evaluation import EVAL_SEED, rollout
-from mmhub.policy import load_policy
+from mmhub.policy import load_config, load_policy
 from mmhub.reports import Report, Table, plt, write_report
 from mmhub.runs import read_metrics, read_run_info, run_seconds
 from mmhub.training import train, train_until_finished
@@ -96,6 +96,7 @@ TITLES = {
     "4.2": "Table 4.2 shape: new sentences and changes of illumination (closed loop)",
 }
 SMOKE_MODELS = ("ours", "ours_gt", "full_rnn", f"size_{SIZES[-1]:.3f}", ACT)
+GROUNDING_WORDS = {"train": "training words", "test": "test words", "free_form": "free-form"}
 MAE_EPISODES = 40  # held-out demonstrations for the joint error against the demonstration
 
 
@@ -106,6 +107,9 @@ def main() -> None:
     parser.add_argument("--out", default=None, help="output folder (default outputs/lang_visuomotor)")
     parser.add_argument("--scenes", type=int, default=100, help="new scenes per sub-task and row")
     parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument(
+        "--grounding-scenes", type=int, default=500, help="new scenes per word set for the grounding table"
+    )
     parser.add_argument("--act-steps", type=int, default=3000, help="lerobot-train steps for ACT")
     parser.add_argument("--tables", nargs="+", default=list(TABLES), choices=list(TABLES))
     parser.add_argument(
@@ -120,7 +124,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     max_steps, train_steps = (3, "4") if args.smoke else (None, None)
     if args.smoke:
-        args.scenes, args.act_steps = 1, 2
+        args.scenes, args.act_steps, args.grounding_scenes = 1, 2, 2
         args.dataset, args.detector = smoke_inputs(out / "smoke")
     chosen = set(SMOKE_MODELS if args.smoke else args.models or [*MODELS, ACT])
     rows = {t: [r for r in TABLES[t] if r[0] in chosen] for t in args.tables}
@@ -162,6 +166,7 @@ def main() -> None:
                 features,
             )
         )
+    grounding_tables(report, {m: runs[m] for m in needed if m != ACT}, args, out)
     report.metrics["cells"] = {f"{m} | {c}": s for (m, c), s in cells.items()}
     report.metrics["training"] = {m: training_summary(runs[m]) for m in needed if m != ACT}
     figures(report, runs, cells, args, out)
@@ -298,6 +303,92 @@ def demonstration_mae(run: Path) -> float:
     mae = float(np.mean(errors)) if errors else float("nan")
     cache.write_text(json.dumps({"mae": mae, "episodes": len(episodes)}))
     return mae
+
+
+# --- grounding -----------------------------------------------------------------------------------
+def grounding_tables(report: Report, runs: dict[str, Path], args, out: Path) -> None:
+    """Which object each model's attention picks, without acting: on the first frame of
+    `--grounding-scenes` new scenes per word set, the scene's pick and pour instructions. It
+    separates reading the sentence from executing it: a closed-loop failure on a correctly
+    grounded target is the controller's."""
+    from mmhub.envs.tabletop.language import TEST
+    from mmhub.envs.tabletop.objects import COLOURS, SHAPES
+    from mmhub.envs.tabletop.objects import SIZES as OBJECT_SIZES
+
+    # the words that name an object (the verbs and amounts do not say which one)
+    test_words = sorted(w for feature in (*COLOURS, *OBJECT_SIZES, *SHAPES) for w in TEST[feature])
+    body, by_word, metrics = [], [], {}
+    for model, run in runs.items():
+        if load_config(run).attention != "gated":
+            continue  # a feed-forward model has no attention to read
+        cells, records = [model], {}
+        for words in GROUNDING_WORDS:
+            records[words] = grounding_records(run, model, words, args.grounding_scenes, out)
+            for subtask in ("pick", "pour"):
+                hits = [r["correct"] for r in records[words] if r["subtask"] == subtask]
+                cells.append(f"{np.mean(hits):.3f}" if hits else "-")
+        body.append(cells)
+        row = [model]
+        for word in test_words:
+            hits = [r["correct"] for r in records["test"] if word in r["text"].split()]
+            row.append(f"{np.mean(hits):.2f} ({len(hits)})" if hits else "-")
+        by_word.append(row)
+        metrics[model] = records
+    columns = [f"{s} ({label})" for label in GROUNDING_WORDS.values() for s in ("pick", "pour")]
+    report.tables.append(
+        Table(
+            f"Grounding: the attention's peak on the target, first frames of {args.grounding_scenes} "
+            f"new scenes per word set (seeds {EVAL_SEED:,}+, no acting)",
+            ["model", *columns],
+            body,
+        )
+    )
+    report.tables.append(
+        Table(
+            "Grounding by test word (pick and pour sentences holding it; count)",
+            ["model", *test_words],
+            by_word,
+        )
+    )
+    report.metrics["grounding"] = {
+        model: {words: float(np.mean([r["correct"] for r in rs])) for words, rs in records.items()}
+        for model, records in metrics.items()
+    }
+
+
+def grounding_records(run: Path, model: str, words: str, scenes: int, out: Path) -> list[dict]:
+    """Per new scene its pick and pour instruction and whether the attention's peak is the target's
+    candidate (for a detector, the detection that overlaps the true target; a missed target counts
+    as wrong). Cached under --out per model and word set; extended when --grounding-scenes grows."""
+    from mmhub.policies.lang_visuomotor.processor_lang_visuomotor import attention_label
+    from tqdm import tqdm
+
+    from mmhub.registry import SUITES
+
+    path = out / "grounding" / f"{model}__{words}.json"
+    records = json.loads(path.read_text()) if path.exists() else []
+    seeds = range(EVAL_SEED + len(records) // 2, EVAL_SEED + scenes)
+    if len(seeds):
+        policy = load_policy(run)
+        render = policy.config.detections == "detector"
+        env = SUITES.get("tabletop")().make_env(render=render, subtask="pick", words=words)
+        try:
+            for seed in tqdm(seeds, desc=f"grounding {model} ({words})", unit="scene"):
+                obs = env.reset(seed=seed)
+                names = [p.kind.name for p in env.world.placements]
+                truth = torch.as_tensor(obs[OBJECTS]).reshape(-1, 5)
+                for subtask, target in (("pick", env.plan.cup), ("pour", env.plan.bowl)):
+                    text = env.instructions[subtask].text
+                    policy.reset()
+                    extras = policy.predict({**obs, TASK: text}).extras
+                    label = attention_label(extras["detections"].float(), truth, names.index(target.name))
+                    correct = label >= 0 and int(extras["attention"].argmax()) == label
+                    records.append({"seed": seed, "subtask": subtask, "text": text, "correct": bool(correct)})
+        finally:
+            env.close()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(records, indent=1))
+    return records[: 2 * scenes]
 
 
 # --- figures -------------------------------------------------------------------------------------

@@ -158,6 +158,9 @@ def test_eval_lang_visuomotor(smoke_runs):
         assert (out / figure).stat().st_size > 0
     cells = json.loads((out / "metrics.json").read_text())["cells"]
     assert {"ours | test words", "ours | free-form", "act | test words"} <= set(cells)
+    assert "Grounding: the attention's peak on the target" in report and "Grounding by test word" in report
+    grounding = json.loads((out / "metrics.json").read_text())["grounding"]
+    assert "act" not in grounding and set(grounding["ours"]) == {"train", "test", "free_form"}
 
 
 def test_bench_lang_visuomotor(smoke_runs):
