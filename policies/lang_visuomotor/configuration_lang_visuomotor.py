@@ -42,7 +42,12 @@ class LangVisuomotorConfig(PolicyConfig):
     detector_run: str = ""  # a trained tabletop detector's run folder (needed when detections=detector)
     # --- language: 15 words, frozen GloVe 6B 50-d, one GRU
     max_words: int = config_field(15, minimum=1)  # longer instructions are cut, shorter ones padded
-    vocabulary_size: int = config_field(30000, minimum=2)  # row 0: padding/unknown; then frequent words
+    # row 0: padding/unknown; then the most frequent words. 300,000 as the research's code reads
+    # (its glove.py and voice.py stop at 300,000 lines): at 30,000 three training synonyms (azure,
+    # bisque, carmine) and two test words (beryl, quadrilateral) are unknown, and the attention
+    # alone, trained on 2,000 scenes' sentences, picks the named bowl of 500 tuning scenes (seeds
+    # 2,000,000+, training words) 95.8% of the time against 99.8% with 300,000
+    vocabulary_size: int = config_field(300000, minimum=2)
     sentence_size: int = config_field(32, minimum=1)  # GRU width: the sentence embedding s
     # --- semantic model
     num_classes: int = config_field(23, minimum=1)  # tabletop class ids 1..23 (0 = no object)
