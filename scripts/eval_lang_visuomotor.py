@@ -62,6 +62,7 @@ ACT_INPUTS = {
 }
 CONDITIONS = {
     "test words": {"words": "test"},
+    "training words": {"words": "train"},
     "free-form": {"words": "free_form"},
     "random light": {"words": "test", "lighting": "random"},
 }
@@ -73,6 +74,9 @@ TABLES = {
         (ACT, "test words", "LeRobot ACT (overview images + joints; no instruction)"),
         ("ours_gt", "test words", f"Our model ({GT})"),
         ("ours", "test words", "Our model (detector)"),
+        # the research's public results page scores its 100 novel environments this way; the
+        # test-word rows above add words no training sentence had
+        ("ours_gt", "training words", f"Our model ({GT}; training synonyms, new scenes)"),
     ],
     "4.1": [
         ("trj_only", "test words", "losses: Trj"),
@@ -91,7 +95,7 @@ TABLES = {
     ],
 }
 TITLES = {
-    "4.3": "Table 4.3 shape: against the baselines (closed loop, test words)",
+    "4.3": "Table 4.3 shape: against the baselines (closed loop, test words unless the row says)",
     "4.1": f"Table 4.1 shape: ablations of losses, structure and data size (closed loop, test words, {GT})",
     "4.2": "Table 4.2 shape: new sentences and changes of illumination (closed loop)",
 }
