@@ -44,10 +44,11 @@ class LangVisuomotorConfig(PolicyConfig):
     max_words: int = config_field(15, minimum=1)  # longer instructions are cut, shorter ones padded
     # row 0: padding/unknown; then the most frequent words. The research's code read 300,000; at
     # 30,000 three training synonyms (azure, bisque, carmine) and two test words (beryl,
-    # quadrilateral) are unknown. Measured on 500 new scenes (seeds 1,000,000+, grounding table):
-    # 300,000 finds the target 100% / 98.6% (pick / pour) with training words but 69.8% / 40.2%
-    # with test words, "beryl" and "emerald" then read as other colours (2-3%); unknown, they are
-    # a guess. The test words are the reported setting, so 30,000 stays (the probe in issue 13)
+    # quadrilateral) are unknown. Chosen on 500 tuning scenes (seeds 2,000,000+, the attention
+    # trained alone: issue 13's probe): with test words, the reported setting, 300,000 found the
+    # cup 80-84% of the time against 85-95%, as "beryl" is then read as another colour; with
+    # training words 100% against 99%. The full 300,000 model on the report's scenes: test words
+    # 69.8% / 40.2% (pick / pour), training words 100% / 98.6%
     vocabulary_size: int = config_field(30000, minimum=2)
     sentence_size: int = config_field(32, minimum=1)  # GRU width: the sentence embedding s
     # --- semantic model
