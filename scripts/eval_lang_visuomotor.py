@@ -61,8 +61,8 @@ ACT_INPUTS = {
     IMAGE: {"type": "VISUAL", "shape": [3, *IMAGE_SIZE]},
 }
 CONDITIONS = {
-    "test words": {"words": "test"},
     "training words": {"words": "train"},
+    "test words": {"words": "test"},
     "free-form": {"words": "free_form"},
     "random light": {"words": "test", "lighting": "random"},
 }
@@ -100,7 +100,8 @@ TITLES = {
     "4.2": "Table 4.2 shape: new sentences and changes of illumination (closed loop)",
 }
 SMOKE_MODELS = ("ours", "ours_gt", "full_rnn", f"size_{SIZES[-1]:.3f}", ACT)
-GROUNDING_WORDS = {"train": "training words", "test": "test words", "free_form": "free-form"}
+# the grounding table's word sets: the conditions that change only the words
+GROUNDING_WORDS = {c["words"]: name for name, c in CONDITIONS.items() if set(c) == {"words"}}
 MAE_EPISODES = 40  # held-out demonstrations for the joint error against the demonstration
 
 

@@ -156,11 +156,11 @@ def test_eval_lang_visuomotor(smoke_runs):
     assert "LeRobot ACT" in report and "Full RNN" in report and "ground-truth detections" in report
     for figure in ("attention.png", "future.png", "data_size.png", "training.png"):
         assert (out / figure).stat().st_size > 0
-    cells = json.loads((out / "metrics.json").read_text())["cells"]
+    metrics = json.loads((out / "metrics.json").read_text())
     expected = {"ours | test words", "ours | free-form", "act | test words", "ours_gt | training words"}
-    assert expected <= set(cells)
+    assert expected <= set(metrics["cells"])
     assert "Grounding: the attention's peak on the target" in report and "Grounding by test word" in report
-    grounding = json.loads((out / "metrics.json").read_text())["grounding"]
+    grounding = metrics["grounding"]
     assert "act" not in grounding and set(grounding["ours"]) == {"train", "test", "free_form"}
 
 
