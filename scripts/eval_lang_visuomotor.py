@@ -322,23 +322,27 @@ def grounding_tables(report: Report, runs: dict[str, Path], args, out: Path) -> 
 
     # the words that name an object (the verbs and amounts do not say which one)
     test_words = sorted(w for feature in (*COLOURS, *OBJECT_SIZES, *SHAPES) for w in TEST[feature])
-    body, by_word, metrics = [], [], {}
+    body, by_word, metrics, ceilings = [], [], {}, {}
     for model, run in runs.items():
-        if load_config(run).attention != "gated":
+        config = load_config(run)
+        if config.attention != "gated":
             continue  # a feed-forward model has no attention to read
-        cells, records = [model], {}
+        records = {}
         for words in GROUNDING_WORDS:
             records[words] = grounding_records(run, model, words, args.grounding_scenes, out)
-            for subtask in ("pick", "pour"):
-                hits = [r["correct"] for r in records[words] if r["subtask"] == subtask]
-                cells.append(f"{np.mean(hits):.3f}" if hits else "-")
-        body.append(cells)
+        body.append([model, *map(_share, grounding_means(records, "correct"))])
+        # what the vocabulary allows: the same for every model that reads as many GloVe rows
+        ceilings.setdefault(config.vocabulary_size, grounding_means(records, "ceiling"))
         row = [model]
         for word in test_words:
             hits = [r["correct"] for r in records["test"] if word in r["text"].split()]
             row.append(f"{np.mean(hits):.2f} ({len(hits)})" if hits else "-")
         by_word.append(row)
         metrics[model] = records
+    body += [
+        [f"ceiling of {size:,} words: 1 / the objects the known words leave", *map(_share, means)]
+        for size, means in ceilings.items()
+    ]
     columns = [f"{s} ({label})" for label in GROUNDING_WORDS.values() for s in ("pick", "pour")]
     report.tables.append(
         Table(
@@ -359,12 +363,30 @@ def grounding_tables(report: Report, runs: dict[str, Path], args, out: Path) -> 
         model: {words: float(np.mean([r["correct"] for r in rs])) for words, rs in records.items()}
         for model, records in metrics.items()
     }
+    report.metrics["grounding_ceiling"] = {
+        f"{size} words": dict(zip(columns, means, strict=True)) for size, means in ceilings.items()
+    }
+
+
+def grounding_means(records: dict[str, list[dict]], key: str) -> list[float | None]:
+    """The mean of `key` over each word set's pick and over its pour records (None: no record has it)."""
+    means = []
+    for words in GROUNDING_WORDS:
+        for subtask in ("pick", "pour"):
+            values = [r[key] for r in records[words] if r["subtask"] == subtask and key in r]
+            means.append(float(np.mean(values)) if values else None)
+    return means
+
+
+def _share(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3f}"
 
 
 def grounding_records(run: Path, model: str, words: str, scenes: int, out: Path) -> list[dict]:
     """Per new scene its pick and pour instruction and whether the attention's peak is the target's
     candidate (for a detector, the detection that overlaps the true target; a missed target counts
     as wrong). Cached under --out per model and word set; extended when --grounding-scenes grows."""
+    from mmhub.envs.tabletop.language import readable_matches
     from mmhub.policies.lang_visuomotor.processor_lang_visuomotor import attention_label
     from tqdm import tqdm
 
@@ -388,7 +410,18 @@ def grounding_records(run: Path, model: str, words: str, scenes: int, out: Path)
                     extras = policy.predict({**obs, TASK: text}).extras
                     label = attention_label(extras["detections"].float(), truth, names.index(target.name))
                     correct = label >= 0 and int(extras["attention"].argmax()) == label
-                    records.append({"seed": seed, "subtask": subtask, "text": text, "correct": bool(correct)})
+                    left = readable_matches(
+                        env.instructions[subtask], target, env.world.kinds(), extras["unknown"], words
+                    )
+                    records.append(
+                        {
+                            "seed": seed,
+                            "subtask": subtask,
+                            "text": text,
+                            "correct": bool(correct),
+                            "ceiling": 1 / len(left),
+                        }
+                    )
         finally:
             env.close()
         path.parent.mkdir(parents=True, exist_ok=True)

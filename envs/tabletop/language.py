@@ -229,6 +229,29 @@ def pour_instruction(
     return Instruction(_clean(text), "pour", features, template)
 
 
+def readable_matches(
+    instruction: Instruction,
+    target: ObjectKind,
+    scene: Sequence[ObjectKind],
+    unknown: Sequence[str],
+    words: str,
+) -> list[ObjectKind]:
+    """The scene's objects of the target's kind that the instruction's readable words leave
+    possible: a feature spoken with a word outside the reader's vocabulary (`unknown`) says
+    nothing, so every object that agrees with the target on the other features stays. A reader
+    can at best guess among them: 1 / their number bounds how often it finds the target."""
+    unread = set(unknown)
+
+    def readable(feature: str) -> bool:
+        options = synonyms(getattr(target, feature), words)
+        spoken = [s for s in options if re.search(rf"\b{re.escape(s)}\b", instruction.text)]
+        return not any(unread & set(s.split()) for s in spoken)
+
+    features = [f for f in instruction.features if readable(f)]
+    same = [o for o in scene if o.kind == target.kind]
+    return [o for o in same if all(getattr(o, f) == getattr(target, f) for f in features)]
+
+
 def amount_in(text: str) -> str | None:
     """The amount a pour instruction asks for, read back from its words (either word set), or None.
     Whole words only: "all" is in "small", "a little" is not "the little bowl"."""

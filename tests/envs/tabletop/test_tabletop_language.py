@@ -9,6 +9,7 @@ from mmhub.envs.tabletop.language import (
     feature_label,
     pick_instruction,
     pour_instruction,
+    readable_matches,
     unique_features,
 )
 from mmhub.envs.tabletop.objects import BY_NAME, CLASSES, NUM_CLASSES, get_class, sample_scene
@@ -86,6 +87,24 @@ def test_sentences_speak_size_shape_colour_and_are_deterministic():
         size = next(i for i, w in enumerate(words) if w in TRAIN["small"])
         shape = next(i for i, w in enumerate(words) if w in TRAIN["round"])
         assert size + 1 == shape and not set(words) & set(TRAIN["red"])
+
+
+def test_a_feature_spoken_in_an_unknown_word_leaves_every_bowl_it_would_have_excluded():
+    # the square bowl is told apart by its shape alone; in test words that is "quadrilateral"
+    scene = [
+        RED_CUP,
+        bowl("small", "square", "red"),
+        bowl("small", "round", "red"),
+        bowl("small", "round", "red"),
+    ]
+    target = scene[1]
+    instruction = pour_instruction(target, "little", scene, np.random.default_rng(0), words="test")
+    assert instruction.features == ("shape",) and "quadrilateral" in instruction.text.split()
+    assert readable_matches(instruction, target, scene, [], "test") == [target]
+    # a reader without the word can only guess among the three bowls
+    assert readable_matches(instruction, target, scene, ["quadrilateral"], "test") == scene[1:]
+    # an unknown word elsewhere in the sentence takes nothing away
+    assert readable_matches(instruction, target, scene, ["transfer"], "test") == [target]
 
 
 def test_test_words_never_appear_in_training_sentences():
