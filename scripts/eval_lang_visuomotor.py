@@ -331,7 +331,9 @@ def grounding_tables(report: Report, runs: dict[str, Path], args, out: Path) -> 
         for words in GROUNDING_WORDS:
             records[words] = grounding_records(run, model, words, args.grounding_scenes, out)
         body.append([model, *map(_share, grounding_means(records, "correct"))])
-        # what the vocabulary allows: the same for every model that reads as many GloVe rows
+        # what the vocabulary allows, the same for every model that reads as many GloVe rows; not a
+        # strict bound: three training colour words are unknown too, so a model learns that an
+        # unknown word is one of their colours
         ceilings.setdefault(config.vocabulary_size, grounding_means(records, "ceiling"))
         row = [model]
         for word in test_words:
@@ -340,7 +342,10 @@ def grounding_tables(report: Report, runs: dict[str, Path], args, out: Path) -> 
         by_word.append(row)
         metrics[model] = records
     body += [
-        [f"ceiling of {size:,} words: 1 / the objects the known words leave", *map(_share, means)]
+        [
+            f"{size:,} words, if an unknown word said nothing: 1 / the objects the others leave",
+            *map(_share, means),
+        ]
         for size, means in ceilings.items()
     ]
     columns = [f"{s} ({label})" for label in GROUNDING_WORDS.values() for s in ("pick", "pour")]

@@ -238,8 +238,9 @@ def readable_matches(
 ) -> list[ObjectKind]:
     """The scene's objects of the target's kind that the instruction's readable words leave
     possible: a feature spoken with a word outside the reader's vocabulary (`unknown`) says
-    nothing, so every object that agrees with the target on the other features stays. A reader
-    can at best guess among them: 1 / their number bounds how often it finds the target."""
+    nothing, so every object that agrees with the target on the other features stays. A reader to
+    whom an unknown word means nothing can at best guess among them (one trained on sentences with
+    unknown words may have learned what they tend to name)."""
     unread = set(unknown)
 
     def readable(feature: str) -> bool:
