@@ -95,7 +95,7 @@ def test_a_feature_spoken_in_an_unknown_word_leaves_every_bowl_it_would_have_exc
         RED_CUP,
         bowl("small", "square", "red"),
         bowl("small", "round", "red"),
-        bowl("small", "round", "red"),
+        bowl("small", "round", "green"),
     ]
     target = scene[1]
     instruction = pour_instruction(target, "little", scene, np.random.default_rng(0), words="test")
