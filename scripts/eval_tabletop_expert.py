@@ -6,6 +6,14 @@ metrics.json and report.md/html with the table and the delivered fraction per am
 
 With `--datasets D [D ...]` it simulates nothing and reads the same numbers from what `mmhub
 collect tabletop` recorded per episode (`expert_success`, `delivered_fraction`, ...).
+
+With `--little-turns A [A ...]` it probes the "a little" pour instead: the expert pours at each fixed
+wrist turn without watching the balls, on the first `--scenes` tuning scenes whose pour asks for a
+little, and the table counts what each turn delivered (none, a little, everything); `--balls` and
+`--ball-radius` change the cup's fill:
+
+    .venv/bin/python scripts/eval_tabletop_expert.py --little-turns 92 96 100 105 110 --scenes 20 \
+        --out outputs/tabletop_expert/turns
 """
 
 from __future__ import annotations
@@ -15,27 +23,32 @@ import time
 from pathlib import Path
 
 import numpy as np
+from mmhub.envs.tabletop.scene import BALL_RADIUS, NUM_BALLS
 from mmhub.envs.tabletop.scoring import COLUMNS, table_row, task_scores
 
 from mmhub.collect import episode_seed
 from mmhub.datasets.loading import FrameTable
+from mmhub.evaluation import TUNING_SEED
 from mmhub.parallel import progress_map
 from mmhub.reports import Report, Table, plt, write_report
 
 SEED = 3_000_000  # scenes far from collection (0...) and rollout (1,000,000...) seeds
 
 
-def expert_trial(job: tuple[int, str, str]) -> dict:
+def expert_trial(job: dict) -> dict:
+    """One sub-task by the expert: job = seed, subtask, turn_deg (None: the expert's own) and the
+    TabletopEnv settings."""
     from mmhub.envs.tabletop.env import TabletopEnv, run_expert
 
-    seed, subtask, lighting = job
-    env = TabletopEnv(subtask=subtask, lighting=lighting)
+    seed, subtask, turn = job["seed"], job["subtask"], job.get("turn_deg")
+    env = TabletopEnv(subtask=subtask, **job.get("env", {}))
     try:
         start = time.perf_counter()
-        _, actions = run_expert(env, seed)
+        _, actions = run_expert(env, seed, turn)
         return {
             "seed": seed,
             "subtask": subtask,
+            "turn_deg": turn,
             "success": env.success(),
             "steps": len(actions),
             "seconds": time.perf_counter() - start,
@@ -70,18 +83,29 @@ def main() -> None:
     parser.add_argument("--out", default="outputs/tabletop_expert")
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--datasets", nargs="+", help="tabletop datasets: read their episodes' records")
+    parser.add_argument(
+        "--little-turns", type=float, nargs="+", help="probe 'a little' at these fixed wrist turns (deg)"
+    )
+    parser.add_argument("--balls", type=int, default=NUM_BALLS, help="balls per cup")
+    parser.add_argument("--ball-radius", type=float, default=BALL_RADIUS, help="ball radius (m)")
     parser.add_argument("--smoke", action="store_true", help="2 scenes: the code path in seconds")
     args = parser.parse_args()
     scenes = 2 if args.smoke else args.scenes
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    settings = {"balls_per_cup": args.balls, "ball_radius": args.ball_radius}
+    if args.little_turns:
+        print(write_report(little_turns_report(args.little_turns, scenes, settings, args.workers, out), out))
+        return
     report = Report("Tabletop expert: success of the scripted pick and pour (suite predicates)")
     if args.datasets:
         results = recorded_results(args.datasets)
         source = f"the episodes recorded in {', '.join(Path(d).name for d in args.datasets)}"
     else:
         jobs = [
-            (episode_seed(SEED, k), subtask, "default") for k in range(scenes) for subtask in ("pick", "pour")
+            {"seed": episode_seed(SEED, k), "subtask": subtask, "env": settings}
+            for k in range(scenes)
+            for subtask in ("pick", "pour")
         ]
         results = progress_map(expert_trial, jobs, args.workers, "expert tabletop")
         source = f"{scenes} scenes (seeds from {SEED})"
@@ -149,6 +173,72 @@ def main() -> None:
         seconds = np.mean([r["seconds"] for r in results])
         report.metrics["mean_seconds_per_subtask_no_camera"] = float(seconds)
     print(write_report(report, out))
+
+
+def little_scenes(count: int) -> list[int]:
+    """The first `count` tuning seeds whose pour asks for "a little" (the scene plan is drawn at
+    reset, before any motion, so a pick env reads it cheaply)."""
+    from mmhub.envs.tabletop.env import TabletopEnv
+
+    env, seeds, seed = TabletopEnv(subtask="pick", balls_per_cup=0), [], TUNING_SEED
+    try:
+        while len(seeds) < count:
+            env.reset(seed)
+            if env.plan.amount == "little":
+                seeds.append(seed)
+            seed += 1
+    finally:
+        env.close()
+    return seeds
+
+
+def little_turns_report(turns: list[float], scenes: int, settings: dict, workers, out: Path) -> Report:
+    """What each fixed turn of an "a little" pour delivers, counted by the suite's amount classes."""
+    seeds = little_scenes(scenes)
+    jobs = [{"seed": s, "subtask": "pour", "turn_deg": t, "env": settings} for t in turns for s in seeds]
+    results = progress_map(expert_trial, jobs, workers, "expert pours at fixed turns")
+    classes = ("none", "little", "everything")
+    counts = {
+        t: [sum(r["amount_delivered"] == c for r in results if r["turn_deg"] == t) for c in classes]
+        for t in turns
+    }
+    rows = [
+        [
+            f"{t:g}",
+            *counts[t],
+            sum(r["success"] for r in results if r["turn_deg"] == t),
+            float(np.mean([r["delivered_fraction"] for r in results if r["turn_deg"] == t])),
+        ]
+        for t in turns
+    ]
+    report = Report("Tabletop expert: what a fixed wrist turn of an 'a little' pour delivers")
+    fill = f"{settings['balls_per_cup']} balls of radius {1000 * settings['ball_radius']:.1f} mm per cup"
+    report.notes.append(
+        f"{len(seeds)} tuning scenes whose pour asks for a little (seeds {seeds[0]:,}..{seeds[-1]:,}), "
+        f"{fill}; the expert turns to each angle and back without watching the balls. 'a little' = "
+        "some balls left the cup, fewer than the suite's 'everything' share."
+    )
+    report.tables.append(
+        Table(
+            "Pours per amount delivered, by wrist turn",
+            ["turn (deg)", *classes, "pour success", "mean delivered"],
+            rows,
+        )
+    )
+    figure, axis = plt.subplots(figsize=(6, 3.5))
+    bottom = np.zeros(len(turns))
+    for k, c in enumerate(classes):
+        heights = np.array([counts[t][k] for t in turns])
+        axis.bar([f"{t:g}" for t in turns], heights, bottom=bottom, label=c)
+        bottom += heights
+    axis.set_xlabel("wrist turn (deg)")
+    axis.set_ylabel("pours")
+    axis.legend(title="delivered")
+    report.add_figure(out, "little_turns.png", f"What each turn delivered ({fill})", figure)
+    by_turn = {f"{t:g}": dict(zip(classes, counts[t], strict=True)) for t in turns}
+    report.metrics.update(scenes=seeds, turns=by_turn)
+    report.metrics["results"] = results
+    return report
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ from mmhub.suite import Episode, StepResult, SuiteEnv
 from .expert import TabletopExpert, ready_joints
 from .language import Instruction, feature_label, pick_instruction, pour_instruction
 from .objects import ScenePlan, sample_scene
-from .scene import NUM_BALLS
+from .scene import BALL_RADIUS, NUM_BALLS
 from .success import EpisodeEvents, PourOutcome, pick_success, pour_outcome
 from .suite import IMAGE_SIZE, SLOTS
 from .world import Placement, TabletopWorld
@@ -42,11 +42,16 @@ class TabletopEnv(SuiteEnv):
         words: str = "train",
         balls_per_cup: int = NUM_BALLS,
         freeze_unused: bool = True,
+        ball_radius: float = BALL_RADIUS,
     ) -> None:
         self.render, self.subtask, self.lighting, self.words = render, subtask, lighting, words
         cameras = {"overview": IMAGE_SIZE} if render else None
         self.world = TabletopWorld(
-            arm=arm, cameras=cameras, balls_per_cup=balls_per_cup, freeze_unused=freeze_unused
+            arm=arm,
+            cameras=cameras,
+            balls_per_cup=balls_per_cup,
+            freeze_unused=freeze_unused,
+            ball_radius=ball_radius,
         )
         self.other = other_arm(arm)
 
@@ -240,13 +245,14 @@ class TabletopEnv(SuiteEnv):
         self.world.close()
 
 
-def run_expert(env: TabletopEnv, seed: int) -> tuple[list, list]:
-    """Reset `env` on scene `seed` and let the expert do its sub-task: the (observations, actions)."""
+def run_expert(env: TabletopEnv, seed: int, turn_deg: float | None = None) -> tuple[list, list]:
+    """Reset `env` on scene `seed` and let the expert do its sub-task: the (observations, actions).
+    `turn_deg`: a pour at that fixed wrist turn (`TabletopExpert.pour`)."""
     obs = env.reset(seed)
     expert = TabletopExpert(env.world, env.expert_rng)
     if env.subtask == "pour":
         expert.joints = env.joints
-        plan = expert.pour(env.plan.cup, env.plan.bowl, env.plan.amount)
+        plan = expert.pour(env.plan.cup, env.plan.bowl, env.plan.amount, turn_deg)
     else:
         plan = expert.pick(env.plan.cup)
     observations, actions = [], []

@@ -129,7 +129,12 @@ class TabletopExpert:
             self.joints = self.ik.solve(self.joints, *tool_for(tilt, 0.03), iterations=5)
             yield self.joints.copy(), GRIPPER_CLOSED
 
-    def pour(self, cup: ObjectKind, bowl: ObjectKind, amount: str) -> Iterator[tuple]:
+    def pour(
+        self, cup: ObjectKind, bowl: ObjectKind, amount: str, turn_deg: float | None = None
+    ) -> Iterator[tuple]:
+        """Carry the cup over the bowl, turn, hold, turn back. `turn_deg` fixes the wrist's turn and
+        stops the watching (a probe of how much a turn delivers); by default the amount's turn, and
+        for "a little" on until a ball has left."""
         tool_pos, tool_mat = self.world.tcp_pose(self.arm)
         cup_pos, cup_mat = self.world.object_pose(cup.name)
         mouth_in_tool = tool_mat.T @ (cup_pos + cup_mat @ np.array([0, 0, cup.height / 2]) - tool_pos)
@@ -145,14 +150,14 @@ class TabletopExpert:
             return mouth - np.array([0, 0, lower]) - mat @ mouth_in_tool, mat
 
         yield from self.move(*tool_for(0.0), 1.8, GRIPPER_CLOSED)
-        tilt = TILT_DEG[amount]
+        tilt = TILT_DEG[amount] if turn_deg is None else turn_deg
         steps = max(2, int(round(1.4 * self.style.speed * 20)))
         for i in range(1, steps + 1):  # turn about the mouth, lowering it a little toward the bowl
             s = 0.5 - 0.5 * np.cos(np.pi * i / steps)
             self.joints = self.ik.solve(self.joints, *tool_for(tilt * s, 0.03 * s), iterations=5)
             yield self.joints.copy(), GRIPPER_CLOSED
         yield from self.hold(HOLD_STEPS, GRIPPER_CLOSED)
-        if amount == "little":
+        if amount == "little" and turn_deg is None:
             yield from self._tilt_until_a_ball_leaves(cup, tilt, tool_for)
         yield from self.move(*tool_for(0.0), 1.0, GRIPPER_CLOSED)
         yield from self.hold(5, GRIPPER_CLOSED)

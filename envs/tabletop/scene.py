@@ -95,14 +95,14 @@ def make_cup(kind: ObjectKind) -> CompositeObject:
     )
 
 
-def make_balls(container: str, count: int = NUM_BALLS) -> list[BallObject]:
-    """`count` pouring balls named after the body they start in."""
+def make_balls(container: str, count: int = NUM_BALLS, radius: float = BALL_RADIUS) -> list[BallObject]:
+    """`count` pouring balls named after the body they start in, each of BALL_MASS."""
     return [
         BallObject(
             name=f"{container}_ball{i}",
-            size=[BALL_RADIUS],
+            size=[radius],
             rgba=BALL_RGBA,
-            density=BALL_MASS / (4 / 3 * np.pi * BALL_RADIUS**3),
+            density=BALL_MASS / (4 / 3 * np.pi * radius**3),
             friction=(0.3, 0.005, 0.0001),
             solref=(0.01, 1.0),
             obj_type="collision",
@@ -112,9 +112,11 @@ def make_balls(container: str, count: int = NUM_BALLS) -> list[BallObject]:
     ]
 
 
-def scene_objects(balls_per_cup: int = NUM_BALLS) -> tuple[dict, dict, dict[str, list]]:
+def scene_objects(
+    balls_per_cup: int = NUM_BALLS, ball_radius: float = BALL_RADIUS
+) -> tuple[dict, dict, dict[str, list]]:
     """All 20 bowls, all 3 cups and their balls, keyed by class name."""
     bowls = {k.name: make_bowl(k) for k in BOWLS}
     cups = {k.name: make_cup(k) for k in CUPS}
-    balls = {k.name: make_balls(k.name, balls_per_cup) for k in CUPS}
+    balls = {k.name: make_balls(k.name, balls_per_cup, ball_radius) for k in CUPS}
     return bowls, cups, balls

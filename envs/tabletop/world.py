@@ -37,15 +37,22 @@ class TabletopWorld(DualArmWorld):
     extra_cameras = OVERVIEW_CAMERA
 
     def __init__(
-        self, arm: str = "left", balls_per_cup: int = NUM_BALLS, freeze_unused: bool = True, **world_options
+        self,
+        arm: str = "left",
+        balls_per_cup: int = NUM_BALLS,
+        freeze_unused: bool = True,
+        ball_radius: float = BALL_RADIUS,
+        **world_options,
     ) -> None:
         self.acting = arm
-        self.balls_per_cup, self.freeze_unused = balls_per_cup, freeze_unused
+        self.balls_per_cup, self.freeze_unused, self.ball_radius = balls_per_cup, freeze_unused, ball_radius
         self.placements: list[Placement] = []
         super().__init__(**world_options)
 
     def _scene_objects(self) -> list:
-        self.bowl_models, self.cup_models, self.ball_models = scene_objects(self.balls_per_cup)
+        self.bowl_models, self.cup_models, self.ball_models = scene_objects(
+            self.balls_per_cup, self.ball_radius
+        )
         balls = [b for group in self.ball_models.values() for b in group]
         return [*self.bowl_models.values(), *self.cup_models.values(), *balls]
 
@@ -115,11 +122,11 @@ class TabletopWorld(DualArmWorld):
             layer, slot = divmod(k % self.balls_per_cup, 3)
             angle = 2 * np.pi * slot / 3 + layer * np.pi / 3
             centre = d.qpos[self.free_qpos[cup][0] : self.free_qpos[cup][0] + 3]
-            offset = 0.55 * (CUP_RADIUS - WALL - BALL_RADIUS)
+            offset = 0.55 * (CUP_RADIUS - WALL - self.ball_radius)
             d.qpos[qpos : qpos + 3] = centre + (
                 offset * np.cos(angle),
                 offset * np.sin(angle),
-                -CUP_HEIGHT / 2 + WALL + BALL_RADIUS * (1 + 2.1 * layer) + 0.002,
+                -CUP_HEIGHT / 2 + WALL + self.ball_radius * (1 + 2.1 * layer) + 0.002,
             )
             d.qpos[qpos + 3 : qpos + 7] = (1.0, 0, 0, 0)
             d.qvel[qvel : qvel + 6] = 0
@@ -173,7 +180,7 @@ class TabletopWorld(DualArmWorld):
         radial = np.linalg.norm(local[:, :2], axis=1)
         return (
             (radial < CUP_RADIUS)
-            & (local[:, 2] > -CUP_HEIGHT / 2 - BALL_RADIUS)
+            & (local[:, 2] > -CUP_HEIGHT / 2 - self.ball_radius)
             & (local[:, 2] < CUP_HEIGHT / 2)
         )
 
@@ -197,7 +204,7 @@ class TabletopWorld(DualArmWorld):
                     if p.kind.shape == "round"
                     else np.abs(local[:2]).max() < half
                 )
-                if within and -0.01 < local[2] < p.kind.height + WALL + BALL_RADIUS:
+                if within and -0.01 < local[2] < p.kind.height + WALL + self.ball_radius:
                     inside = p.kind.name
             found.append(inside)
         return found

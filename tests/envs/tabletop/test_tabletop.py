@@ -138,6 +138,24 @@ def test_the_expert_pours_into_the_named_bowl_and_a_wrong_bowl_fails():
 
 
 @pytest.mark.slow
+def test_a_fixed_turn_pour_delivers_by_its_turn_from_a_cup_of_any_fill():
+    from mmhub.envs.tabletop.env import TabletopEnv, run_expert
+
+    env = TabletopEnv(subtask="pour", balls_per_cup=9, ball_radius=0.006)
+    try:
+        env.reset(seed=1)
+        cup = env.plan.cup.name
+        assert len(env.world.balls(cup)) == 9 and env.world.balls_in_cup(cup).all()  # a pick kept them
+        delivered = {}
+        for turn in (45.0, 170.0):
+            run_expert(env, 1, turn_deg=turn)
+            delivered[turn] = env.info()["delivered_fraction"]
+    finally:
+        env.close()
+    assert delivered[45.0] == 0.0 and delivered[170.0] >= 0.75
+
+
+@pytest.mark.slow
 def test_collect_writes_linked_pick_and_pour_episodes_stock_lerobot_opens(tmp_path):
     from mmhub.collect import collect
     from mmhub.datasets import open_lerobot, read_episode_info
