@@ -233,7 +233,7 @@ def little_turns_report(turns: list[float], scenes: int, settings: dict, workers
         bottom += heights
     axis.set_xlabel("wrist turn (deg)")
     axis.set_ylabel("pours")
-    axis.legend(title="delivered")
+    axis.legend(title="delivered", loc="upper left", bbox_to_anchor=(1.01, 1))
     report.add_figure(out, "little_turns.png", f"What each turn delivered ({fill})", figure)
     by_turn = {f"{t:g}": dict(zip(classes, counts[t], strict=True)) for t in turns}
     report.metrics.update(scenes=seeds, turns=by_turn)
