@@ -331,6 +331,13 @@ def grounding_tables(report: Report, runs: dict[str, Path], args, out: Path) -> 
         for words in GROUNDING_WORDS:
             records[words] = grounding_records(run, model, words, args.grounding_scenes, out)
         body.append([model, *map(_share, grounding_means(records, "correct"))])
+        if config.detections == "detector":  # a miss of the detector, or a misread sentence
+            body.append(
+                [f"{model}: the target among the detections", *map(_share, grounding_means(records, "found"))]
+            )
+            body.append(
+                [f"{model}: the peak on it, where detected", *map(_share, grounding_means(records, "read"))]
+            )
         # what the vocabulary allows, the same for every model that reads as many GloVe rows; not a
         # strict bound: three training colour words are unknown too, so a model learns that an
         # unknown word is one of their colours
@@ -390,7 +397,8 @@ def _share(value: float | None) -> str:
 def grounding_records(run: Path, model: str, words: str, scenes: int, out: Path) -> list[dict]:
     """Per new scene its pick and pour instruction and whether the attention's peak is the target's
     candidate (for a detector, the detection that overlaps the true target; a missed target counts
-    as wrong). Cached under --out per model and word set; extended when --grounding-scenes grows."""
+    as wrong): `found` whether there is such a candidate, and where there is, `read` whether the
+    peak is on it. Cached under --out per model and word set; extended when --grounding-scenes grows."""
     from mmhub.envs.tabletop.language import readable_matches
     from mmhub.policies.lang_visuomotor.processor_lang_visuomotor import attention_label
     from tqdm import tqdm
@@ -425,6 +433,8 @@ def grounding_records(run: Path, model: str, words: str, scenes: int, out: Path)
                             "text": text,
                             "correct": bool(correct),
                             "ceiling": 1 / len(left),
+                            "found": label >= 0,
+                            **({"read": bool(correct)} if label >= 0 else {}),
                         }
                     )
         finally:

@@ -162,6 +162,7 @@ def test_eval_lang_visuomotor(smoke_runs):
     assert "Grounding: the attention's peak on the target" in report and "Grounding by test word" in report
     grounding = metrics["grounding"]
     assert "act" not in grounding and set(grounding["ours"]) == {"train", "test", "free_form"}
+    assert "| ours: the target among the detections |" in report  # a detector's misses, apart
     ceilings = [v for columns in metrics["grounding_ceiling"].values() for v in columns.values()]
     assert ceilings and all(0 < v <= 1 for v in ceilings)
 
