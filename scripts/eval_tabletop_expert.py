@@ -198,18 +198,16 @@ def little_turns_report(turns: list[float], scenes: int, settings: dict, workers
     jobs = [{"seed": s, "subtask": "pour", "turn_deg": t, "env": settings} for t in turns for s in seeds]
     results = progress_map(expert_trial, jobs, workers, "expert pours at fixed turns")
     classes = ("none", "little", "everything")
-    counts = {
-        t: [sum(r["amount_delivered"] == c for r in results if r["turn_deg"] == t) for c in classes]
-        for t in turns
-    }
+    per_turn = {t: [r for r in results if r["turn_deg"] == t] for t in turns}
+    counts = {t: [sum(r["amount_delivered"] == c for r in rs) for c in classes] for t, rs in per_turn.items()}
     rows = [
         [
             f"{t:g}",
             *counts[t],
-            sum(r["success"] for r in results if r["turn_deg"] == t),
-            float(np.mean([r["delivered_fraction"] for r in results if r["turn_deg"] == t])),
+            sum(r["success"] for r in rs),
+            float(np.mean([r["delivered_fraction"] for r in rs])),
         ]
-        for t in turns
+        for t, rs in per_turn.items()
     ]
     report = Report("Tabletop expert: what a fixed wrist turn of an 'a little' pour delivers")
     fill = f"{settings['balls_per_cup']} balls of radius {1000 * settings['ball_radius']:.1f} mm per cup"
