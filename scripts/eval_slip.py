@@ -3,7 +3,7 @@
 1. data: N demonstrations of a 180-degree slip with each of the research's training objects (1
    and 2), static and dynamic variant, then with our two extra training objects (9 and 10) (the
    README's commands at N = 100);
-2. `mmhub train dpm` (braking searched by training, in each run's training conditions) on all of
+2. `mmhub train dpm` (its run-on law fitted by training, in each run's training conditions) on all of
    them (`dpm`, the README's run), on objects 1 and 2 alone (`dpm_two`: the research's objects,
    the result the extra objects are judged against) and on their static slips alone
    (`dpm_static`: the research's training data);
@@ -20,6 +20,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import tempfile
@@ -47,12 +48,11 @@ TRAINED_ON = {
     "(the research's data)",
 }
 # --smoke: 1 demo per object and variant, 3 training steps, 1 trial per search cell, two
-# lookaheads and two brakings, the final evaluation on the first training object only, and trials
-# that end within a second (grip opened wide: the object drops), so every step runs in minutes
+# lookaheads, the final evaluation on the first training object only, and trials that end within
+# a second (grip opened wide: the object drops), so every step runs in minutes
 SMOKE = {"episodes": 1, "steps": 3, "trials": 1, "search_trials": 1}
 SMOKE_LOOKAHEADS = (0, 19)
 SMOKE_TRIAL = {"loosening_units": 30}
-SMOKE_TRAINING = {"tune_brakings": "[3000]", "tune_braking_force_exponents": "[0]"}
 
 
 def collect_data(root: Path, episodes: int) -> Path:
@@ -70,7 +70,7 @@ def collect_data(root: Path, episodes: int) -> Path:
 
 
 def train_runs(data: Path, out: Path, steps: int, training: dict[str, str]) -> dict[str, Path]:
-    """Each run trained and its braking searched, or resumed where it stopped."""
+    """Each run trained and its run-on law fitted, or resumed where it stopped."""
     from mmhub.training import train_until_finished
 
     settings = {"steps": str(steps), **training}
@@ -89,26 +89,21 @@ def kept(resume: bool, path: Path, *runs: Path) -> bool:
     )
 
 
-def braking_series(candidate: dict) -> tuple[str, str]:
-    """A braking candidate's line in the figure: its force exponent and velocity source (searches
-    recorded before the source existed used the forecast)."""
-    return candidate["braking_force_exponent"], candidate.get("velocity_source", "forecast")
-
-
-def latest_search(run: Path) -> list[dict]:
-    """The candidates of the run's latest braking search: the controller records logged just before
-    its last "tuned" mark (a resumed run that trained on to a better step searched again)."""
+def latest_tuning(run: Path) -> tuple[list[dict], list[dict]]:
+    """The run-on fits and the candidates of the run's latest tuning: the controller records logged
+    just before its last "tuned" mark (a resumed run that trained on to a better step tuned again)."""
     from mmhub.runs import read_metrics
     from mmhub.training import TUNED
 
     records = read_metrics(run)
     marks = [i for i, r in enumerate(records) if r.get("split") == TUNED]
-    search = []
+    latest = []
     for record in reversed(records[: marks[-1]] if marks else []):
         if record.get("split") != "controller":
             break
-        search.append(record)
-    return search[::-1]
+        latest.append(record)
+    latest.reverse()
+    return [r for r in latest if r.get("fit")], [r for r in latest if not r.get("fit")]
 
 
 def lookahead_curve(run: Path, trials: int, lookaheads: tuple[int, ...], trial: dict) -> tuple[int, list]:
@@ -119,18 +114,16 @@ def lookahead_curve(run: Path, trials: int, lookaheads: tuple[int, ...], trial: 
     return int(curve[best]["lookahead"]), curve
 
 
-def _plot_curve(curves: dict[str, list[dict]], key: str, chosen: float, label: str, path: Path) -> None:
-    """Mean and mean |offset| against `key`, one pair of lines per labelled curve."""
+def _plot_curve(curve: list[dict], key: str, chosen: float, label: str, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     figure, axis = plt.subplots(figsize=(6, 3.5))
-    for name, curve in curves.items():
-        xs = [float(c[key]) for c in curve]
-        axis.plot(xs, [c["mean_offset_deg"] for c in curve], marker="o", label=f"mean offset{name}")
-        axis.plot(xs, [c["mean_abs_offset_deg"] for c in curve], marker="s", label=f"mean |offset|{name}")
+    xs = [float(c[key]) for c in curve]
+    axis.plot(xs, [c["mean_offset_deg"] for c in curve], marker="o", label="mean offset")
+    axis.plot(xs, [c["mean_abs_offset_deg"] for c in curve], marker="s", label="mean |offset|")
     axis.axhline(0, color="grey", lw=0.8)
     axis.axvline(chosen, color="tab:green", ls="--", label=f"chosen {key} = {chosen:g}")
     axis.set_xlabel(label)
@@ -139,6 +132,46 @@ def _plot_curve(curves: dict[str, list[dict]], key: str, chosen: float, label: s
     axis.legend(fontsize=7)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def _plot_run_on(run: Path, fits: list[dict], path: Path) -> None:
+    """Each close of the training's fit (the velocity source the run chose): the run-on measured
+    against the fitted law's."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mmhub.policy import load_policy
+
+    policy = load_policy(run)
+    fit = next((f for f in fits if f["velocity_source"] == policy.config.velocity_source), None)
+    if fit is None or not fit["points"]:
+        return
+    policy.config = dataclasses.replace(
+        policy.config, run_on=fit["run_on"], run_on_force_exponent=fit["run_on_force_exponent"]
+    )
+    points = fit["points"]
+    figure, axis = plt.subplots(figsize=(5.5, 4.5))
+    for obj in sorted({p["object"] for p in points}):
+        for dynamic, marker in ((False, "o"), (True, "^")):
+            mine = [p for p in points if p["object"] == obj and p["dynamic"] == dynamic]
+            if mine:
+                axis.scatter(
+                    [policy.run_on(p["velocity"], p["pad_force"]) for p in mine],
+                    [p["run_on"] for p in mine],
+                    marker=marker,
+                    label=f"object {obj}{', dynamic' if dynamic else ''}",
+                )
+    top = max(max(p["run_on"] for p in points), 1.0) * 1.1
+    axis.plot([0, top], [0, top], color="grey", lw=0.8)
+    axis.set_xlabel("run-on the fitted law predicts (deg)")
+    axis.set_ylabel("run-on measured after the close (deg)")
+    axis.set_title("Run-on after the close, training conditions, tuning seeds", fontsize=9)
+    axis.legend(fontsize=7)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
     plt.close(figure)
 
 
@@ -164,7 +197,7 @@ def main() -> None:
     out = args.out or (Path(tempfile.mkdtemp(prefix="mmhub-slip-")) if args.smoke else Path("outputs/slip"))
     out.mkdir(parents=True, exist_ok=True)
     lookaheads, trial = (SMOKE_LOOKAHEADS, SMOKE_TRIAL) if args.smoke else (LOOKAHEADS, {})
-    training = {"tune_trials": str(args.search_trials), **(SMOKE_TRAINING if args.smoke else {})}
+    training = {"tune_trials": str(args.search_trials)}
 
     data = collect_data(out / "data" / "train", args.episodes)
     runs = train_runs(data, out, args.steps, training)
@@ -176,20 +209,9 @@ def main() -> None:
     else:
         best, curve = lookahead_curve(runs["dpm"], args.search_trials, lookaheads, trial)
         curve_file.write_text(json.dumps({"chosen": best, "curve": curve}, indent=2))
-    _plot_curve({"": curve}, "lookahead", best, "lookahead l (steps of 10 ms)", out / "lookahead.png")
-    braking = latest_search(runs["dpm"])
-    if braking:
-        chosen = float(next(r["braking"] for r in braking if r["chosen"]))
-        series = sorted({braking_series(r) for r in braking if float(r["braking"]) > 0})
-        curves = {
-            f", exponent {e}, {v} v": [
-                r for r in braking if r["braking"] == "0" or braking_series(r) == (e, v)
-            ]
-            for e, v in series
-        }
-        _plot_curve(
-            curves, "braking", chosen, "braking at 10 N (deg/s^2; 0 = not modelled)", out / "braking.png"
-        )
+    _plot_curve(curve, "lookahead", best, "lookahead l (steps of 10 ms)", out / "lookahead.png")
+    fits = {name: latest_tuning(run) for name, run in runs.items()}
+    _plot_run_on(runs["dpm"], fits["dpm"][0], out / "run_on.png")
 
     if args.smoke:  # the suite runs every object unless one is named
         trial = {**trial, "object": TRAINING_OBJECTS[0]}
@@ -205,7 +227,7 @@ def main() -> None:
                     env_options={"target": TARGET, **options, **trial},
                     workers=args.workers,
                 )
-    _summary(out, runs, best, curve, braking, args.trials)
+    _summary(out, runs, best, curve, fits, args.trials)
 
 
 def _offset_table(per_object: dict) -> list[str]:
@@ -248,7 +270,7 @@ def _overview(per_run: dict[tuple[str, str], dict]) -> list[str]:
     return lines
 
 
-def _summary(out: Path, runs: dict, best: int, curve: list[dict], braking: list[dict], trials: int) -> None:
+def _summary(out: Path, runs: dict, best: int, curve: list[dict], fits: dict, trials: int) -> None:
     from mmhub.envs.slip.suite import TOLERANCE
 
     from mmhub.policy import load_config
@@ -256,7 +278,7 @@ def _summary(out: Path, runs: dict, best: int, curve: list[dict], braking: list[
     offline = json.loads((out / "offline" / "metrics.json").read_text())["offline"]
     lines = ["# Slip control with the DPM", ""]
     lines += [
-        f"Tuning (the braking search inside `mmhub train dpm`, the lookahead curve) ran on seeds "
+        f"Tuning (the run-on fit inside `mmhub train dpm`, the lookahead curve) ran on seeds "
         f"{TUNING_SEED:,}+ ({seed_range(TUNING_SEED)} range); every table of final angles on "
         f"{EVAL_SEED:,}-{EVAL_SEED + trials - 1:,} per object ({seed_range(EVAL_SEED)} range).",
         "",
@@ -284,20 +306,31 @@ def _summary(out: Path, runs: dict, best: int, curve: list[dict], braking: list[
         for k, v in offline.items()
         if k != "episodes"
     ]
-    if braking:
-        lines += ["", "## Braking search (`mmhub train dpm`, training conditions)", ""]
-        lines += [
-            "| braking at 10 N (deg/s^2) | force exponent | velocity | trials | mean offset "
-            "| mean abs offset | within 8 deg |"
-        ]
-        lines += ["|---|---|---|---|---|---|---|"]
-        lines += [
-            f"| {c['braking']}{' (chosen)' if c['chosen'] else ''} | {c['braking_force_exponent']} | "
-            f"{braking_series(c)[1] if float(c['braking']) > 0 else '-'} | {c['trials']} | "
-            f"{c['mean_offset_deg']:+.1f} | {c['mean_abs_offset_deg']:.1f} | "
-            f"{100 * c['within_tolerance']:.0f}% |"
-            for c in braking
-        ]
+    lines += ["", "## Run-on law (`mmhub train dpm`, each run's training conditions)", ""]
+    lines += [
+        "| run | velocity | closes | run-on at 200 deg/s, 10 N (deg) | force exponent | RMS error of "
+        "log run-on |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| `{name}` | {f['velocity_source']} | {f['closes']} | {f['run_on']:.2f} | "
+        f"{f['run_on_force_exponent']:.2f} | "
+        + (f"{f['rms_log_error']:.2f} |" if f["rms_log_error"] is not None else "- |")
+        for name, (run_fits, _) in fits.items()
+        for f in run_fits
+    ]
+    lines += [
+        "",
+        "| run | candidate | velocity | trials | mean offset | mean abs offset | within 8 deg |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| `{name}` | {'no run-on' if float(c['run_on']) == 0 else 'fitted law'}"
+        f"{' (chosen)' if c['chosen'] else ''} | {c['velocity_source']} | {c['trials']} | "
+        f"{c['mean_offset_deg']:+.1f} | {c['mean_abs_offset_deg']:.1f} | {100 * c['within_tolerance']:.0f}% |"
+        for name, (_, candidates) in fits.items()
+        for c in candidates
+    ]
     default = load_config(runs["dpm"]).lookahead
     lines += ["", f"## Lookahead curve (best l = {best}; the runs use l = {default})", ""]
     lines += ["| l | trials | mean offset | mean abs offset | within 8 deg |", "|---|---|---|---|---|"]
@@ -310,8 +343,9 @@ def _summary(out: Path, runs: dict, best: int, curve: list[dict], braking: list[
         config = load_config(runs[name])
         lines += [
             "",
-            f"## `{name}`: trained on {TRAINED_ON[name]}; braking {config.braking:g} deg/s^2 at 10 N, "
-            f"force exponent {config.braking_force_exponent:g}, {config.velocity_source} velocity",
+            f"## `{name}`: trained on {TRAINED_ON[name]}; run-on {config.run_on:.2f} deg at 200 deg/s "
+            f"and 10 N, (v / 200)^{config.run_on_velocity_exponent:g} (f / 10)^"
+            f"{config.run_on_force_exponent:.2f}, {config.velocity_source} velocity",
         ]
         for variant in VARIANTS:
             per_object = per_run[name, variant]
@@ -323,7 +357,8 @@ def _summary(out: Path, runs: dict, best: int, curve: list[dict], braking: list[
                 f"{sum(abs(m['mean_offset_deg']) <= TOLERANCE for m in per_object.values())} objects; "
                 f"trials within +-{TOLERANCE:.0f} and held: {within}/{total}."
             ]
-    lines += ["", "![lookahead](lookahead.png)"] + (["", "![braking](braking.png)"] if braking else [])
+    lines += ["", "![lookahead](lookahead.png)"]
+    lines += ["", "![run-on](run_on.png)"] if (out / "run_on.png").exists() else []
     (out / "report.md").write_text("\n".join(lines) + "\n")
     print(f"summary written to {out / 'report.md'}")
 

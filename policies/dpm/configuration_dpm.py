@@ -9,7 +9,8 @@ from mmhub.policy import PolicyConfig, config_field, one_of
 
 TACTILE, ANGLE = "observation.tactile", "annotation.object_angle"
 STEP_SECONDS = 0.01  # one predicted step: the slip suite's 100 Hz
-REFERENCE_FORCE = 10.0  # N on both pads together, where `braking` holds as set
+REFERENCE_FORCE = 10.0  # N on both pads together, where `run_on` holds as set
+REFERENCE_SPEED = 200.0  # deg/s, where `run_on` holds as set
 # where the controller's angular velocity comes from: the forecast's first `velocity_steps` steps,
 # or the change of the model's current-angle estimate over the last `velocity_steps` steps
 VELOCITY_SOURCES = ("forecast", "measured")
@@ -47,32 +48,31 @@ class DPMConfig(PolicyConfig):
     # robot's latency; here the gripper acts within a 10 ms step, and scripts/eval_slip.py's search
     # (training objects, tuning seeds) found 0 best (README: the slip numbers)
     lookahead: int = 0
-    # the object turns on while the grip force rises after the close, the faster it turned the
-    # further: the controller closes once the predicted angle plus v^2 / (2 b) reaches the target,
-    # v the object's angular velocity (deg/s, over `velocity_steps`, from `velocity_source`). A
-    # heavier object brakes more slowly and was calibrated to slip under a firmer squeeze, so b is
-    # `braking` at 10 N on the pads, scaled by (pad force / 10 N)^-braking_force_exponent. braking
-    # 0 = not modelled. `mmhub train dpm` picks the braking and its exponent, and the velocity
-    # source where asked (below); the defaults are what it picked for the README's data (README:
-    # the slip numbers)
-    braking: float = config_field(4500.0, minimum=0)  # deg/s^2
-    braking_force_exponent: float = config_field(0.5, minimum=0)
+    # after the close the object turns on while the squeeze rises with the gripper's lag: the
+    # braking torque grows from zero, so an object at v deg/s stops after about v^1.5 (a constant
+    # braking would give v^2: fitted freely on the README's data the exponent came out 1.53, and the
+    # v^2 law read the soft unseen objects' run-on twice too long). A firmer squeeze belongs to a
+    # heavier object, which turns on further. So the controller closes once the predicted angle plus
+    # run_on * (v / 200 deg/s)^run_on_velocity_exponent * (pad force / 10 N)^run_on_force_exponent
+    # reaches the target; run_on 0 = not modelled. v comes from `velocity_source` over
+    # `velocity_steps`. `mmhub train dpm` fits run_on and the force exponent to the closes of its
+    # own rollouts; the defaults are that fit on the README's data (README: the slip numbers)
+    run_on: float = config_field(3.8, minimum=0)  # deg at 200 deg/s with 10 N on the pads
+    run_on_velocity_exponent: float = config_field(1.5, minimum=0)
+    run_on_force_exponent: float = config_field(0.5)
     velocity_steps: int = config_field(5, minimum=1)
-    # the forecast's velocity ran 10-20% above the object's on soft light objects (tuning seeds),
-    # and the run-on it predicts grows with its square; the measured one lags by `velocity_steps`.
-    # Searched with both (README's data), training chose the forecast's for every run: the search
-    # tries only it unless `tune_velocity_sources` names both (half the rollouts)
+    # the forecast's velocity, or the change of the model's own current-angle estimates (which lags
+    # by `velocity_steps`); the fit runs for each source `tune_velocity_sources` names
     velocity_source: str = config_field("forecast", check=one_of(VELOCITY_SOURCES))
     # after training: `tune_trials` rollouts to `target_angle` per training condition (the objects
-    # of the training split, static or dynamic as recorded) and candidate, on tuning seeds: no
-    # braking, then every braking x exponent x velocity source. The least mean |offset| is written
-    # to the run's config and every candidate to its metrics. 0 keeps the settings as set.
-    # Resumable: `train --resume --set tune_...` searches the trained model again
+    # of the training split, static or dynamic as recorded) on tuning seeds, with the run-on law as
+    # configured; run_on and its force exponent are fitted (least squares in logs) to the run-on
+    # each close measured against what the controller read then (velocity, pad force). The fitted
+    # law of each velocity source and no run-on model then run `tune_trials` rollouts per condition
+    # again, and the least mean |offset| is written to the run's config, every candidate and fit
+    # to its metrics. 0 keeps the settings as set. Resumable: `train --resume --set tune_...`
+    # fits the trained model again
     tune_trials: int = config_field(5, minimum=0, resumable=True)
-    tune_brakings: list[float] = config_field(
-        factory=lambda: [2000.0, 3000.0, 4500.0, 5500.0, 7000.0], resumable=True
-    )
-    tune_braking_force_exponents: list[float] = config_field(factory=lambda: [0.0, 0.5], resumable=True)
     tune_velocity_sources: list[str] = config_field(
         factory=lambda: ["forecast"],
         resumable=True,

@@ -4,8 +4,8 @@ Two recurrent layers read the window of static taxels and dynamic channels, thei
 flattened and three dense layers separated by dropout predict the object's angle for the next 20
 steps. Control is deterministic (dropout off); `predict(samples=500)` keeps dropout on for Monte
 Carlo dropout. The controller (eq. 2.3) closes the gripper once the predicted angle `lookahead`
-steps ahead, plus the distance the object needs to brake at its speed (forecast, or measured from
-the model's recent current-angle estimates), reaches the target.
+steps ahead, plus how far the object turns on after a close at its speed (forecast, or measured
+from the model's recent current-angle estimates) and squeeze, reaches the target.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from torch import nn
 from mmhub.datasets.loading import iterate_batches
 from mmhub.policy import Policy, Prediction
 
-from .configuration_dpm import ANGLE, REFERENCE_FORCE, STEP_SECONDS, TACTILE, DPMConfig
+from .configuration_dpm import ANGLE, REFERENCE_FORCE, REFERENCE_SPEED, STEP_SECONDS, TACTILE, DPMConfig
 from .processor_dpm import PADS, TAXELS, DPMProcessor
 
 CLOSE = 255.0  # gripper command of a full grasp
@@ -93,6 +93,7 @@ class DPMPolicy(Policy):
         self._confirmed = 0
         self._closed = False
         self.last_prediction: np.ndarray | None = None
+        self.last_reading: dict[str, float] | None = None  # velocity and pad force read with it
 
     def velocity(self, predicted: np.ndarray) -> float:
         """The object's angular velocity (deg/s, >= 0): over the forecast's first `velocity_steps`
@@ -107,15 +108,23 @@ class DPMPolicy(Policy):
             change = float(predicted[steps] - predicted[0])
         return max(0.0, change / (steps * STEP_SECONDS))
 
+    def run_on(self, velocity: float, pad_force: float = REFERENCE_FORCE) -> float:
+        """How far (deg) the object turns on after a close at `velocity` (deg/s) with `pad_force` (N,
+        both pads) on it: `run_on` * (v / 200)^velocity exponent * (force / 10)^force exponent."""
+        config = self.config
+        if config.run_on <= 0 or velocity <= 0:
+            return 0.0
+        return (
+            config.run_on
+            * (velocity / REFERENCE_SPEED) ** config.run_on_velocity_exponent
+            * (max(pad_force, 0.1) / REFERENCE_FORCE) ** config.run_on_force_exponent
+        )
+
     def stopping_angle(self, predicted: np.ndarray, pad_force: float = REFERENCE_FORCE) -> float:
         """Where the object would come to rest if the gripper closed now: the angle predicted
-        `lookahead` steps ahead plus v^2 / (2 b), v its angular velocity (`velocity`) and b the
-        braking at this total `pad_force` (N)."""
-        ahead = float(predicted[self.config.lookahead])
-        if self.config.braking <= 0:
-            return ahead
-        scale = (max(pad_force, 0.1) / REFERENCE_FORCE) ** -self.config.braking_force_exponent
-        return ahead + self.velocity(predicted) ** 2 / (2 * self.config.braking * scale)
+        `lookahead` steps ahead plus its run-on at its angular velocity (`velocity`) and this total
+        `pad_force` (N)."""
+        return float(predicted[self.config.lookahead]) + self.run_on(self.velocity(predicted), pad_force)
 
     @torch.no_grad()
     def select_action(self, observation: dict[str, Any]) -> np.ndarray:
@@ -128,8 +137,11 @@ class DPMPolicy(Policy):
         if not self._closed and len(self._window) == self._window.maxlen:
             self.last_prediction = self.predict({TACTILE: np.stack(self._window)}).mean.numpy()
             self._estimates.append(float(self.last_prediction[0]))
-            pad_force = float(self._window[-1][: PADS * TAXELS].sum())
-            stopping = self.stopping_angle(self.last_prediction, pad_force)
+            self.last_reading = {
+                "velocity": self.velocity(self.last_prediction),
+                "pad_force": float(self._window[-1][: PADS * TAXELS].sum()),
+            }
+            stopping = self.stopping_angle(self.last_prediction, self.last_reading["pad_force"])
             if self._confirmed < self.config.confirm_steps:  # the grasp is validated first
                 self._confirmed = self._confirmed + 1 if stopping < target else 0
             elif stopping >= target:
@@ -142,17 +154,17 @@ class DPMPolicy(Policy):
 
     @classmethod
     def tune_fields(cls) -> tuple[str, ...]:
-        return ("tune_trials", "tune_brakings", "tune_braking_force_exponents", "tune_velocity_sources")
+        return ("tune_trials", "tune_velocity_sources")
 
     def tune(self, run: Path, train_episodes: list[dict], progress: bool = True) -> None:
-        """Pick `braking`, its force exponent and the velocity source (no braking, or
-        `tune_brakings` x `tune_braking_force_exponents` x `tune_velocity_sources`) by rollouts in
-        the training split's conditions (each object, static or dynamic as recorded;
-        `controller_search`, tuning seeds); write them to the run's config, every candidate to its
+        """Fit the run-on law to the closes of rollouts in the training split's conditions (each
+        object, static or dynamic as recorded; tuning seeds), once per velocity source; keep the
+        fitted law, or none, whichever stops the objects nearer the target in rollouts there
+        (`controller_search`). Writes the choice to the run's config, every fit and candidate to its
         metrics (split "controller")."""
         from mmhub.runs import log_metrics
 
-        from .controller_search import TARGET_KEY, search
+        from .controller_search import TARGET_KEY, closes, fit_run_on, search
 
         if not self.tunes(self.config):
             return
@@ -162,30 +174,38 @@ class DPMPolicy(Policy):
         if not recorded:
             raise ValueError(f"{run}: the training episodes name no slip object to tune the controller on")
         conditions = [{"object": obj, "dynamic": dynamic} for obj, dynamic in sorted(recorded)]
-        sources = self.config.tune_velocity_sources
-        candidates = [{"braking": "0", "braking_force_exponent": "0", "velocity_source": sources[0]}] + [
-            {"braking": str(b), "braking_force_exponent": str(e), "velocity_source": v}
-            for b in self.config.tune_brakings
-            for e in self.config.tune_braking_force_exponents
-            for v in sources
-        ]
-        best, curve = search(
-            run, candidates, conditions, self.config.tune_trials, self.config.target_angle, progress=progress
-        )
+        trials, target = self.config.tune_trials, self.config.target_angle
+        candidates = [{"run_on": "0", "velocity_source": self.config.velocity_source}]
+        for source in self.config.tune_velocity_sources:
+            points = closes(run, conditions, trials, target, {"velocity_source": source}, progress=progress)
+            law = fit_run_on(points, self.config.run_on_velocity_exponent, self.config.run_on_force_exponent)
+            log_metrics(
+                run, {"split": "controller", "fit": True, "velocity_source": source, **law, "points": points}
+            )
+            if law["closes"]:  # no close held: nothing measured, no candidate
+                candidates.append(
+                    {
+                        "run_on": f"{law['run_on']:.4g}",
+                        "run_on_force_exponent": f"{law['run_on_force_exponent']:.4g}",
+                        "velocity_source": source,
+                    }
+                )
+        best, curve = search(run, candidates, conditions, trials, target, progress=progress)
         for i, outcome in enumerate(curve):
             log_metrics(
                 run, {"split": "controller", "conditions": conditions, "chosen": i == best, **outcome}
             )
-        chosen = {k: float(curve[best][k]) for k in ("braking", "braking_force_exponent")}
-        chosen["velocity_source"] = curve[best]["velocity_source"]
-        self.config = dataclasses.replace(self.config, **chosen)
+        chosen = {k: float(v) for k, v in curve[best].items() if k.startswith("run_on")}
+        self.config = dataclasses.replace(
+            self.config, velocity_source=curve[best]["velocity_source"], **chosen
+        )
         self.save_pretrained(run)
         if progress:
             print(
-                f"controller: braking {self.config.braking:g} deg/s^2 at {REFERENCE_FORCE:g} N, force "
-                f"exponent {self.config.braking_force_exponent:g}, {self.config.velocity_source} "
-                f"velocity ({TARGET_KEY} "
-                f"{curve[best][TARGET_KEY]:.1f} over {conditions}, tuning seeds)"
+                f"controller: run-on {self.config.run_on:.2f} deg at {REFERENCE_SPEED:g} deg/s and "
+                f"{REFERENCE_FORCE:g} N, force exponent {self.config.run_on_force_exponent:.2f}, "
+                f"{self.config.velocity_source} velocity ({TARGET_KEY} {curve[best][TARGET_KEY]:.1f} "
+                f"over {conditions}, tuning seeds)"
             )
 
     # --- data: slip samples only, balanced over angles ----------------------------------------

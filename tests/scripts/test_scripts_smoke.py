@@ -300,12 +300,10 @@ def test_eval_slip(smoke_runs):
         config = json.loads((out / run / "config.json").read_text())
         assert config["lookahead"] == DPMConfig().lookahead, "the curve must not rewrite the run's config"
         searched = [json.loads(line) for line in (out / run / "metrics.jsonl").read_text().splitlines()]
-        chosen = [r for r in searched if r["split"] == "controller" and r["chosen"]]
-        assert [
-            (float(r["braking"]), float(r["braking_force_exponent"]), r["velocity_source"]) for r in chosen
-        ] == [(config["braking"], config["braking_force_exponent"], config["velocity_source"])], (
-            "training chose the run's braking"
-        )
+        chosen = [r for r in searched if r["split"] == "controller" and r.get("chosen")]
+        assert [(float(r["run_on"]), r["velocity_source"]) for r in chosen] == [
+            (config["run_on"], config["velocity_source"])
+        ], "training chose the run's run-on law"
         for variant in ("static", "dynamic"):
             final = json.loads((out / "objects" / run / variant / "metrics.json").read_text())
             assert final["config_overrides"] == {} and list(final["per_object"]) == ["1"]
@@ -326,9 +324,9 @@ def test_eval_slip(smoke_runs):
     assert len(sum(splits.values(), [])) == 8, "dpm: every object, 1 2 9 10, static and dynamic"
     assert json.loads((out / "offline" / "metrics.json").read_text())["offline"]["mae_deg"] >= 0
     report = (out / "report.md").read_text()
-    assert "## Lookahead curve" in report and "## Braking search" in report and "### dynamic" in report
+    assert "## Lookahead curve" in report and "## Run-on law" in report and "### dynamic" in report
     assert "| `dpm_two`, dynamic |" in report, "the two-object result beside the four-object one"
-    assert (out / "braking.png").stat().st_size > 0
+    assert "| `dpm_static` | no run-on" in report, "every run's tuning candidates"
 
 
 def test_eval_tabletop_detector(smoke_runs):

@@ -95,9 +95,15 @@ def test_controller_closes_when_the_lookahead_prediction_reaches_the_target(dpm_
         policy.select_action({TACTILE: np.zeros(58, np.float32)})
 
 
-def test_braking_closes_earlier_the_faster_the_object_is_predicted_to_turn(dpm_run, monkeypatch):
+def _run_on_law(policy, run_on: float, force_exponent: float) -> None:
+    policy.config.run_on, policy.config.run_on_force_exponent = run_on, force_exponent
+    policy.config.run_on_velocity_exponent = 1.5
+
+
+def test_run_on_closes_earlier_the_faster_the_object_is_predicted_to_turn(dpm_run, monkeypatch):
     policy = load_policy(dpm_run)
-    policy.config.confirm_steps, policy.config.braking, policy.config.braking_force_exponent = 1, 2000.0, 0.0
+    policy.config.confirm_steps = 1
+    _run_on_law(policy, 10.0, 0.0)
 
     def closing_angle(speed: float) -> float:
         """The current predicted angle at which the gripper closes, when it is one degree more at
@@ -119,13 +125,14 @@ def test_braking_closes_earlier_the_faster_the_object_is_predicted_to_turn(dpm_r
             pass
         return current[-1]
 
-    # at 200 deg/s the object needs 200^2 / (2 * 2000) = 10 degrees to stop; at 20 deg/s, 0.1
+    # at 200 deg/s the object turns on 10 degrees after the close; at 20 deg/s, 10 * 0.1^1.5 = 0.3
     assert closing_angle(200.0) == 80 and closing_angle(20.0) == 90
 
 
 def test_measured_velocity_comes_from_the_current_angle_estimates_not_the_forecast(dpm_run, monkeypatch):
     policy = load_policy(dpm_run)
-    policy.config.confirm_steps, policy.config.braking, policy.config.braking_force_exponent = 1, 2000.0, 0.0
+    policy.config.confirm_steps = 1
+    _run_on_law(policy, 10.0, 0.0)
     current = []
 
     def fake_predict(observation, samples=1):  # 2 degrees more at every 10 ms step: 200 deg/s
@@ -143,19 +150,38 @@ def test_measured_velocity_comes_from_the_current_angle_estimates_not_the_foreca
             pass
         return current[-1]
 
-    # measured: 200^2 / (2 * 2000) = 10 degrees of run-on, so it closes at 80; the forecast's 0 at 90
+    # measured: 200 deg/s, 10 degrees of run-on, so it closes at 80; the forecast's 0 at 90
     assert closing_angle("measured") == 80 and closing_angle("forecast") == 90
     assert policy.velocity(np.zeros(21)) == 0.0, "the forecast's velocity"
 
 
-def test_braking_is_slower_under_the_firmer_squeeze_of_a_heavier_object(dpm_run):
+def test_run_on_is_longer_under_the_firmer_squeeze_of_a_heavier_object(dpm_run):
     policy = load_policy(dpm_run)
-    policy.config.braking, policy.config.braking_force_exponent = 2000.0, 0.5
-    turning = 40 + 4.0 * torch.arange(21.0)  # 400 deg/s: 40 degrees to stop at 10 N
-    assert policy.stopping_angle(turning.numpy(), pad_force=10.0) == pytest.approx(80.0)
-    assert policy.stopping_angle(turning.numpy(), pad_force=40.0) == pytest.approx(120.0), "b / 2 at 4x"
-    policy.config.braking_force_exponent = 0.0
-    assert policy.stopping_angle(turning.numpy(), pad_force=40.0) == pytest.approx(80.0)
+    _run_on_law(policy, 10.0, 0.5)
+    turning = 40 + 4.0 * torch.arange(21.0)  # 400 deg/s: 10 * 2^1.5 degrees of run-on at 10 N
+    assert policy.stopping_angle(turning.numpy(), pad_force=10.0) == pytest.approx(40 + 10 * 2**1.5)
+    at_40_newtons = policy.stopping_angle(turning.numpy(), pad_force=40.0)
+    assert at_40_newtons == pytest.approx(40 + 20 * 2**1.5), "twice as far at 4x the squeeze"
+    policy.config.run_on = 0.0
+    assert policy.stopping_angle(turning.numpy(), pad_force=40.0) == pytest.approx(40.0), "not modelled"
+
+
+def test_the_run_on_fit_recovers_the_law_the_closes_followed():
+    from mmhub.policies.dpm.controller_search import fit_run_on
+
+    rng = np.random.default_rng(0)
+    speeds, forces = rng.uniform(100, 400, 30), rng.uniform(4, 40, 30)
+    points = [
+        {"velocity": v, "pad_force": f, "run_on": 4.0 * (v / 200) ** 1.5 * (f / 10) ** 0.6}
+        for v, f in zip(speeds, forces, strict=True)
+    ]
+    law = fit_run_on(points, velocity_exponent=1.5, force_exponent=0.0)
+    assert law["run_on"] == pytest.approx(4.0) and law["run_on_force_exponent"] == pytest.approx(0.6)
+    assert law["closes"] == 30 and law["rms_log_error"] == pytest.approx(0.0, abs=1e-9)
+    one_squeeze = [{**p, "pad_force": 10.0} for p in points]  # the force exponent is not measurable
+    law = fit_run_on(one_squeeze, velocity_exponent=1.5, force_exponent=0.3)
+    assert law["run_on_force_exponent"] == 0.3 and law["rms_log_error"] > 0
+    assert fit_run_on([], 1.5, 0.3)["run_on"] == 0.0, "no close: no law"
 
 
 def test_per_pad_input_sees_the_contact_shape_whatever_the_squeeze():
@@ -183,45 +209,41 @@ def test_offline_report_has_error_boxes_and_monte_carlo_spread_per_target(dpm_ru
 def test_cli_collects_trains_and_evaluates_on_the_slip_suite(tmp_path, capsys):
     data, run, out = tmp_path / "slip", tmp_path / "dpm", tmp_path / "eval"
     assert main(["collect", "slip", "--episodes", "2", "--object", "5", "--root", str(data)]) == 0
-    tuning = [
-        "--set",
-        "tune_trials=1",
-        "--set",
-        "tune_brakings=[3000]",
-        "--set",
-        "tune_braking_force_exponents=[0]",
-        "--set",
-        'tune_velocity_sources=["forecast"]',
-    ]
+    tuning = ["--set", "tune_trials=1", "--set", 'tune_velocity_sources=["forecast"]']
     assert (
         main(["train", "dpm", "--dataset", str(data), "--out", str(run), "--set", "steps=20", *tuning]) == 0
     )
-    searched = [
-        r
-        for r in map(json.loads, (run / "metrics.jsonl").read_text().splitlines())
-        if r["split"] == "controller"
-    ]
-    assert [float(r["braking"]) for r in searched] == [0, 3000] and all(
-        r["conditions"] == [{"object": 5, "dynamic": False}] for r in searched
-    )
+
+    def tuning_records() -> tuple[list[dict], list[dict]]:
+        records = list(map(json.loads, (run / "metrics.jsonl").read_text().splitlines()))
+        tuned = [r for r in records if r["split"] == "controller"]
+        return [r for r in tuned if r.get("fit")], [r for r in tuned if not r.get("fit")]
+
+    def expected(fits: list[dict]) -> list[tuple[float, str]]:
+        """No run-on model first, then the fitted law of each source whose rollouts closed."""
+        return [(0.0, "forecast")] + [
+            (float(f"{f['run_on']:.4g}"), f["velocity_source"]) for f in fits if f["closes"]
+        ]
+
+    fits, searched = tuning_records()
+    assert [f["velocity_source"] for f in fits] == ["forecast"]
+    assert all(len(f["points"]) == f["closes"] for f in fits)
+    assert [(float(r["run_on"]), r["velocity_source"]) for r in searched] == expected(fits)
+    assert all(r["conditions"] == [{"object": 5, "dynamic": False}] for r in searched)
     chosen = min(searched, key=lambda r: r["mean_abs_offset_deg"])
     assert [r["chosen"] for r in searched] == [r is chosen for r in searched]
-    assert load_policy(run).config.braking == float(chosen["braking"]), "the chosen braking is the run's"
+    assert load_policy(run).config.run_on == float(chosen["run_on"]), "the chosen law is the run's"
     searched_once = (run / "metrics.jsonl").read_text()
     assert main(["train", "dpm", "--dataset", str(data), "--out", str(run), "--resume"]) == 0
-    assert (run / "metrics.jsonl").read_text() == searched_once, "a finished run is not searched again"
+    assert (run / "metrics.jsonl").read_text() == searched_once, "a finished run is not tuned again"
     more = ["--set", 'tune_velocity_sources=["forecast", "measured"]']
     assert main(["train", "dpm", "--dataset", str(data), "--out", str(run), "--resume", *more]) == 0
-    searched_again = [
-        r
-        for r in map(json.loads, (run / "metrics.jsonl").read_text().splitlines())
-        if r["split"] == "controller"
-    ][len(searched) :]
-    assert [(float(r["braking"]), r["velocity_source"]) for r in searched_again] == [
-        (0, "forecast"),
-        (3000, "forecast"),
-        (3000, "measured"),
-    ], "--resume with new search settings searches the trained model again"
+    fits_now, searched_now = tuning_records()
+    fits_again, searched_again = fits_now[len(fits) :], searched_now[len(searched) :]
+    assert [f["velocity_source"] for f in fits_again] == ["forecast", "measured"]
+    assert [(float(r["run_on"]), r["velocity_source"]) for r in searched_again] == expected(fits_again), (
+        "--resume with new tuning settings tunes the trained model again"
+    )
     args = ["eval", str(run), "--env", "slip", "--target", "90", "--trials", "1", "--object", "5"]
     assert main([*args, "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
