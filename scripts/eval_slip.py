@@ -154,7 +154,7 @@ def _plot_run_on(run: Path, fits: list[dict], path: Path) -> None:
     )
     points = fit["points"]
     figure, axis = plt.subplots(figsize=(5.5, 4.5))
-    for obj in sorted({p["object"] for p in points}):
+    for colour, obj in enumerate(sorted({p["object"] for p in points})):
         for dynamic, marker in ((False, "o"), (True, "^")):
             mine = [p for p in points if p["object"] == obj and p["dynamic"] == dynamic]
             if mine:
@@ -162,6 +162,7 @@ def _plot_run_on(run: Path, fits: list[dict], path: Path) -> None:
                     [policy.run_on(p["velocity"], p["pad_force"]) for p in mine],
                     [p["run_on"] for p in mine],
                     marker=marker,
+                    color=f"C{colour}",
                     label=f"object {obj}{', dynamic' if dynamic else ''}",
                 )
     top = max(max(p["run_on"] for p in points), 1.0) * 1.1
