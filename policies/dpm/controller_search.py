@@ -37,6 +37,14 @@ def _trials(job: tuple[str, dict[str, str], dict[str, Any], int, float]) -> list
     return [r.info["angle"] - target for r in results]
 
 
+def _rollout_jobs(function, jobs: list, workers: int | None, desc: str, progress: bool) -> list:
+    """`function` over the jobs in worker processes (one per job at most), one torch thread each."""
+    from mmhub.parallel import progress_map, single_thread_torch
+
+    workers = workers or min(len(jobs), os.cpu_count() or 1)
+    return progress_map(function, jobs, workers, desc, progress, initializer=single_thread_torch)
+
+
 def _closes(job: tuple[str, dict[str, str], dict[str, Any], int, float]) -> list[dict[str, float]]:
     from mmhub.evaluation import TUNING_SEED, rollout
     from mmhub.policy import load_policy
@@ -80,17 +88,8 @@ def closes(
     """Every close of `trials` rollouts per condition (the run with `overrides`): the condition,
     the velocity (deg/s) and pad force (N) the controller read when it closed, and how far (deg) the
     object turned on after it."""
-    from mmhub.parallel import progress_map, single_thread_torch
-
     jobs = [(str(run), overrides or {}, condition, trials, target) for condition in conditions]
-    found = progress_map(
-        _closes,
-        jobs,
-        workers or min(len(jobs), os.cpu_count() or 1),
-        "run-on closes",
-        progress,
-        initializer=single_thread_torch,
-    )
+    found = _rollout_jobs(_closes, jobs, workers, "run-on closes", progress)
     return [point for points in found for point in points]
 
 
@@ -138,17 +137,8 @@ def search(
     the suite's tolerance) and the index of the best one."""
     from mmhub.envs.slip.suite import TOLERANCE
 
-    from mmhub.parallel import progress_map, single_thread_torch
-
     jobs = [(str(run), c, condition, trials, target) for c in candidates for condition in conditions]
-    offsets = progress_map(
-        _trials,
-        jobs,
-        workers or min(len(jobs), os.cpu_count() or 1),
-        "controller search",
-        progress,
-        initializer=single_thread_torch,
-    )
+    offsets = _rollout_jobs(_trials, jobs, workers, "controller search", progress)
     curve = []
     for i, candidate in enumerate(candidates):
         mine = [o for runs in offsets[i * len(conditions) : (i + 1) * len(conditions)] for o in runs]
