@@ -11,6 +11,7 @@ TACTILE, ANGLE = "observation.tactile", "annotation.object_angle"
 STEP_SECONDS = 0.01  # one predicted step: the slip suite's 100 Hz
 REFERENCE_FORCE = 10.0  # N on both pads together, where `run_on` holds as set
 REFERENCE_SPEED = 200.0  # deg/s, where `run_on` holds as set
+MIN_PAD_FORCE = 0.1  # N: the run-on law reads a lighter squeeze (an open pad) as this
 # where the controller's angular velocity comes from: the forecast's first `velocity_steps` steps,
 # or the change of the model's current-angle estimate over the last `velocity_steps` steps
 VELOCITY_SOURCES = ("forecast", "measured")
@@ -56,7 +57,7 @@ class DPMConfig(PolicyConfig):
     # run_on * (v / 200 deg/s)^run_on_velocity_exponent * (pad force / 10 N)^run_on_force_exponent
     # reaches the target; run_on 0 = not modelled. v comes from `velocity_source` over
     # `velocity_steps`. `mmhub train dpm` fits run_on and the force exponent to the closes of its
-    # own rollouts; the defaults are that fit on the README's data (README: the slip numbers)
+    # own rollouts; the defaults are that fit on the README's data, rounded (README: the slip numbers)
     run_on: float = config_field(3.8, minimum=0)  # deg at 200 deg/s with 10 N on the pads
     run_on_velocity_exponent: float = config_field(1.5, minimum=0)
     run_on_force_exponent: float = config_field(0.5)

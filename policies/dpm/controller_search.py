@@ -101,13 +101,13 @@ def fit_run_on(points: list[dict[str, float]], velocity_exponent: float, force_e
     """Least squares in logs of run-on = R (v / 200)^velocity_exponent (f / 10)^e over the closes:
     R and e, with the fit's RMS error in log run-on. Where the closes' pad forces barely differ, e
     stays `force_exponent`; with no closes, R = 0 (the law is not modelled)."""
-    from .configuration_dpm import REFERENCE_FORCE, REFERENCE_SPEED
+    from .configuration_dpm import MIN_PAD_FORCE, REFERENCE_FORCE, REFERENCE_SPEED
 
     usable = [p for p in points if p["velocity"] > 0]
     if not usable:
         return {"run_on": 0.0, "run_on_force_exponent": force_exponent, "closes": 0, "rms_log_error": None}
     speed = np.log([p["velocity"] / REFERENCE_SPEED for p in usable])
-    force = np.log([max(p["pad_force"], 0.1) / REFERENCE_FORCE for p in usable])
+    force = np.log([max(p["pad_force"], MIN_PAD_FORCE) / REFERENCE_FORCE for p in usable])
     residual = np.log([max(p["run_on"], MIN_RUN_ON) for p in usable]) - velocity_exponent * speed
     if np.ptp(force) >= MIN_FORCE_SPREAD:
         (log_run_on, force_exponent), *_ = np.linalg.lstsq(

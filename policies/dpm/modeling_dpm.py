@@ -23,7 +23,15 @@ from torch import nn
 from mmhub.datasets.loading import iterate_batches
 from mmhub.policy import Policy, Prediction
 
-from .configuration_dpm import ANGLE, REFERENCE_FORCE, REFERENCE_SPEED, STEP_SECONDS, TACTILE, DPMConfig
+from .configuration_dpm import (
+    ANGLE,
+    MIN_PAD_FORCE,
+    REFERENCE_FORCE,
+    REFERENCE_SPEED,
+    STEP_SECONDS,
+    TACTILE,
+    DPMConfig,
+)
 from .processor_dpm import PADS, TAXELS, DPMProcessor
 
 CLOSE = 255.0  # gripper command of a full grasp
@@ -117,7 +125,7 @@ class DPMPolicy(Policy):
         return (
             config.run_on
             * (velocity / REFERENCE_SPEED) ** config.run_on_velocity_exponent
-            * (max(pad_force, 0.1) / REFERENCE_FORCE) ** config.run_on_force_exponent
+            * (max(pad_force, MIN_PAD_FORCE) / REFERENCE_FORCE) ** config.run_on_force_exponent
         )
 
     def stopping_angle(self, predicted: np.ndarray, pad_force: float = REFERENCE_FORCE) -> float:
