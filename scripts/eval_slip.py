@@ -13,7 +13,7 @@
 5. `mmhub eval RUN --env slip --target 90 --trials 10`: the research's eight objects, static and
    dynamic variant, every run as trained (what the README's commands give), on reporting seeds.
 
-    python scripts/eval_slip.py --resume --out outputs/slip   # about 90 min on 2 cores from nothing
+    python scripts/eval_slip.py --resume --out outputs/slip   # about 55 min on 2 cores from nothing
     python scripts/eval_slip.py --smoke --out /tmp/s          # the same steps on tiny data, minutes
 """
 
