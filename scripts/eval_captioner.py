@@ -50,7 +50,13 @@ from mmhub.runs import read_run_info, run_seconds
 from mmhub.training import train_until_finished
 
 # each row names the settings it is compared on: a run under --out/runs is reused whatever its config
-CHOSEN = {"pair_regions": "true", "paraphrases": "20", "hue": "true", "steps": "1500"}
+CHOSEN = {
+    "pair_regions": "true",
+    "paraphrases": "20",
+    "hue": "true",
+    "steps": "4000",
+    "lr_schedule": "cosine",
+}
 MODELS = {
     "both": CHOSEN,
     "images": {**CHOSEN, "inputs": "images"},

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from mmhub.errors import ConfigError
-from mmhub.policy import PolicyConfig, config_field, one_of
+from mmhub.policy import LR_SCHEDULES, PolicyConfig, config_field, one_of
 
 IMAGE = "observation.images.overview"
 OBJECTS = "annotation.objects"  # per slot: class id (0 = empty) and normalized box, recorded
@@ -84,11 +84,12 @@ class CaptionerConfig(PolicyConfig):
     transformer_layers: int = config_field(2, minimum=1)  # encoder and decoder layers each
     transformer_heads: int = config_field(4, minimum=1)
     transformer_dropout: float = config_field(0.1, check=_fraction_below_one)
-    # --- optimisation: the research's Adam at 1e-3 and batch 32; its 25 epochs (300 steps of the
-    # README's collection: 392 successful training episodes) left the validation loss falling. With
-    # paraphrases it falls to 1,500 steps (0.51, against a minimum of 0.80 near 600 steps without
-    # them) and was still falling there
-    steps: int = 1500
+    # --- optimisation: the research's Adam at 1e-3 and batch 32. Its 25 epochs left the validation
+    # loss falling. On the 1,500-episode collection (1,170 successful training episodes), validation
+    # split: 4,000 steps with a cosine rate gave All 86.3% (quantity 93.1%) against 73.3% (41.4%)
+    # for the previous 1,500 steps at a constant rate
+    steps: int = 4000
+    lr_schedule: str = config_field("cosine", check=one_of(LR_SCHEDULES))
     batch_size: int = 32
     lr: float = 1e-3
     weight_decay: float = 0.0  # plain Adam, as the research
