@@ -78,7 +78,7 @@ class CaptionerConfig(PolicyConfig):
     # the inner width of f_C (eq. 5.3); its self-attention costs (elements^2 x this) per word
     attention_size: int = config_field(32, minimum=1)
     # the research's 70% gave validation loss 0.869 and All 14.3% against 0.817 and 16.3% at 30%
-    # (600 steps on the README's collection; scripts/eval_captioner.py's validation table)
+    # (600 steps on the first 500-episode collection; scripts/eval_captioner.py's validation table)
     attention_dropout: float = config_field(0.3, check=_fraction_below_one)
     # --- the transformer baseline
     transformer_layers: int = config_field(2, minimum=1)  # encoder and decoder layers each
