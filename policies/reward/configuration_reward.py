@@ -17,8 +17,12 @@ LANGUAGE_ENCODERS = ("minilm", "learned")
 LOSSES = ("contrastive", "symmetric", "mse")
 IMAGE_POOLING = ("grid", "max")
 # "feature" or "feature[a:b]" (a slice of its dimensions); "d:" before it: its frame-to-frame
-# difference (joint velocities from joint positions); an image or video feature is a channel alone
-CHANNEL_ITEM = re.compile(r"^(?P<delta>d:)?(?P<key>[A-Za-z0-9_.]+)(\[(?P<start>\d+):(?P<stop>\d+)\])?$")
+# difference (joint velocities from joint positions); "c:": an objects annotation (per slot a class
+# id, then its box) laid out by class, so that a dimension means one object class's box; an image
+# or video feature is a channel alone
+CHANNEL_ITEM = re.compile(
+    r"^(?P<delta>d:)?(?P<by_class>c:)?(?P<key>[A-Za-z0-9_.]+)(\[(?P<start>\d+):(?P<stop>\d+)\])?$"
+)
 EPISODE = "episode:"  # behaviour_key "episode:a,b": the episode records' fields a and b together
 
 
@@ -49,7 +53,10 @@ def _channels(value: list[str]) -> str | None:
             return f"channel {name!r} has no feature"
         bad = [item for item in items if not CHANNEL_ITEM.match(item)]
         if bad:
-            return f"channel {name!r}: {bad} are not 'feature', 'feature[a:b]' or 'd:feature[a:b]'"
+            return (
+                f"channel {name!r}: {bad} are not 'feature', 'feature[a:b]', 'd:feature[a:b]' or "
+                "'[d:]c:feature'"
+            )
     return None
 
 
@@ -140,6 +147,8 @@ class RewardConfig(PolicyConfig):
     # start (the picked cup, the poured balls) stands out from what stayed (6 planes into the CNN)
     image_motion: bool = False
     max_length: int = config_field(200, minimum=2)  # frames per trajectory (mountaincar's step limit)
+    # class ids 1..object_classes of a "c:" item's objects annotation (tabletop: 23); a box per class
+    object_classes: int = config_field(0, minimum=0)
     # --- language: WordPiece tokens of the MiniLM wheel's tokenizer.json (no padding), then either
     # the frozen MiniLM encoder's token states ("minilm": meaning shared across synonyms) or a
     # trainable embedding of the token ids ("learned": the research's BERT-tokens-only input)
@@ -181,6 +190,11 @@ class RewardConfig(PolicyConfig):
         if self.model_size % self.heads:
             raise ConfigError(f"model_size {self.model_size} must be a multiple of heads {self.heads}")
         check_routing(self.channel_routing(), self.channel_names())
+        items = [i for its in self.channel_items().values() for i in its]
+        if any(CHANNEL_ITEM.match(i)["by_class"] for i in items) and not self.object_classes:
+            raise ConfigError(
+                "a 'c:' channel item lays boxes out by class: set object_classes (tabletop: 23)"
+            )
 
     def episode_fields(self) -> list[str]:
         """The episode-record fields the behaviour is made of, or [] for a per-frame feature."""

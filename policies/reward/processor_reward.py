@@ -102,6 +102,30 @@ class ChannelPart:
     stop: int
     delta: bool = False  # the frame-to-frame difference of the feature, not its value
     image: bool = False  # frames of a video feature (a channel of its own)
+    classes: int = 0  # an objects annotation laid out by class: a box for each of class ids 1..classes
+
+    @property
+    def width(self) -> int:
+        return self.classes * BOX if self.classes else self.stop - self.start
+
+    @property
+    def fitted_range(self) -> bool:
+        """Whether the range comes from the training split (`fit`): stats.json describes only the
+        feature as recorded."""
+        return self.delta or bool(self.classes)
+
+
+OBJECT_FIELDS, BOX = 5, 4  # an objects annotation's slot: the class id (0: empty), then its box
+
+
+def by_class(value: torch.Tensor, classes: int) -> torch.Tensor:
+    """(T, slots * 5) objects annotations -> (T, classes * 4): each class id's box in a place of its
+    own (zeros where the scene lacks the class), so that a dimension means one kind of object."""
+    slots = value.reshape(len(value), -1, OBJECT_FIELDS)
+    ids = slots[..., 0].round().long().clamp(0, classes)  # 0: an empty slot, dropped below
+    out = torch.zeros(len(value), classes + 1, BOX, dtype=value.dtype)
+    out.scatter_(1, ids[..., None].expand(-1, -1, BOX), slots[..., 1:])
+    return out[:, 1:].reshape(len(value), -1)
 
 
 def channel_parts(config: RewardConfig, shapes: dict[str, list[int]]) -> dict[str, list[ChannelPart]]:
@@ -124,6 +148,15 @@ def channel_parts(config: RewardConfig, shapes: dict[str, list[int]]) -> dict[st
                     f"channel {name!r}: {key} has shape {shapes[key]}; vectors and images are read"
                 )
             width = shapes[key][0]
+            if match["by_class"]:
+                if match["start"] or width % OBJECT_FIELDS:
+                    raise ValueError(
+                        f"channel {name!r}: {item} reads a whole objects annotation ({OBJECT_FIELDS} "
+                        f"values a slot: class id, box); {key} has {width}"
+                    )
+                classes = config.object_classes
+                parts[name].append(ChannelPart(key, 0, width, bool(match["delta"]), classes=classes))
+                continue
             start, stop = (int(match["start"]), int(match["stop"])) if match["start"] else (0, width)
             if not 0 <= start < stop <= width:
                 raise ValueError(f"channel {name!r}: {item} is outside {key}'s {width} dimensions")
@@ -158,8 +191,8 @@ class ChannelNormalizer(nn.Module):
                 continue
             lo, hi = [], []
             for part in channel:
-                width = part.stop - part.start
-                if part.delta:  # NaN until fitted (or overwritten by a saved run's buffers)
+                width = part.width
+                if part.fitted_range:  # NaN until fitted (or overwritten by a saved run's buffers)
                     lo.append(torch.full((width,), float("nan")))
                     hi.append(torch.full((width,), float("nan")))
                 elif stats and part.key in stats:
@@ -175,7 +208,7 @@ class ChannelNormalizer(nn.Module):
     def widths(self) -> dict[str, int]:
         """Values per step of each vector channel; 3 (colours) for an image channel."""
         return {
-            name: 3 if name in self.images else sum(p.stop - p.start for p in channel)
+            name: 3 if name in self.images else sum(p.width for p in channel)
             for name, channel in self.parts.items()
         }
 
@@ -184,13 +217,13 @@ class ChannelNormalizer(nn.Module):
         return not any(getattr(self, f"{n}_min").isnan().any() for n in self.parts if n not in self.images)
 
     def fit(self, trajectories: list[dict[str, Any]]) -> None:
-        """The range of every difference part over raw `trajectories` (the training split's; vector
-        features are enough)."""
+        """The range of every difference or by-class part over raw `trajectories` (the training
+        split's; vector features are enough)."""
         for name, channel in self.parts.items():
             offset = 0
             for part in channel:
-                width = part.stop - part.start
-                if part.delta:
+                width = part.width
+                if part.fitted_range:
                     values = [torch.as_tensor(np.asarray(t[part.key])).float() for t in trajectories]
                     steps = torch.cat([self._piece(v.reshape(len(v), -1), part, name) for v in values])
                     getattr(self, f"{name}_min")[offset : offset + width] = steps.min(0).values
@@ -223,6 +256,8 @@ class ChannelNormalizer(nn.Module):
                 f"{part.start}:{part.stop}"
             )
         piece = value[:, part.start : part.stop]
+        if part.classes:
+            piece = by_class(piece, part.classes)
         return torch.diff(piece, dim=0, prepend=piece[:1]) if part.delta else piece
 
     def forward(self, trajectory: dict[str, Any]) -> dict[str, torch.Tensor]:

@@ -270,6 +270,30 @@ def test_motion_planes_show_what_moved_since_the_trajectorys_first_image():
     assert frame_planes(frames, 2, motion=True)[0, 3, 1, 1] == -1
 
 
+def test_objects_by_class_give_each_class_its_own_box_dimensions():
+    shapes = {"annotation.objects": [10]}  # two slots of (class id, box)
+    options = {"language_encoder": "learned", "max_length": 40, "model_size": 16, "mlp_hidden": 16}
+    channels = ["objects=c:annotation.objects,d:c:annotation.objects"]
+    with pytest.raises(ConfigError, match="set object_classes"):
+        RewardConfig(feature_shapes=shapes, channels=channels, **options)
+    config = RewardConfig(feature_shapes=shapes, channels=channels, object_classes=3, **options)
+    policy = RewardPolicy(config).eval()
+    # a scene of class 3 (slot 0) and class 1 (slot 1); class 1 rises in the second frame
+    frames = np.array(
+        [[3, 0.1, 0.1, 0.3, 0.3, 1, 0.5, 0.5, 0.7, 0.7], [3, 0.1, 0.1, 0.3, 0.3, 1, 0.3, 0.5, 0.5, 0.7]]
+    )
+    swapped = frames.reshape(2, 2, 5)[:, ::-1].reshape(2, 10)  # the same scene, slots the other way
+    policy.processor.fit([{"annotation.objects": frames}])
+    values = policy.processor({"annotation.objects": frames})["objects"]
+    assert values.shape == (2, 2 * 3 * 4)  # each class's box, then its change
+    assert torch.equal(values, policy.processor({"annotation.objects": swapped})["objects"])
+    change = values[:, 12:].reshape(2, 3, 4)  # the change of every class's box, frame by frame
+    assert not torch.equal(change[0, 0], change[1, 0])  # class 1 moved
+    assert torch.equal(change[0, 1:], change[1, 1:])  # class 3 (and the absent class 2) did not
+    with pytest.raises(ValueError, match="whole objects annotation"):
+        RewardPolicy(config.with_overrides({"channels": '["objects=c:annotation.objects[0:5]"]'}))
+
+
 def test_the_tabletop_layout_parses_into_the_researchs_four_channels():
     from mmhub.policies.reward.configuration_reward import RewardConfig as Config
 
