@@ -56,6 +56,7 @@ MODELS: dict[str, dict[str, str]] = {
     },
 }
 ACT = "act"  # LeRobot's ACT, trained by lerobot-train: images and joints, no instruction
+ACT_SAVE_EVERY = 250  # steps between its checkpoints: what an interrupted training resumes from
 ACT_INPUTS = {
     STATE: {"type": "STATE", "shape": [7]},
     IMAGE: {"type": "VISUAL", "shape": [3, *IMAGE_SIZE]},
@@ -196,31 +197,40 @@ def train_model(model: str, args, out: Path, steps: str | None) -> Path:
 
 def train_act(dataset: Path, run: Path, steps: int) -> Path:
     """LeRobot's ACT through its own training script on the same dataset (its defaults but for a
-    CPU-sized model; it reads the overview images and the joints, and has no language input)."""
-    if (run / "checkpoints" / "last" / "pretrained_model").exists():
+    CPU-sized model; it reads the overview images and the joints, and has no language input). An
+    interrupted training resumes from its last checkpoint (lerobot-train --resume)."""
+    last = run / "checkpoints" / "last"
+    step_file = last / "training_state" / "training_step.json"
+    done = json.loads(step_file.read_text())["step"] if step_file.exists() else 0
+    if done >= steps:
         return run
-    command = [
-        str(Path(sys.executable).with_name("lerobot-train")),
-        f"--dataset.repo_id=local/{dataset.name}",
-        f"--dataset.root={dataset}",
-        "--dataset.video_backend=pyav",
-        "--policy.type=act",
-        "--policy.device=cpu",
-        "--policy.push_to_hub=false",
-        # the joints and the camera only: by default ACT would also read the objects' true poses
-        f"--policy.input_features={json.dumps(ACT_INPUTS)}",
-        "--policy.pretrained_backbone_weights=null",  # nothing downloaded: the ResNet trains from scratch
-        "--policy.chunk_size=20",
-        "--policy.n_action_steps=20",
-        f"--steps={steps}",
-        "--batch_size=8",
-        "--num_workers=0",
-        "--log_freq=100",
-        "--eval_freq=0",
-        f"--save_freq={max(steps // 4, 1)}",
-        f"--output_dir={run}",
-        "--wandb.enable=false",
-    ]
+    executable = str(Path(sys.executable).with_name("lerobot-train"))
+    if done:  # the run's own train_config.json carries every setting below but the budget
+        config = last / "pretrained_model" / "train_config.json"
+        command = [executable, f"--config_path={config}", "--resume=true", f"--steps={steps}"]
+    else:
+        command = [
+            executable,
+            f"--dataset.repo_id=local/{dataset.name}",
+            f"--dataset.root={dataset}",
+            "--dataset.video_backend=pyav",
+            "--policy.type=act",
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            # the joints and the camera only: by default ACT would also read the objects' true poses
+            f"--policy.input_features={json.dumps(ACT_INPUTS)}",
+            "--policy.pretrained_backbone_weights=null",  # nothing downloaded: the ResNet trains from scratch
+            "--policy.chunk_size=20",
+            "--policy.n_action_steps=20",
+            f"--steps={steps}",
+            "--batch_size=8",
+            "--num_workers=0",
+            "--log_freq=100",
+            "--eval_freq=0",
+            f"--save_freq={ACT_SAVE_EVERY}",
+            f"--output_dir={run}",
+            "--wandb.enable=false",
+        ]
     subprocess.run(command, check=True, env={**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"})
     return run
 
