@@ -149,6 +149,10 @@ class RewardConfig(PolicyConfig):
     max_length: int = config_field(200, minimum=2)  # frames per trajectory (mountaincar's step limit)
     # class ids 1..object_classes of a "c:" item's objects annotation (tabletop: 23); a box per class
     object_classes: int = config_field(0, minimum=0)
+    # a channel that is one "c:" item alone: one token per object class (a learned embedding of the
+    # class plus its box's first, last, lowest and highest values over the trajectory) instead of one
+    # per time window, so that a word can attend to the object it names
+    object_tokens: bool = False
     # --- language: WordPiece tokens of the MiniLM wheel's tokenizer.json (no padding), then either
     # the frozen MiniLM encoder's token states ("minilm": meaning shared across synonyms) or a
     # trainable embedding of the token ids ("learned": the research's BERT-tokens-only input)

@@ -17,6 +17,7 @@ from mmhub.policy import Policy, Prediction
 
 from .configuration_reward import LANGUAGE, TASK, RewardConfig
 from .processor_reward import (
+    BOX,
     ChannelNormalizer,
     PairSamples,
     SentenceFeatures,
@@ -50,6 +51,38 @@ class ChannelEmbedding(nn.Module):
         tokens = torch.cat([self.token.expand(len(features), -1, -1), features], 1)
         tokens = tokens + self.positions[:, : tokens.shape[1]]
         return tokens, torch.cat([valid.new_ones(len(valid), 1), valid], 1)
+
+
+class ObjectEmbedding(nn.Module):
+    """An objects channel as one token per class: a learned embedding of the class plus a linear map
+    of its box's first, last, lowest and highest values over the valid steps (a lifted cup's box
+    rises, a bowl's stays); a learned class token first. Classes the scene lacks (a zero box
+    throughout) are masked out."""
+
+    def __init__(self, classes: int, config: RewardConfig) -> None:
+        super().__init__()
+        self.classes = classes
+        self.project = nn.Linear(4 * BOX, config.model_size)
+        self.kinds = nn.Parameter(torch.randn(1, classes, config.model_size) * 0.02)
+        self.token = nn.Parameter(torch.randn(1, 1, config.model_size) * 0.02)
+
+    def forward(self, x: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, T, classes * 4), (B, T) valid -> (B, classes + 1, d_m) and its mask."""
+        boxes = x.reshape(*x.shape[:2], self.classes, BOX)
+        valid = mask[..., None, None]
+        last = mask.long().sum(1).clamp_min(1) - 1
+        summary = torch.cat(
+            [
+                boxes[:, 0],
+                boxes[torch.arange(len(x)), last],
+                boxes.masked_fill(~valid, float("inf")).amin(1),
+                boxes.masked_fill(~valid, float("-inf")).amax(1),
+            ],
+            -1,
+        )
+        present = (boxes.abs() * valid).amax((1, 3)) > 0
+        tokens = torch.cat([self.token.expand(len(x), -1, -1), self.project(summary) + self.kinds], 1)
+        return tokens, torch.cat([present.new_ones(len(x), 1), present], 1)
 
 
 def frame_planes(frames: torch.Tensor, keep: int, motion: bool) -> torch.Tensor:
@@ -124,7 +157,9 @@ class RoutedTransformer(nn.Module):
     concatenated cross outputs go through self-attention; the class tokens are pooled and
     concatenated (d_m * sum(R) values) and a two-layer MLP gives the reward."""
 
-    def __init__(self, widths: dict[str, int], config: RewardConfig, images: list[str]) -> None:
+    def __init__(
+        self, widths: dict[str, int], config: RewardConfig, images: list[str], objects: list[str] = ()
+    ) -> None:
         super().__init__()
         self.names = list(widths)
         self.routing = [[j for j, on in enumerate(row) if on] for row in config.channel_routing()]
@@ -135,7 +170,12 @@ class RoutedTransformer(nn.Module):
         for name in images:  # already one frame in `image_every`
             lengths[name], strides[name] = -(-config.max_length // config.image_every), 1
         self.embed = nn.ModuleDict(
-            {n: ChannelEmbedding(widths[n], config, lengths[n], strides[n]) for n in self.names}
+            {
+                n: ObjectEmbedding(widths[n] // BOX, config)
+                if n in objects
+                else ChannelEmbedding(widths[n], config, lengths[n], strides[n])
+                for n in self.names
+            }
         )
         self.cross = nn.ModuleDict(
             {
@@ -196,7 +236,7 @@ class RewardPolicy(Policy):
             vocabulary = wordpiece_tokenizer().get_vocab_size()
             self.token_embedding = nn.Embedding(vocabulary, config.learned_embedding_size)
             widths[LANGUAGE] = config.learned_embedding_size
-        self.model = RoutedTransformer(widths, config, self.processor.images)
+        self.model = RoutedTransformer(widths, config, self.processor.images, self.processor.objects)
 
     # --- scoring -----------------------------------------------------------------------------------
     def _language(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:

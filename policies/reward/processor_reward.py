@@ -108,12 +108,6 @@ class ChannelPart:
     def width(self) -> int:
         return self.classes * BOX if self.classes else self.stop - self.start
 
-    @property
-    def fitted_range(self) -> bool:
-        """Whether the range comes from the training split (`fit`): stats.json describes only the
-        feature as recorded."""
-        return self.delta or bool(self.classes)
-
 
 OBJECT_FIELDS, BOX = 5, 4  # an objects annotation's slot: the class id (0: empty), then its box
 
@@ -186,15 +180,24 @@ class ChannelNormalizer(nn.Module):
         super().__init__()
         self.parts, self.every, self.size = parts, config.image_every, config.image_size
         self.images = [name for name, channel in parts.items() if channel[0].image]
+        # channels of one plain "c:" item, read as one token per class (config.object_tokens)
+        self.objects = [
+            name
+            for name, channel in parts.items()
+            if config.object_tokens and len(channel) == 1 and channel[0].classes and not channel[0].delta
+        ]
         for name, channel in parts.items():
             if name in self.images:
                 continue
             lo, hi = [], []
             for part in channel:
                 width = part.width
-                if part.fitted_range:  # NaN until fitted (or overwritten by a saved run's buffers)
+                if part.delta:  # NaN until fitted (or overwritten by a saved run's buffers)
                     lo.append(torch.full((width,), float("nan")))
                     hi.append(torch.full((width,), float("nan")))
+                elif part.classes:  # boxes in normalized image coordinates already; absent: 0
+                    lo.append(torch.zeros(width))
+                    hi.append(torch.ones(width))
                 elif stats and part.key in stats:
                     for bound, out in (("min", lo), ("max", hi)):
                         value = np.asarray(stats[part.key][bound]).reshape(-1)[part.start : part.stop]
@@ -217,13 +220,13 @@ class ChannelNormalizer(nn.Module):
         return not any(getattr(self, f"{n}_min").isnan().any() for n in self.parts if n not in self.images)
 
     def fit(self, trajectories: list[dict[str, Any]]) -> None:
-        """The range of every difference or by-class part over raw `trajectories` (the training
-        split's; vector features are enough)."""
+        """The range of every difference part over raw `trajectories` (the training split's; vector
+        features are enough)."""
         for name, channel in self.parts.items():
             offset = 0
             for part in channel:
                 width = part.width
-                if part.fitted_range:
+                if part.delta:
                     values = [torch.as_tensor(np.asarray(t[part.key])).float() for t in trajectories]
                     steps = torch.cat([self._piece(v.reshape(len(v), -1), part, name) for v in values])
                     getattr(self, f"{name}_min")[offset : offset + width] = steps.min(0).values

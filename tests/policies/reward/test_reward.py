@@ -6,7 +6,13 @@ import pytest
 import torch
 from mmhub.policies.reward.configuration_reward import RewardConfig
 from mmhub.policies.reward.modeling_reward import RewardPolicy, frame_planes
-from mmhub.policies.reward.processor_reward import Episode, PairSamples, SentenceFeatures, token_ids
+from mmhub.policies.reward.processor_reward import (
+    Episode,
+    PairSamples,
+    SentenceFeatures,
+    pad_sequences,
+    token_ids,
+)
 from mmhub.policies.reward.sarsa import SarsaLambda, TileCoder
 
 from mmhub.errors import ConfigError, DatasetError
@@ -292,6 +298,18 @@ def test_objects_by_class_give_each_class_its_own_box_dimensions():
     assert torch.equal(change[0, 1:], change[1, 1:])  # class 3 (and the absent class 2) did not
     with pytest.raises(ValueError, match="whole objects annotation"):
         RewardPolicy(config.with_overrides({"channels": '["objects=c:annotation.objects[0:5]"]'}))
+
+    # object_tokens: a token per class (and the class token), the scene's absent class masked out
+    tokens = config.with_overrides({"channels": '["objects=c:annotation.objects"]', "object_tokens": "true"})
+    policy = RewardPolicy(tokens).eval()
+    embedded, valid = policy.model.embed["objects"](
+        *pad_sequences([policy.processor({"annotation.objects": frames})["objects"]])
+    )
+    assert embedded.shape == (1, 4, 16) and valid.tolist() == [[True, True, False, True]]
+    rewards = policy.score(
+        [{"annotation.objects": frames}, {"annotation.objects": swapped}], ["pick the cup"] * 2
+    )
+    assert rewards[0] == pytest.approx(rewards[1], abs=1e-6)  # the slots' order does not matter
 
 
 def test_the_tabletop_layout_parses_into_the_researchs_four_channels():
