@@ -208,5 +208,11 @@ class Suite(ABC):
         differ in one aspect, to test a reward model on what it must tell apart; none by default."""
         return {}
 
+    def scene_alternatives(self, record: dict[str, Any], rng: np.random.Generator) -> list[str]:
+        """Instructions the recorded episode's scene could have had instead (another of its objects,
+        another amount), each a fresh sentence: negatives a reward model meets in the same scene;
+        none by default."""
+        return []
+
     def report_rollouts(self, report, results: list, out) -> None:  # noqa: B027 - most add nothing
         """Add suite-specific tables and figures about closed-loop rollouts to an evaluation report."""

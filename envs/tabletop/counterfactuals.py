@@ -65,6 +65,22 @@ def counterfactual_descriptions(record: dict[str, Any], words: str = "train") ->
     }
 
 
+def scene_alternatives(record: dict[str, Any], rng: np.random.Generator, words: str = "train") -> list[str]:
+    """The instructions an episode's scene could have had instead, each drawn afresh (template and
+    synonyms): for a pick, a pick of each other cup; for a pour, a pour of the same amount into each
+    other bowl and one of the other amount into the same bowl."""
+    scene = [BY_NAME[name] for name in record["objects"]]
+    target = BY_NAME[record["target"]]
+    if record["subtask"] == "pick":
+        return [pick_instruction(c, scene, rng, words).text for c in scene if c.kind == "cup" and c != target]
+    amount = record["amount"]
+    other_amount = next(a for a in AMOUNTS if a != amount)
+    bowls = [b for b in scene if b.kind == "bowl" and b != target]
+    return [pour_instruction(b, amount, scene, rng, words).text for b in bowls] + [
+        pour_instruction(target, other_amount, scene, rng, words).text
+    ]
+
+
 def swap_word(text: str, word: str, other: str, words: str = "train") -> str:
     """`text` with the synonym of `word` it holds replaced by the synonym of `other` at the same
     index (longest synonym first, whole words); a ValueError when it holds none."""

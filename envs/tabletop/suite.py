@@ -174,6 +174,14 @@ class TabletopSuite(Suite):
 
         return counterfactual_descriptions(record)
 
+    def scene_alternatives(self, record: dict, rng) -> list[str]:
+        """A pick of each other cup; a pour into each other bowl and of the other amount."""
+        if record.get("subtask") not in ("pick", "pour"):
+            return []
+        from .counterfactuals import scene_alternatives
+
+        return scene_alternatives(record, rng)
+
     def episode_job(self, base_seed: int, index: int, options: dict) -> tuple[int, dict]:
         """Episodes 2k and 2k+1 are the pick and the pour of scene k (they share its seed); with
         subtask=views every episode is a scene of its own."""

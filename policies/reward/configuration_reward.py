@@ -132,6 +132,11 @@ class RewardConfig(PolicyConfig):
     # (same bowl, other amount; another cup), the rest drawn from every other behaviour
     near_fraction: float = config_field(0.0, check=_fraction)
     behaviour_names: list[str] = field(default_factory=lambda: ["bottom", "middle", "top"])
+    # share of training trajectories that also meet, as a sentence ranked below their own, an
+    # instruction their scene could have had instead (the suite's scene_alternatives: tabletop,
+    # another cup or bowl of the same scene, or the other amount). Pairs from two scenes can be told
+    # apart by what each scene holds; these only by what the robot did in it
+    scene_negatives: float = config_field(0.0, check=_fraction)
     # --- image channels (a video feature): every `image_every`-th frame, downscaled to
     # `image_size` (h, w), through a small CNN to `image_features` values per frame
     # tabletop: 0.4 s between images at 20 Hz; 4 (one per motion token) doubled the CNN's share of

@@ -317,8 +317,17 @@ class RewardPolicy(Policy):
         if self.config.loss == "symmetric":  # and each trajectory's own sentence above the other's
             sentences = -F.logsigmoid(r_a_va - r_a_vb).mean() - F.logsigmoid(r_b_vb - r_b_va).mean()
             loss = 0.5 * loss + 0.25 * sentences
+        # a's scene's alternative instructions (scene_negatives), below a's own sentence
+        rows = [i for i, text in enumerate(batch.get("text_alternative") or []) if text]
+        r_alternative = (
+            self.score_channels([a[i] for i in rows], [batch["text_alternative"][i] for i in rows])
+            if rows
+            else rewards.new_zeros(0)
+        )
+        if rows and self.config.loss != "mse":
+            loss = loss + 0.25 * -F.logsigmoid(r_a_va[rows] - r_alternative).mean()
         if self.config.loss == "mse":
-            matching, other = torch.cat([r_a_va, r_b_vb]), torch.cat([r_b_va, r_a_vb])
+            matching, other = torch.cat([r_a_va, r_b_vb]), torch.cat([r_b_va, r_a_vb, r_alternative])
             loss = 0.5 * (((matching - 1) ** 2).mean() + ((other + 1) ** 2).mean())
         accuracy = 0.5 * ((r_a_va > r_b_va).float().mean() + (r_b_vb > r_a_vb).float().mean())
         return {"loss": loss, "pair_accuracy": accuracy.detach()}

@@ -359,9 +359,24 @@ class PairSamples:
             "b": b.cut(length_b, self.config.image_every),
             "text_a": self._sentence(a, length_a, class_a, generator),
             "text_b": self._sentence(b, length_b, class_b, generator),
+            "text_alternative": self._alternative(a, length_a, generator),
             "class_a": class_a,
             "class_b": class_b,
         }
+
+    def _alternative(self, episode: Episode, length: int, generator) -> str | None:
+        """With probability scene_negatives, for a whole episode, one instruction its scene could
+        have had instead (its suite's scene_alternatives), else None."""
+        if not self.config.scene_negatives or length != episode.length:
+            return None
+        if float(torch.rand((), generator=generator)) >= self.config.scene_negatives:
+            return None
+        from mmhub.envs import get_suite
+
+        suite = episode.record.get("suite")
+        rng = np.random.default_rng(int(torch.randint(2**31, (), generator=generator)))
+        options = get_suite(suite).scene_alternatives(episode.record, rng) if suite else []
+        return options[int(rng.integers(len(options)))] if options else None
 
     def get_batch(self, rows: torch.Tensor) -> dict[str, Any]:
         pairs = []
@@ -376,6 +391,7 @@ class PairSamples:
             "b": [p["b"] for p in pairs],
             "text_a": [p["text_a"] for p in pairs],
             "text_b": [p["text_b"] for p in pairs],
+            "text_alternative": [p["text_alternative"] for p in pairs],
             "class_a": torch.tensor([p["class_a"] for p in pairs]),
             "class_b": torch.tensor([p["class_b"] for p in pairs]),
         }

@@ -212,3 +212,19 @@ def test_counterfactual_descriptions_differ_from_the_matching_one_in_their_aspec
     assert amount_in(pours["quantity"][0]) == "little" and amount_in(pours["quantity"][1]) == "everything"
     assert amount_in(picks["action"][1]) in AMOUNTS and amount_in(pours["action"][1]) is None
     assert counterfactual_descriptions(pour) == pours  # seeded by the episode
+
+
+def test_scene_alternatives_name_another_object_of_the_scene_or_the_other_amount():
+    from mmhub.envs.tabletop.counterfactuals import scene_alternatives
+
+    scene = ["red_cup", "blue_cup", "small_round_yellow_bowl", "large_square_blue_bowl"]
+    pick = {"subtask": "pick", "objects": scene, "target": "red_cup", "amount": None}
+    (other_cup,) = scene_alternatives(pick, np.random.default_rng(0))
+    assert any(w in other_cup.split() for w in TRAIN["blue"]) and not set(TRAIN["red"]) & set(
+        other_cup.split()
+    )
+    pour = {**pick, "subtask": "pour", "target": "small_round_yellow_bowl", "amount": "little"}
+    other_bowl, other_amount = scene_alternatives(pour, np.random.default_rng(0))
+    blue_bowl = {*TRAIN["blue"], *TRAIN["large"], *TRAIN["square"]}  # whichever of them tells it apart
+    assert amount_in(other_bowl) == "little" and blue_bowl & set(other_bowl.split())
+    assert amount_in(other_amount) == "everything"

@@ -121,6 +121,20 @@ def test_symmetric_loss_also_ranks_each_trajectorys_own_sentence_first(monkeypat
     assert float(policy(batch)["loss"]) == pytest.approx(trajectories, rel=1e-5)
 
 
+def test_a_scene_alternative_ranks_below_the_trajectorys_own_sentence(monkeypatch):
+    policy = small_policy(loss="symmetric")
+    rng = np.random.default_rng(1)
+    channels = [policy.processor(trajectory(rng)) for _ in range(2)]
+    batch = {"a": channels[:1], "b": channels[1:], "text_a": ["the car reaches the top"], "text_b": ["stays"]}
+    scores = torch.tensor([3.0, -3.0, 2.0, -2.0])
+    monkeypatch.setattr(policy, "score_channels", lambda c, t: scores if len(c) == 4 else torch.tensor([5.0]))
+    without = float(policy(batch)["loss"])
+    assert float(policy({**batch, "text_alternative": [None]})["loss"]) == without
+    # a's own sentence scores 3, the alternative its scene could have had 5: a quarter of its loss
+    with_alternative = float(policy({**batch, "text_alternative": ["swings in the middle"]})["loss"])
+    assert with_alternative == pytest.approx(without + 0.25 * math.log1p(math.exp(2)), rel=1e-5)
+
+
 def _episodes(rng, per_class: int = 3) -> list[Episode]:
     policy = small_policy()
     episodes = []
