@@ -46,6 +46,7 @@ import numpy as np
 import torch
 from mmhub.envs.mountaincar.suite import BEHAVIOURS
 from mmhub.envs.tabletop.counterfactuals import ASPECTS
+from mmhub.envs.tabletop.objects import NUM_CLASSES
 from mmhub.policies.reward.analysis import (
     aspect_groups,
     aspect_metrics,
@@ -81,6 +82,11 @@ TOP = BEHAVIOURS.index("top")
 # suite's defaults without the image. Each candidate names every setting the choice is between, so
 # that a change of the defaults does not change what it trains.
 NO_IMAGE = json.dumps(json.loads(REWARD_TABLETOP["channels"])[:-1])
+OBJECT_TOKENS = {
+    "channels": json.dumps([*json.loads(NO_IMAGE), "objects=c:annotation.objects"]),
+    "object_classes": str(NUM_CLASSES),
+    "object_tokens": "true",
+}
 
 
 def tabletop_candidate(pooling: str, motion: bool, loss: str, near: float) -> dict[str, str]:
@@ -98,8 +104,13 @@ TABLETOP_MODELS = {
     "max_pooled_image": tabletop_candidate("max", False, "contrastive", 0.0),
     "motion_image": tabletop_candidate("max", True, "contrastive", 0.0),
     "motion_symmetric": tabletop_candidate("max", True, "symmetric", 0.0),
-    "motion_near_symmetric": tabletop_candidate("max", True, "symmetric", 0.5),  # the suite's defaults
+    "motion_near_symmetric": tabletop_candidate("max", True, "symmetric", 0.5),
     "no_image": {"channels": NO_IMAGE},
+    # the objects' recorded boxes (the simulator's ground truth), one token per object class, in
+    # place of the image; then also ranking below each episode's own sentence an instruction its
+    # scene could have had instead (another cup or bowl, the other amount), trained longer
+    "object_tokens": OBJECT_TOKENS,
+    "object_tokens_negatives": {**OBJECT_TOKENS, "scene_negatives": "1.0", "steps": "2400"},
 }
 CANDIDATES = tuple(name for name in TABLETOP_MODELS if name != "no_image")
 nan = float("nan")
@@ -133,6 +144,13 @@ def main() -> None:
     parser.add_argument("--dataset", type=Path, help="a mountaincar collection (200 episodes)")
     parser.add_argument("--tabletop", type=Path, help="a tabletop collection (pick and pour episodes)")
     parser.add_argument("--out", type=Path, default=Path("outputs/reward"))
+    parser.add_argument(
+        "--tabletop-models",
+        nargs="+",
+        choices=list(TABLETOP_MODELS),
+        default=list(TABLETOP_MODELS),
+        help="the tabletop rows to train and report (default: all)",
+    )
     parser.add_argument("--new-trajectories", type=int, default=60, help="for the motion row")
     parser.add_argument("--rl-seeds", type=int, default=5, help="Sarsa(lambda) runs per reward")
     parser.add_argument("--rl-episodes", type=int, default=200, help="training episodes per run")
@@ -274,7 +292,8 @@ def tabletop(report: Report, args, steps: str | None) -> dict:
     quantity, bowl shape, picked cup or action: the pair-sampling variant chosen on the validation
     split, every model reported on the held-out test split; Fig. 6.5 for the chosen one."""
     runs = {}
-    for name, overrides in TABLETOP_MODELS.items():
+    for name in args.tabletop_models:
+        overrides = TABLETOP_MODELS[name]
         if steps:
             overrides = {**overrides, "steps": steps, "eval_every": steps}
         runs[name] = train_until_finished(
@@ -287,7 +306,8 @@ def tabletop(report: Report, args, steps: str | None) -> dict:
             scores[name, split] = policy.aspect_scores(split_samples(policy, run, split, None))
     metrics = {f"{name} {split}": aspect_metrics(s) for (name, split), s in scores.items()}
     # the sampling choice, on validation episodes: the mean of the four aspects' AUROCs
-    chosen = max(CANDIDATES, key=lambda name: mean_aspect_auroc(metrics[f"{name} val"]))
+    candidates = [name for name in runs if name in CANDIDATES]
+    chosen = max(candidates, key=lambda name: mean_aspect_auroc(metrics[f"{name} val"]))
     rows = []
     for name, split in scores:
         result = metrics[f"{name} {split}"]
@@ -311,9 +331,10 @@ def tabletop(report: Report, args, steps: str | None) -> dict:
         f"Tabletop: dataset {args.tabletop} ({table.num_episodes} episodes); per held-out episode its "
         "description and a counterfactual one that differs in one aspect, drawn from the same template "
         "with one word swapped (quantity, bowl shape, which cup) or a pick against a pour of the same "
-        "scene (action); envs/tabletop/counterfactuals.py. The image's pooling and motion planes, the loss "
-        f"and the pair sampling are chosen on the validation split ({chosen}); every reported number is "
-        "on the test split."
+        "scene (action); envs/tabletop/counterfactuals.py. The image's pooling and motion planes, the loss, "
+        "the pair sampling and the objects' recorded boxes in place of the image (object_tokens: the "
+        "simulator's ground truth, recorded in every tabletop episode) are chosen on the validation split "
+        f"({chosen}); every reported number is on the test split."
     )
     report.tables.append(
         Table(
