@@ -111,8 +111,18 @@ TABLETOP_MODELS = {
     # scene could have had instead (another cup or bowl, the other amount), trained longer
     "object_tokens": OBJECT_TOKENS,
     "object_tokens_negatives": {**OBJECT_TOKENS, "scene_negatives": "1.0", "steps": "2400"},
+    # ... the objects channel alone, trained on the pick episodes alone: does the picked cup
+    # separate when nothing else is to be learnt?
+    "picks_object_tokens": {
+        **OBJECT_TOKENS,
+        "channels": json.dumps(["objects=c:annotation.objects"]),
+        "scene_negatives": "1.0",
+        "steps": "2000",
+    },
 }
-CANDIDATES = tuple(name for name in TABLETOP_MODELS if name != "no_image")
+TABLETOP_WHERE = {"picks_object_tokens": {"subtask": "pick"}}  # rows trained on some episodes only
+# the suite's default is chosen among the rows trained on every episode
+CANDIDATES = tuple(name for name in TABLETOP_MODELS if name != "no_image" and name not in TABLETOP_WHERE)
 nan = float("nan")
 # (row, model, trajectories, descriptions, research's top / middle / bottom)
 ROWS = [
@@ -297,7 +307,11 @@ def tabletop(report: Report, args, steps: str | None) -> dict:
         if steps:
             overrides = {**overrides, "steps": steps, "eval_every": steps}
         runs[name] = train_until_finished(
-            "reward", args.tabletop, args.out / "tabletop" / "runs" / name, overrides
+            "reward",
+            args.tabletop,
+            args.out / "tabletop" / "runs" / name,
+            overrides,
+            where=TABLETOP_WHERE.get(name),
         )
     scores = {}
     for name, run in runs.items():
