@@ -347,8 +347,8 @@ def tabletop(report: Report, args, steps: str | None) -> dict:
         "with one word swapped (quantity, bowl shape, which cup) or a pick against a pour of the same "
         "scene (action); envs/tabletop/counterfactuals.py. The image's pooling and motion planes, the loss, "
         "the pair sampling and the objects' recorded boxes in place of the image (object_tokens: the "
-        "simulator's ground truth, recorded in every tabletop episode) are chosen on the validation split "
-        f"({chosen}); every reported number is on the test split."
+        "simulator's ground truth, recorded in every tabletop episode) are compared on the validation split "
+        f"(best among the rows run: {chosen}); every reported number is on the test split."
     )
     report.tables.append(
         Table(
