@@ -310,20 +310,19 @@ class RewardPolicy(Policy):
         to +1 / -1."""
         a, b, va, vb = batch["a"], batch["b"], batch["text_a"], batch["text_b"]
         n = len(a)
-        rewards = self.score_channels(a + b + b + a, va + va + vb + vb)
-        r_a_va, r_b_va, r_b_vb, r_a_vb = rewards.split(n)
+        # a's scene's alternative instructions (scene_negatives), below a's own sentence: scored in
+        # the same batch as the pairs
+        alternatives = batch.get("text_alternative") or []
+        rows = [i for i, text in enumerate(alternatives) if text]
+        rewards = self.score_channels(
+            a + b + b + a + [a[i] for i in rows], va + va + vb + vb + [alternatives[i] for i in rows]
+        )
+        r_a_va, r_b_va, r_b_vb, r_a_vb, r_alternative = rewards.split([n, n, n, n, len(rows)])
         if self.config.loss in ("contrastive", "symmetric"):
             loss = 0.5 * (-F.logsigmoid(r_a_va - r_b_va).mean() - F.logsigmoid(r_b_vb - r_a_vb).mean())
         if self.config.loss == "symmetric":  # and each trajectory's own sentence above the other's
             sentences = -F.logsigmoid(r_a_va - r_a_vb).mean() - F.logsigmoid(r_b_vb - r_b_va).mean()
             loss = 0.5 * loss + 0.25 * sentences
-        # a's scene's alternative instructions (scene_negatives), below a's own sentence
-        rows = [i for i, text in enumerate(batch.get("text_alternative") or []) if text]
-        r_alternative = (
-            self.score_channels([a[i] for i in rows], [batch["text_alternative"][i] for i in rows])
-            if rows
-            else rewards.new_zeros(0)
-        )
         if rows and self.config.loss != "mse":
             loss = loss + 0.25 * -F.logsigmoid(r_a_va[rows] - r_alternative).mean()
         if self.config.loss == "mse":

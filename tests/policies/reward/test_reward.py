@@ -126,8 +126,9 @@ def test_a_scene_alternative_ranks_below_the_trajectorys_own_sentence(monkeypatc
     rng = np.random.default_rng(1)
     channels = [policy.processor(trajectory(rng)) for _ in range(2)]
     batch = {"a": channels[:1], "b": channels[1:], "text_a": ["the car reaches the top"], "text_b": ["stays"]}
-    scores = torch.tensor([3.0, -3.0, 2.0, -2.0])
-    monkeypatch.setattr(policy, "score_channels", lambda c, t: scores if len(c) == 4 else torch.tensor([5.0]))
+    # (a, va), (b, va), (b, vb), (a, vb), then (a, its alternative) when there is one
+    scores = torch.tensor([3.0, -3.0, 2.0, -2.0, 5.0])
+    monkeypatch.setattr(policy, "score_channels", lambda c, t: scores[: len(c)])
     without = float(policy(batch)["loss"])
     assert float(policy({**batch, "text_alternative": [None]})["loss"]) == without
     # a's own sentence scores 3, the alternative its scene could have had 5: a quarter of its loss
