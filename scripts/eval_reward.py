@@ -88,6 +88,13 @@ OBJECT_TOKENS = {
     "object_tokens": "true",
 }
 
+OBJECTS_ALONE = {
+    **OBJECT_TOKENS,
+    "channels": json.dumps(["objects=c:annotation.objects"]),
+    "scene_negatives": "1.0",
+    "steps": "2000",
+}
+
 
 def tabletop_candidate(pooling: str, motion: bool, loss: str, near: float) -> dict[str, str]:
     return {
@@ -111,14 +118,10 @@ TABLETOP_MODELS = {
     # scene could have had instead (another cup or bowl, the other amount), trained longer
     "object_tokens": OBJECT_TOKENS,
     "object_tokens_negatives": {**OBJECT_TOKENS, "scene_negatives": "1.0", "steps": "2400"},
-    # ... the objects channel alone, trained on the pick episodes alone: does the picked cup
-    # separate when nothing else is to be learnt?
-    "picks_object_tokens": {
-        **OBJECT_TOKENS,
-        "channels": json.dumps(["objects=c:annotation.objects"]),
-        "scene_negatives": "1.0",
-        "steps": "2000",
-    },
+    # ... the objects channel alone, on every episode and on the pick episodes alone: does the
+    # picked cup separate when nothing else is to be learnt?
+    "objects_alone": OBJECTS_ALONE,
+    "picks_object_tokens": OBJECTS_ALONE,
 }
 TABLETOP_WHERE = {"picks_object_tokens": {"subtask": "pick"}}  # rows trained on some episodes only
 # the suite's default is chosen among the rows trained on every episode

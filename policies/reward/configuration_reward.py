@@ -158,6 +158,9 @@ class RewardConfig(PolicyConfig):
     # class plus its box's first, last, lowest and highest values over the trajectory) instead of one
     # per time window, so that a word can attend to the object it names
     object_tokens: bool = False
+    # ... each token also with how far its object moved and how near it came to the object that moved
+    # most (a pour's bowl is the one the cup went to: a relation between two tokens made one's own)
+    object_relations: bool = False
     # --- language: WordPiece tokens of the MiniLM wheel's tokenizer.json (no padding), then either
     # the frozen MiniLM encoder's token states ("minilm": meaning shared across synonyms) or a
     # trainable embedding of the token ids ("learned": the research's BERT-tokens-only input)

@@ -61,8 +61,8 @@ class ObjectEmbedding(nn.Module):
 
     def __init__(self, classes: int, config: RewardConfig) -> None:
         super().__init__()
-        self.classes = classes
-        self.project = nn.Linear(4 * BOX, config.model_size)
+        self.classes, self.relations = classes, config.object_relations
+        self.project = nn.Linear(4 * BOX + 2 * self.relations, config.model_size)
         self.kinds = nn.Parameter(torch.randn(1, classes, config.model_size) * 0.02)
         self.token = nn.Parameter(torch.randn(1, 1, config.model_size) * 0.02)
 
@@ -81,8 +81,22 @@ class ObjectEmbedding(nn.Module):
             -1,
         )
         present = (boxes.abs() * valid).amax((1, 3)) > 0
+        if self.relations:
+            summary = torch.cat([summary, relations(boxes, mask, present)], -1)
         tokens = torch.cat([self.token.expand(len(x), -1, -1), self.project(summary) + self.kinds], 1)
         return tokens, torch.cat([present.new_ones(len(x), 1), present], 1)
+
+
+def relations(boxes: torch.Tensor, mask: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
+    """(B, T, classes, 4) boxes (ymin, xmin, ymax, xmax), (B, T) valid steps, (B, classes) present
+    -> (B, classes, 2): how far each object's centre got from where it started, and how near it came
+    to the centre of the object that got farthest (the mover: 0 for itself); 0 for absent classes."""
+    centres = (boxes[..., :2] + boxes[..., 2:]) / 2
+    valid = mask[..., None]
+    moved = ((centres - centres[:, :1]).norm(dim=-1) * valid).amax(1) * present
+    mover = centres[torch.arange(len(boxes)), :, moved.argmax(1)]  # (B, T, 2)
+    gap = (centres - mover[:, :, None]).norm(dim=-1).masked_fill(~valid, float("inf")).amin(1)
+    return torch.stack([moved, gap * present], -1)
 
 
 def frame_planes(frames: torch.Tensor, keep: int, motion: bool) -> torch.Tensor:

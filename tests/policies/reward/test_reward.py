@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 from mmhub.policies.reward.configuration_reward import RewardConfig
-from mmhub.policies.reward.modeling_reward import RewardPolicy, frame_planes
+from mmhub.policies.reward.modeling_reward import RewardPolicy, frame_planes, relations
 from mmhub.policies.reward.processor_reward import (
     Episode,
     PairSamples,
@@ -325,6 +325,23 @@ def test_objects_by_class_give_each_class_its_own_box_dimensions():
         [{"annotation.objects": frames}, {"annotation.objects": swapped}], ["pick the cup"] * 2
     )
     assert rewards[0] == pytest.approx(rewards[1], abs=1e-6)  # the slots' order does not matter
+
+
+def test_object_relations_say_how_far_each_object_moved_and_how_near_it_came_to_the_mover():
+    boxes = torch.zeros(1, 4, 3, 4)  # (ymin, xmin, ymax, xmax) of 3 classes over 4 steps
+    boxes[0, :, 0] = torch.tensor([0.6, 0.55, 0.8, 0.75])  # a bowl, still
+    boxes[0, :, 1] = torch.tensor([0.1, 0.1, 0.3, 0.3])  # a bowl, still, far from the cup's path
+    cup = torch.tensor([0.4, 0.6, 0.5, 0.7])
+    boxes[0, :, 2] = cup + torch.tensor([0.1, 0.0, 0.1, 0.0]) * torch.arange(4.0)[:, None]
+    boxes[0, 3, 2] = 9.0  # a padded step: it counts for nothing
+    mask = torch.tensor([[True, True, True, False]])
+    moved, near = relations(boxes, mask, torch.tensor([[True, True, True]]))[0].T
+    assert moved.tolist() == pytest.approx([0, 0, 0.2])  # the cup moved, down the image
+    # the mover is 0 from itself; it came within 0.05 of the first bowl
+    assert near[2] == 0 and float(near[0]) == pytest.approx(0.05, abs=1e-6)
+    assert near[1] > 0.4
+    absent = relations(boxes, mask, torch.tensor([[False, True, True]]))[0]
+    assert not absent[0].any()
 
 
 def test_the_tabletop_layout_parses_into_the_researchs_four_channels():
