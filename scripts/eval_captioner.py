@@ -8,9 +8,13 @@ reused, an interrupted one resumes, so rerun to continue):
   choices: the research's regions (the first and the last image's as two sets rather than each
   object's two regions side by side), only the recorded description of each training episode, the
   regions' mean colour without its hue;
+- `white_balance`: the research's model on both inputs with the regions' colours white-balanced
+  against the table (a candidate for the light change);
 - with `--detector RUN`: `both_detector`, regions from that trained detector instead of the
   recorded boxes.
 Then writes metrics.json, report.md and report.html with:
+- the validation table (each run's validation split) and, with `--tune-lighting`, every run on a
+  random-light collection from tuning seeds: where the choices are made;
 - Table 5.1: each row on its run's held-out test split (the collection balances the five tasks):
   the parser's accuracy per described feature, and the COCO caption metrics;
 - Table 5.2: the `both` model on every episode of each generalization collection given (light
@@ -66,6 +70,9 @@ MODELS = {
     "unpaired": {**CHOSEN, "pair_regions": "false"},  # the research's two sets of regions
     "no_paraphrases": {**CHOSEN, "paraphrases": "0"},
     "no_hue": {**CHOSEN, "hue": "false"},
+    # a candidate: the regions' colours white-balanced against the table (chosen, or not, on the
+    # --tune-lighting collection)
+    "white_balance": {**CHOSEN, "white_balance": "true"},
 }
 RESEARCH_51 = {"both": 93.2, "images": 83.4, "joints": 47.1}  # Table 5.1's "All"
 CONDITIONS = {  # Table 5.2: option, research's "All", goal
@@ -91,6 +98,12 @@ def main() -> None:
     parser.add_argument(
         "--models", nargs="+", help=f"rows to train and report (default: all of {list(MODELS)})"
     )
+    parser.add_argument(
+        "--tune-lighting",
+        type=Path,
+        help="a lighting=random collection from tuning seeds (not Table 5.2's): every model on it, "
+        "where a choice for the light change is made",
+    )
     parser.add_argument("--out", type=Path, default=Path("outputs/captioner"))
     parser.add_argument("--samples", type=int, default=500, help="Monte Carlo passes (Fig. 5.8)")
     parser.add_argument("--failed-picks", type=int, default=10, help="scenes for good vs failed picks")
@@ -111,7 +124,7 @@ def main() -> None:
         args.dataset = args.out / "describe"
         if not args.dataset.exists():
             collect("describe", 10, args.dataset, workers=2, progress=False)
-        args.lighting = args.dataset
+        args.lighting = args.tune_lighting = args.dataset
         args.samples, args.failed_picks = 8, 1
         overrides = {"steps": "4", "eval_every": "2"}
     if args.dataset is None:
@@ -144,6 +157,8 @@ def main() -> None:
     )
     candidates = {name: Path(run) for name, _, run in (c.partition("=") for c in args.candidates)}
     report.metrics["validation"] = validation_table(report, {**runs, **candidates})
+    if args.tune_lighting:
+        report.metrics["tuning_lighting"] = tuning_table(report, {**runs, **candidates}, args.tune_lighting)
     report.metrics["table_5_1"] = table_5_1(report, runs)
     if "both" in runs:
         report.metrics["table_5_2"] = table_5_2(report, runs["both"], args)
@@ -192,6 +207,22 @@ def validation_table(report: Report, runs: dict[str, Path]) -> dict:
             "Validation split: every model under each length penalty of the beam (%)",
             ["model", "length penalty", *FEATURE_COLUMNS, "parsed"],
             rows,
+        )
+    )
+    return metrics
+
+
+def tuning_table(report: Report, runs: dict[str, Path], dataset: Path) -> dict:
+    """Every run on every successful episode of a tuning collection under random light."""
+    metrics = {name: held_out_metrics(run, dataset) for name, run in runs.items()}
+    report.tables.append(
+        Table(
+            f"Tuning collection under random light ({dataset}; not Table 5.2's seeds): every model (%)",
+            ["model", *FEATURE_COLUMNS, "episodes"],
+            [
+                [name, *(percent(m.get(f"features/{c}")) for c in FEATURE_COLUMNS), int(m["episodes"])]
+                for name, m in metrics.items()
+            ],
         )
     )
     return metrics

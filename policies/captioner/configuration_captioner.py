@@ -52,6 +52,10 @@ class CaptionerConfig(PolicyConfig):
     # each region's mean colour also as its hue, a unit vector (processor_captioner.hue_vector): on
     # the validation split colour 79.6% against 14.8% without it, All 67.3% against 22.4%
     hue: bool = True
+    # the regions' colours as the table's white light would show them: each channel scaled by the
+    # table's albedo over the median of the pixels outside every box (von Kries), so that a coloured
+    # light (`lighting=random`) does not shift every hue
+    white_balance: bool = False
     regions: int = config_field(25, minimum=1)  # detections per image, the research's 25
     # --- the joint trace: every `trace_stride`-th frame (2.5 Hz: the trace is smooth, and the
     # self-attention's cost per word grows with the square of its length), at most `max_frames`

@@ -360,9 +360,11 @@ class CaptionerPolicy(Policy):
 
         if self.config.detected:
             images = image_batch(images, self.detector.image_hw)
-            return detected_regions(self.detector, images, self.config.regions, self.config.hue)
+            c = self.config
+            return detected_regions(self.detector, images, c.regions, c.hue, c.white_balance)
         images = image_batch(images, tuple(self.config.feature_shapes[IMAGE][1:]))
-        return recorded_regions(images, labels, len(DESCRIBE_OBJECTS), self.config.paired, self.config.hue)
+        c = self.config
+        return recorded_regions(images, labels, len(DESCRIBE_OBJECTS), c.paired, c.hue, c.white_balance)
 
     def normalized_trace(self, trace: torch.Tensor) -> torch.Tensor:
         if trace.ndim != 2 or trace.shape[1] != DOFS:

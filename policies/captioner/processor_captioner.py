@@ -90,17 +90,45 @@ def region_width(num_classes: int, feature_dim: int = 0, paired: bool = False, h
     return (feature_dim + 4 + 1 + num_classes + 3 + (2 if hue else 0)) * (2 if paired else 1)
 
 
-def region_vectors(images, boxes, scores, classes, num_classes, features=None, hue=False) -> torch.Tensor:
+def region_vectors(
+    images, boxes, scores, classes, num_classes, features=None, hue=False, white_balance=False
+) -> torch.Tensor:
     """(B, k, width) from (B, 3, H, W) images in [0, 1], (B, k, 4) boxes, (B, k) scores and class
-    ids (1..num_classes; 0: an empty slot, all zeros), optional (B, k, f) features."""
+    ids (1..num_classes; 0: an empty slot, all zeros), optional (B, k, f) features; `white_balance`:
+    the colours as seen under the light that makes the table its own colour (`balanced`)."""
     present = (classes > 0).float().unsqueeze(-1)
     indicator = F.one_hot((classes - 1).clamp_min(0).long(), num_classes).float() * present
     score = scores.float().unsqueeze(-1)
     colour = box_colours(images, boxes.float())
+    if white_balance:
+        colour = balanced(colour, table_light(images, boxes.float(), classes > 0))
     parts = [boxes.float(), score, indicator * score, colour, *([hue_vector(colour)] if hue else [])]
     if features is not None:
         parts.insert(0, features)
     return torch.cat(parts, -1) * present
+
+
+# The table's albedo (envs/common/world.py's TABLE_COLOUR): what its pixels show under a white light
+TABLE_ALBEDO = (0.72, 0.66, 0.56)
+
+
+def table_light(images: torch.Tensor, boxes: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
+    """(B, 3) the light's colour as the table shows it: the per-channel median of each image's
+    pixels outside every present box (the table covers most of the overview, objects excluded)."""
+    covered = (box_masks(images.shape[-2:], boxes) * present.float()[..., None, None]).amax(1) > 0
+    lights = []
+    for image, hidden in zip(images, covered, strict=True):
+        free = ~hidden.flatten() if not hidden.all() else torch.ones_like(hidden.flatten())
+        lights.append(image.flatten(1)[:, free].median(1).values)
+    return torch.stack(lights)
+
+
+def balanced(colours: torch.Tensor, light: torch.Tensor) -> torch.Tensor:
+    """(B, k, 3) colours seen under (B, 3) `light` as the table's white light would show them (von
+    Kries: each channel scaled by the table's albedo over what the table shows), clipped to [0, 1].
+    A coloured light shifts every hue; the ratio to the table undoes the shift."""
+    gain = torch.tensor(TABLE_ALBEDO, dtype=colours.dtype) / light.clamp_min(1e-3)
+    return (colours * gain[:, None, :]).clamp(0, 1)
 
 
 def hue_vector(rgb: torch.Tensor) -> torch.Tensor:
@@ -111,17 +139,31 @@ def hue_vector(rgb: torch.Tensor) -> torch.Tensor:
     return chroma / chroma.norm(dim=-1, keepdim=True).clamp_min(1e-3)
 
 
-def detected_regions(detector, images: torch.Tensor, regions: int, hue: bool = False) -> torch.Tensor:
+def detected_regions(
+    detector, images: torch.Tensor, regions: int, hue: bool = False, white_balance: bool = False
+) -> torch.Tensor:
     """The detector's `regions` most confident detections of each image."""
     found = detector.detect(images, top_k=regions)
     c = detector.config
     return region_vectors(
-        images, found["boxes"], found["scores"], found["classes"], c.num_classes, found["features"], hue
+        images,
+        found["boxes"],
+        found["scores"],
+        found["classes"],
+        c.num_classes,
+        found["features"],
+        hue,
+        white_balance,
     )
 
 
 def recorded_regions(
-    images: torch.Tensor, labels: torch.Tensor, num_classes: int, paired: bool = False, hue: bool = False
+    images: torch.Tensor,
+    labels: torch.Tensor,
+    num_classes: int,
+    paired: bool = False,
+    hue: bool = False,
+    white_balance: bool = False,
 ) -> torch.Tensor:
     """The recorded objects of B images from their (B, slots * 5) `annotation.objects`: (B, slots,
     width), each image's regions left to right; or with `paired`, of an episode's first and last
@@ -131,7 +173,15 @@ def recorded_regions(
     was acted on without looking."""
     labels = labels.float().reshape(labels.shape[0], -1, 5)
     classes = labels[..., 0].round().long()
-    regions = region_vectors(images, labels[..., 1:], (classes > 0).float(), classes, num_classes, hue=hue)
+    regions = region_vectors(
+        images,
+        labels[..., 1:],
+        (classes > 0).float(),
+        classes,
+        num_classes,
+        hue=hue,
+        white_balance=white_balance,
+    )
     centre_x = torch.where(classes > 0, (labels[..., 2] + labels[..., 4]) / 2, torch.inf)
     if paired:
         if labels.shape[0] != 2:
@@ -141,14 +191,19 @@ def recorded_regions(
     return regions.gather(1, order.unsqueeze(-1).expand_as(regions))
 
 
-def box_colours(images: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
-    """(B, k, 3) mean colour of each normalized (ymin, xmin, ymax, xmax) box of (B, 3, H, W) images."""
-    _, _, h, w = images.shape
+def box_masks(size: tuple[int, int], boxes: torch.Tensor) -> torch.Tensor:
+    """(B, k, H, W) 1 inside each normalized (ymin, xmin, ymax, xmax) box of a (H, W) image."""
+    h, w = size
     ys = (torch.arange(h) + 0.5) / h
     xs = (torch.arange(w) + 0.5) / w
     inside_y = (ys >= boxes[..., 0:1]) & (ys <= boxes[..., 2:3])  # (B, k, H)
     inside_x = (xs >= boxes[..., 1:2]) & (xs <= boxes[..., 3:4])  # (B, k, W)
-    mask = inside_y.unsqueeze(-1).float() * inside_x.unsqueeze(-2).float()  # (B, k, H, W)
+    return inside_y.unsqueeze(-1).float() * inside_x.unsqueeze(-2).float()
+
+
+def box_colours(images: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
+    """(B, k, 3) mean colour of each normalized (ymin, xmin, ymax, xmax) box of (B, 3, H, W) images."""
+    mask = box_masks(images.shape[-2:], boxes)
     total = torch.einsum("bkhw,bchw->bkc", mask, images)
     return total / mask.sum((-2, -1)).clamp_min(1).unsqueeze(-1)
 

@@ -10,6 +10,7 @@ import torch
 from mmhub.policies.captioner.configuration_captioner import JOINTS, CaptionerConfig
 from mmhub.policies.captioner.modeling_captioner import CaptionerPolicy, beam_search, sayable
 from mmhub.policies.captioner.processor_captioner import (
+    TABLE_ALBEDO,
     CaptionSamples,
     Vocabulary,
     box_colours,
@@ -17,6 +18,7 @@ from mmhub.policies.captioner.processor_captioner import (
     hue_vector,
     paraphrase_words,
     recorded_regions,
+    region_vectors,
 )
 
 from mmhub.errors import CheckpointError, ConfigError
@@ -233,6 +235,28 @@ def test_box_colours_average_inside_each_box():
     colours = box_colours(images, boxes)
     torch.testing.assert_close(colours[0, 0], torch.tensor([1.0, 0.0, 0.0]))
     torch.testing.assert_close(colours[0, 1], torch.zeros(3))
+
+
+def test_white_balance_undoes_a_coloured_light():
+    from mmhub.envs.common.world import TABLE_COLOUR
+
+    assert TABLE_ALBEDO == pytest.approx(TABLE_COLOUR[:3])
+    albedo = torch.tensor([0.8, 0.2, 0.3])  # a red object on the table
+    boxes = torch.tensor([[[0.25, 0.25, 0.5, 0.5], [0.0, 0.0, 0.0, 0.0]]])
+    classes = torch.tensor([[3, 0]])  # the second slot is empty: its zero box covers nothing
+    seen = {}
+    for light in ([1.0, 1.0, 1.0], [0.5, 0.8, 1.2]):  # white, then a blue light
+        light = torch.tensor(light)
+        image = (torch.tensor(TABLE_ALBEDO)[:, None, None] * light[:, None, None]).expand(3, 8, 8).clone()
+        image[:, 2:4, 2:4] = (albedo * light)[:, None, None]
+        image = image.clamp(0, 1)[None]
+        raw = region_vectors(image, boxes, torch.ones(1, 2), classes, 10, hue=True)
+        white = region_vectors(image, boxes, torch.ones(1, 2), classes, 10, hue=True, white_balance=True)
+        seen[tuple(light.tolist())] = raw[0, 0, -5:], white[0, 0, -5:]
+    (raw_white, balanced_white), (raw_blue, balanced_blue) = seen.values()
+    torch.testing.assert_close(balanced_white[:3], albedo)  # under a white light: the albedo itself
+    torch.testing.assert_close(balanced_blue, balanced_white)  # the blue light undone, hue included
+    assert (raw_blue[3:] - raw_white[3:]).norm() > 0.3  # without: the hue turned by the light
 
 
 # --- end to end: the common training loop on a recorded describe dataset -------------------------
