@@ -110,16 +110,24 @@ def region_vectors(
 
 # The table's albedo (envs/common/world.py's TABLE_COLOUR): what its pixels show under a white light
 TABLE_ALBEDO = (0.72, 0.66, 0.56)
+DARK = 0.1  # pixels no brighter than this in any channel: the unlit background, shadows
 
 
 def table_light(images: torch.Tensor, boxes: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
-    """(B, 3) the light's colour as the table shows it: the per-channel median of each image's
-    pixels outside every present box (the table covers most of the overview, objects excluded)."""
+    """(B, 3) the light's colour as the table shows it: the mean of the commonest colour (16 levels
+    a channel) among each image's pixels outside every present box that are not dark. The table is
+    one flat surface, evenly lit, so its pixels share one colour; the arms' curved surfaces spread
+    over many, and the dark background (not lit at all) is left out."""
     covered = (box_masks(images.shape[-2:], boxes) * present.float()[..., None, None]).amax(1) > 0
     lights = []
     for image, hidden in zip(images, covered, strict=True):
-        free = ~hidden.flatten() if not hidden.all() else torch.ones_like(hidden.flatten())
-        lights.append(image.flatten(1)[:, free].median(1).values)
+        pixels = image.flatten(1)[:, ~hidden.flatten()].T  # (N, 3)
+        pixels = pixels[pixels.amax(1) > DARK]
+        if not len(pixels):
+            pixels = image.flatten(1).T
+        bins = (pixels * 15.999).long() @ torch.tensor([256, 16, 1])
+        values, counts = bins.unique(return_counts=True)
+        lights.append(pixels[bins == values[counts.argmax()]].mean(0))
     return torch.stack(lights)
 
 
