@@ -9,7 +9,8 @@ reused, an interrupted one resumes, so rerun to continue):
   object's two regions side by side), only the recorded description of each training episode, the
   regions' mean colour without its hue;
 - `white_balance`: the research's model on both inputs with the regions' colours white-balanced
-  against the table (a candidate for the light change);
+  against the table (a candidate for the light change); `class_words`: with the class -> word map
+  that names the attended region's class in every task (a candidate for the novel pairs);
 - with `--detector RUN`: `both_detector`, regions from that trained detector instead of the
   recorded boxes.
 Then writes metrics.json, report.md and report.html with:
@@ -73,6 +74,9 @@ MODELS = {
     # a candidate: the regions' colours white-balanced against the table (chosen, or not, on the
     # --tune-lighting collection)
     "white_balance": {**CHOSEN, "white_balance": "true"},
+    # a candidate: the class the region attention rests on also says its word (chosen, or not, on
+    # the validation split; Table 5.2's novel pairs are where it should show)
+    "class_words": {**CHOSEN, "class_words": "true"},
 }
 RESEARCH_51 = {"both": 93.2, "images": 83.4, "joints": 47.1}  # Table 5.1's "All"
 CONDITIONS = {  # Table 5.2: option, research's "All", goal

@@ -56,6 +56,10 @@ class CaptionerConfig(PolicyConfig):
     # table's albedo over the median of the pixels outside every box (von Kries), so that a coloured
     # light (`lighting=random`) does not shift every hue
     white_balance: bool = False
+    # the research's model: each word's logit also gets a learned term of the class indicator the
+    # region attention rests on at that word, one class -> word map for every task, so that an
+    # object seen in one task is named in another (the held-out pairs: the glass in an exchange)
+    class_words: bool = False
     regions: int = config_field(25, minimum=1)  # detections per image, the research's 25
     # --- the joint trace: every `trace_stride`-th frame (2.5 Hz: the trace is smooth, and the
     # self-attention's cost per word grows with the square of its length), at most `max_frames`

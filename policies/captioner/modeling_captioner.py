@@ -32,6 +32,7 @@ from .processor_captioner import (
     Vocabulary,
     build_vocabulary,
     caption_samples,
+    class_columns,
     detected_regions,
     episode_trace,
     recorded_regions,
@@ -73,10 +74,18 @@ class AdditiveAttention(nn.Module):
 class AttentionGRU(nn.Module):
     """The research's captioner (eqs. 5.2-5.4)."""
 
-    def __init__(self, config: CaptionerConfig, words: int, region_size: int) -> None:
+    def __init__(
+        self, config: CaptionerConfig, words: int, region_size: int, region_classes: slice | None = None
+    ) -> None:
         super().__init__()
         c, hidden = config, config.hidden_size
         self.reads_images, self.reads_joints = c.reads_images, c.reads_joints
+        # class words: each word's logit also gets a learned term of the class the region attention
+        # rests on, the same for every task (a glass learnt in picks is a glass in an exchange)
+        self.region_classes = region_classes if c.reads_images and c.class_words else None
+        if self.region_classes is not None:
+            span = self.region_classes
+            self.class_words = nn.Linear(span.stop - span.start, words, bias=False)
         if self.reads_joints:
             self.joint_in = nn.Linear(DOFS, hidden)
             self.motion = nn.GRU(hidden, hidden, batch_first=True)
@@ -110,6 +119,8 @@ class AttentionGRU(nn.Module):
         if self.reads_images:
             regions = F.relu(self.region_in(batch["regions"]))
             memory["regions"] = regions
+            if self.region_classes is not None:
+                memory["classes"] = batch["regions"][..., self.region_classes]
             memory["regions_mask"] = torch.ones(regions.shape[:2], dtype=torch.bool, device=regions.device)
             if not self.reads_joints:
                 memory["state"] = torch.tanh(self.image_state(regions.mean(1)))
@@ -118,27 +129,32 @@ class AttentionGRU(nn.Module):
     def start(self, memory: Memory) -> Memory:
         return {"h": memory["state"]}
 
-    def context(self, memory: Memory, h: torch.Tensor) -> torch.Tensor:
+    def context(self, memory: Memory, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """The context of the decoder's state h: cross-attention over J^e and I^e (each element
-        weighted, not summed), self-attention over both, summed over the elements."""
-        parts, masks = [], []
+        weighted, not summed), self-attention over both, summed over the elements; and the region
+        attention's (B, 1, regions) weights (None without images)."""
+        parts, masks, region_weights = [], [], None
         query = h.unsqueeze(1)
         if self.reads_joints:
             weights = self.attend_joints(query, memory["joints"], memory["joints_mask"])
             parts.append(weights.transpose(1, 2) * memory["joints"])
             masks.append(memory["joints_mask"])
         if self.reads_images:
-            weights = self.attend_regions(query, memory["regions"], memory["regions_mask"])
-            parts.append(weights.transpose(1, 2) * memory["regions"])
+            region_weights = self.attend_regions(query, memory["regions"], memory["regions_mask"])
+            parts.append(region_weights.transpose(1, 2) * memory["regions"])
             masks.append(memory["regions_mask"])
         elements, mask = torch.cat(parts, 1), torch.cat(masks, 1)
         attended = self.attend_context(elements, elements, mask) @ elements
-        return (attended * mask.unsqueeze(-1)).sum(1)
+        return (attended * mask.unsqueeze(-1)).sum(1), region_weights
 
     def step(self, memory: Memory, state: Memory, words: torch.Tensor) -> tuple[torch.Tensor, Memory]:
         h = state["h"]
-        h = self.decoder(torch.cat([self.embedding(words), self.context(memory, h)], -1), h)
-        return self.out(h), {"h": h}
+        context, region_weights = self.context(memory, h)
+        h = self.decoder(torch.cat([self.embedding(words), context], -1), h)
+        logits = self.out(h)
+        if self.region_classes is not None:
+            logits = logits + self.class_words((region_weights @ memory["classes"])[:, 0])
+        return logits, {"h": h}
 
     def teacher_forced(self, batch: dict[str, Any], memory: Memory) -> torch.Tensor:
         """(B, L - 1, words) logits of each next word given the true ones before it."""
@@ -154,7 +170,9 @@ class TransformerCaptioner(nn.Module):
     """The baseline: a standard encoder-decoder transformer over the concatenated regions (with an
     embedding of which image each is from) and trace steps (with learned positions)."""
 
-    def __init__(self, config: CaptionerConfig, words: int, region_size: int) -> None:
+    def __init__(
+        self, config: CaptionerConfig, words: int, region_size: int, region_classes: slice | None = None
+    ) -> None:
         super().__init__()
         c, d = config, config.hidden_size
         self.reads_images, self.reads_joints = c.reads_images, c.reads_joints
@@ -321,10 +339,13 @@ class CaptionerPolicy(Policy):
         self.normalizer = Normalizer({JOINTS: [DOFS]}, stats)
         if config.detected:
             detector = load_config(config.detector_run)
-            self.region_size = region_width(detector.num_classes, detector.feature_dim, hue=config.hue)
+            classes, features = detector.num_classes, detector.feature_dim
         else:
-            self.region_size = region_width(len(DESCRIBE_OBJECTS), paired=config.paired, hue=config.hue)
-        self.model = ARCHITECTURES[config.architecture](config, len(self.vocabulary), self.region_size)
+            classes, features = len(DESCRIBE_OBJECTS), 0
+        self.region_size = region_width(classes, features, paired=config.paired, hue=config.hue)
+        self.model = ARCHITECTURES[config.architecture](
+            config, len(self.vocabulary), self.region_size, class_columns(classes, features)
+        )
         self._loaded: dict[str, Policy] = {}
         self._evaluated: tuple[Any, dict[str, Any]] | None = None
 

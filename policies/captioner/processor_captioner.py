@@ -90,6 +90,11 @@ def region_width(num_classes: int, feature_dim: int = 0, paired: bool = False, h
     return (feature_dim + 4 + 1 + num_classes + 3 + (2 if hue else 0)) * (2 if paired else 1)
 
 
+def class_columns(num_classes: int, feature_dim: int = 0) -> slice:
+    """Where a region's class indicator lies (of a paired region: the first image's)."""
+    return slice(feature_dim + 5, feature_dim + 5 + num_classes)
+
+
 def region_vectors(
     images, boxes, scores, classes, num_classes, features=None, hue=False, white_balance=False
 ) -> torch.Tensor:

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from mmhub.envs.describe.language import OBJECTS as DESCRIBE_OBJECTS
 from mmhub.policies.captioner.configuration_captioner import JOINTS, CaptionerConfig
 from mmhub.policies.captioner.modeling_captioner import CaptionerPolicy, beam_search, sayable
 from mmhub.policies.captioner.processor_captioner import (
@@ -189,6 +190,33 @@ def test_paired_regions_put_each_objects_first_and_last_region_side_by_side():
     assert acted[5:15].argmax() == 2 and distractor[5:15].argmax() == 4
     torch.testing.assert_close(acted[width : width + 4], last[1:5])
     assert torch.equal(distractor[:width], distractor[width:]) and regions[0, 2].abs().sum() == 0
+
+
+def test_class_words_name_the_class_the_region_attention_rests_on():
+    """The class -> word map is one for every task: raising the glass class's weight on "glass"
+    raises that word's logit where the attended region is a glass, and nowhere else."""
+    torch.manual_seed(0)
+    shapes = {"observation.images.overview": [3, 8, 8]}
+    policy = CaptionerPolicy(CaptionerConfig(feature_shapes=shapes, inputs="images", class_words=True))
+    assert not hasattr(CaptionerPolicy(CaptionerConfig(feature_shapes=shapes)).model, "class_words")
+    glass, word = DESCRIBE_OBJECTS.index("glass"), policy.vocabulary.index["glass"]
+    model = policy.model.eval()
+
+    def first_logits(kind: str) -> torch.Tensor:
+        labels = torch.tensor([[DESCRIBE_OBJECTS.index(kind) + 1, 0.1, 0.1, 0.3, 0.3]] * 2)  # one slot
+        memory = model.encode({"regions": policy.image_regions(torch.zeros(2, 3, 8, 8), labels)})
+        return model.step(memory, model.start(memory), torch.tensor([policy.vocabulary.start]))[0]
+
+    logits = {}
+    with torch.no_grad():
+        for kind in ("glass", "can"):
+            before = first_logits(kind)
+            model.class_words.weight[word, glass] += 5.0
+            logits[kind] = first_logits(kind) - before
+            model.class_words.weight[word, glass] -= 5.0
+    assert logits["glass"][0, word] == pytest.approx(5.0, abs=1e-4)  # one region: all the attention
+    assert logits["glass"].abs().sum() == pytest.approx(5.0, abs=1e-3)  # ... and only that word
+    assert logits["can"].abs().max() < 1e-5
 
 
 def test_paraphrases_say_the_same_features_in_other_words():
