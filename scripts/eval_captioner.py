@@ -14,12 +14,14 @@ reused, an interrupted one resumes, so rerun to continue):
 - with `--detector RUN`: `both_detector`, regions from that trained detector instead of the
   recorded boxes.
 Then writes metrics.json, report.md and report.html with:
-- the validation table (each run's validation split) and, with `--tune-lighting`, every run on a
-  random-light collection from tuning seeds: where the choices are made;
+- the validation table (each run's validation split) and, with `--tune-lighting` / `--tune-pairs`,
+  every run on a random-light / held-out-pairs collection from tuning seeds: where the choices are
+  made;
 - Table 5.1: each row on its run's held-out test split (the collection balances the five tasks):
   the parser's accuracy per described feature, and the COCO caption metrics;
-- Table 5.2: the `both` model on every episode of each generalization collection given (light
-  change, rotated objects, novel objects, novel object-action pairs);
+- Table 5.2: the `both` model, and each candidate trained, on every successful episode of each
+  generalization collection given (light change, rotated objects, novel objects, novel
+  object-action pairs);
 - Fig. 5.8: 500 Monte Carlo dropout passes over six pick scenes simulated here (seeds from
   7,000,000, which no collection uses): the base case, the same scene rotated (changed motion),
   under a blue light, a mug of another colour, a failed pick that knocks the mug over, and the
@@ -85,6 +87,9 @@ CONDITIONS = {  # Table 5.2: option, research's "All", goal
     "novel": ("Novel objects (objects=novel)", 67.33, None),
     "pairs": ("Novel object-action pairs (pairs=held_out)", 81.0, 90.0),
 }
+# tuning collections (other seeds than Table 5.2's) where a candidate for a condition is chosen
+TUNING = {"lighting": "lighting=random", "pairs": "pairs=held_out"}
+CANDIDATES = ("white_balance", "class_words")  # beside `both` in Table 5.2, as they fall
 # a description says what the expert was asked to do: only the episodes where it did are labelled right
 SUCCESSFUL = {"expert_success": "true"}
 LENGTH_PENALTIES = (0.0, 1.0)  # the validation table's candidates (2.0 did no better than 1.0)
@@ -102,12 +107,13 @@ def main() -> None:
     parser.add_argument(
         "--models", nargs="+", help=f"rows to train and report (default: all of {list(MODELS)})"
     )
-    parser.add_argument(
-        "--tune-lighting",
-        type=Path,
-        help="a lighting=random collection from tuning seeds (not Table 5.2's): every model on it, "
-        "where a choice for the light change is made",
-    )
+    for name, option in TUNING.items():
+        parser.add_argument(
+            f"--tune-{name}",
+            type=Path,
+            help=f"a {option} collection from tuning seeds (not Table 5.2's): every model on it, "
+            "where a choice for that condition is made",
+        )
     parser.add_argument("--out", type=Path, default=Path("outputs/captioner"))
     parser.add_argument("--samples", type=int, default=500, help="Monte Carlo passes (Fig. 5.8)")
     parser.add_argument("--failed-picks", type=int, default=10, help="scenes for good vs failed picks")
@@ -128,7 +134,7 @@ def main() -> None:
         args.dataset = args.out / "describe"
         if not args.dataset.exists():
             collect("describe", 10, args.dataset, workers=2, progress=False)
-        args.lighting = args.tune_lighting = args.dataset
+        args.lighting = args.tune_lighting = args.tune_pairs = args.dataset
         args.samples, args.failed_picks = 8, 1
         overrides = {"steps": "4", "eval_every": "2"}
     if args.dataset is None:
@@ -161,11 +167,14 @@ def main() -> None:
     )
     candidates = {name: Path(run) for name, _, run in (c.partition("=") for c in args.candidates)}
     report.metrics["validation"] = validation_table(report, {**runs, **candidates})
-    if args.tune_lighting:
-        report.metrics["tuning_lighting"] = tuning_table(report, {**runs, **candidates}, args.tune_lighting)
+    for name, option in TUNING.items():
+        if getattr(args, f"tune_{name}"):
+            tuning = getattr(args, f"tune_{name}")
+            report.metrics[f"tuning_{name}"] = tuning_table(report, {**runs, **candidates}, tuning, option)
     report.metrics["table_5_1"] = table_5_1(report, runs)
     if "both" in runs:
-        report.metrics["table_5_2"] = table_5_2(report, runs["both"], args)
+        generalizing = {name: runs[name] for name in ("both", *CANDIDATES) if name in runs}
+        report.metrics["table_5_2"] = table_5_2(report, generalizing, args)
         report.metrics["uncertainty"] = uncertainty(report, runs["both"], args)
     report.metrics["training_seconds"] = {name: run_seconds(run) for name, run in runs.items()}
     report.metrics["args"] = {k: str(v) for k, v in vars(args).items()}
@@ -182,9 +191,9 @@ def held_out_samples(run: Path, dataset: Path | None = None, split: str = "test"
     return policy, evaluation_samples(policy, table, episodes)
 
 
-def held_out_metrics(run: Path, dataset: Path | None = None) -> dict[str, float]:
+def held_out_metrics(run: Path, dataset: Path | None = None, coco: bool = True) -> dict[str, float]:
     policy, samples = held_out_samples(run, dataset)
-    return policy.caption_metrics(samples)["summary"]
+    return caption_metrics(policy, samples, coco=coco)["summary"]
 
 
 def percent(value: float | None) -> str:
@@ -202,7 +211,9 @@ def validation_table(report: Report, runs: dict[str, Path]) -> dict:
             policy.config.length_penalty = penalty
             # the module's function: the policy's method keeps one result per sample set, whatever
             # the penalty
-            m = metrics[f"{name}/length_penalty={penalty}"] = caption_metrics(policy, samples)["summary"]
+            m = metrics[f"{name}/length_penalty={penalty}"] = caption_metrics(policy, samples, coco=False)[
+                "summary"
+            ]
             rows.append(
                 [name, penalty, *(percent(m.get(f"features/{c}")) for c in (*FEATURE_COLUMNS, "parsed"))]
             )
@@ -216,12 +227,12 @@ def validation_table(report: Report, runs: dict[str, Path]) -> dict:
     return metrics
 
 
-def tuning_table(report: Report, runs: dict[str, Path], dataset: Path) -> dict:
-    """Every run on every successful episode of a tuning collection under random light."""
-    metrics = {name: held_out_metrics(run, dataset) for name, run in runs.items()}
+def tuning_table(report: Report, runs: dict[str, Path], dataset: Path, option: str) -> dict:
+    """Every run on every successful episode of a tuning collection of a Table 5.2 condition."""
+    metrics = {name: held_out_metrics(run, dataset, coco=False) for name, run in runs.items()}
     report.tables.append(
         Table(
-            f"Tuning collection under random light ({dataset}; not Table 5.2's seeds): every model (%)",
+            f"Tuning collection, {option} ({dataset}; not Table 5.2's seeds): every model (%)",
             ["model", *FEATURE_COLUMNS, "episodes"],
             [
                 [name, *(percent(m.get(f"features/{c}")) for c in FEATURE_COLUMNS), int(m["episodes"])]
@@ -267,22 +278,26 @@ def table_5_1(report: Report, runs: dict[str, Path]) -> dict:
     return metrics
 
 
-def table_5_2(report: Report, run: Path, args) -> dict:
-    metrics, rows = {}, []
-    for name, (label, research, goal) in CONDITIONS.items():
-        dataset = getattr(args, name)
+def table_5_2(report: Report, runs: dict[str, Path], args) -> dict:
+    """`both` and each candidate on every successful episode of each collection given: per model,
+    per condition."""
+    metrics, rows = {name: {} for name in runs}, []
+    for condition, (label, research, goal) in CONDITIONS.items():
+        dataset = getattr(args, condition)
         if dataset is None:
             continue
-        m = metrics[name] = held_out_metrics(run, dataset)
-        rows.append(
-            [label, *(percent(m.get(f"features/{c}")) for c in FEATURE_COLUMNS), f"{research:.1f}",
-             f">= {goal:.0f}" if goal else "-", int(m["episodes"])]
-        )  # fmt: skip
+        for name, run in runs.items():
+            m = metrics[name][condition] = held_out_metrics(run, dataset, coco=False)
+            rows.append(
+                [label, name, *(percent(m.get(f"features/{c}")) for c in FEATURE_COLUMNS),
+                 f"{research:.1f}", f">= {goal:.0f}" if goal else "-", int(m["episodes"])]
+            )  # fmt: skip
     if rows:
         report.tables.append(
             Table(
-                "Table 5.2: generalization of the both-inputs model, successful episodes per collection (%)",
-                ["condition", *FEATURE_COLUMNS, "research All", "goal All", "episodes"],
+                "Table 5.2: generalization of the both-inputs model (and of each candidate trained), "
+                "successful episodes per collection (%)",
+                ["condition", "model", *FEATURE_COLUMNS, "research All", "goal All", "episodes"],
                 rows,
             )
         )

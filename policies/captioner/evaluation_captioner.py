@@ -65,9 +65,10 @@ def coco_metrics(truths: list[str], sentences: list[str]) -> dict[str, float]:
     return dict(zip(COCO_COLUMNS, [*bleu, meteor_score, rouge, cider], strict=True))
 
 
-def caption_metrics(policy, samples) -> dict[str, Any]:
+def caption_metrics(policy, samples, coco: bool = True) -> dict[str, Any]:
     """Sentences for every sample (beam search), the feature table, per-task "all", the COCO
-    metrics and the teacher-forced loss."""
+    metrics (unless `coco` is false: METEOR starts a Java process, seconds per call) and the
+    teacher-forced loss."""
     sentences = generated_descriptions(policy, samples)
     pairs = described_pairs(samples.truth, sentences)
     features = feature_accuracy(pairs)
@@ -78,7 +79,11 @@ def caption_metrics(policy, samples) -> dict[str, Any]:
     summary = {
         **{f"features/{k}": v for k, v in features.items()},
         **{f"all/{task}": feature_accuracy(group)["all"] for task, group in sorted(by_task.items())},
-        **({f"coco/{k}": v for k, v in coco_metrics(samples.truth, sentences).items()} if sentences else {}),
+        **(
+            {f"coco/{k}": v for k, v in coco_metrics(samples.truth, sentences).items()}
+            if coco and sentences
+            else {}
+        ),
         **evaluate_loss(policy, samples, policy.config.batch_size),
         "episodes": len(samples),
     }
