@@ -4,13 +4,13 @@ Trains the rows' models on `--dataset` (`mmhub train captioner`; a run under --o
 reused, an interrupted one resumes, so rerun to continue):
 - `both`, `images`, `joints`: the research's model on both inputs or one of them;
 - `transformer`: the baseline (torch.nn.Transformer) on both inputs;
-- `unpaired`, `no_paraphrases`, `no_hue`: the research's model on both inputs without one of the
-  choices: the research's regions (the first and the last image's as two sets rather than each
-  object's two regions side by side), only the recorded description of each training episode, the
-  regions' mean colour without its hue;
-- `white_balance`: the research's model on both inputs with the regions' colours white-balanced
-  against the table (a candidate for the light change); `class_words`: with the class -> word map
-  that names the attended region's class in every task (a candidate for the novel pairs);
+- `unpaired`, `no_paraphrases`, `no_hue`, `no_white_balance`: the research's model on both inputs
+  without one of the choices: the research's regions (the first and the last image's as two sets
+  rather than each object's two regions side by side), only the recorded description of each
+  training episode, the regions' mean colour without its hue, the colours as the light shows them
+  (not white-balanced against the table);
+- `class_words`: the research's model on both inputs with the class -> word map that names the
+  attended region's class in every task (a candidate for the novel pairs);
 - with `--detector RUN`: `both_detector`, regions from that trained detector instead of the
   recorded boxes.
 Then writes metrics.json, report.md and report.html with:
@@ -19,9 +19,9 @@ Then writes metrics.json, report.md and report.html with:
   made;
 - Table 5.1: each row on its run's held-out test split (the collection balances the five tasks):
   the parser's accuracy per described feature, and the COCO caption metrics;
-- Table 5.2: the `both` model, and each candidate trained, on every successful episode of each
-  generalization collection given (light change, rotated objects, novel objects, novel
-  object-action pairs);
+- Table 5.2: the `both` model, and `no_white_balance` and `class_words` where trained, on every
+  successful episode of each generalization collection given (light change, rotated objects,
+  novel objects, novel object-action pairs);
 - Fig. 5.8: 500 Monte Carlo dropout passes over six pick scenes simulated here (seeds from
   7,000,000, which no collection uses): the base case, the same scene rotated (changed motion),
   under a blue light, a mug of another colour, a failed pick that knocks the mug over, and the
@@ -31,7 +31,8 @@ Then writes metrics.json, report.md and report.html with:
 
     .venv/bin/python scripts/eval_captioner.py --dataset outputs/describe/demos --out outputs/captioner \\
         --lighting outputs/describe/light --rotated outputs/describe/rotated \\
-        --novel outputs/describe/novel --pairs outputs/describe/pairs
+        --novel outputs/describe/novel --pairs outputs/describe/pairs \\
+        --tune-lighting outputs/describe/tune_light --tune-pairs outputs/describe/tune_pairs
     .venv/bin/python scripts/eval_captioner.py --smoke      # the same path on a tiny collection, minutes
 """
 
@@ -63,6 +64,7 @@ CHOSEN = {
     "hue": "true",
     "steps": "4000",
     "lr_schedule": "cosine",
+    "white_balance": "true",
 }
 MODELS = {
     "both": CHOSEN,
@@ -73,9 +75,8 @@ MODELS = {
     "unpaired": {**CHOSEN, "pair_regions": "false"},  # the research's two sets of regions
     "no_paraphrases": {**CHOSEN, "paraphrases": "0"},
     "no_hue": {**CHOSEN, "hue": "false"},
-    # a candidate: the regions' colours white-balanced against the table (chosen, or not, on the
-    # --tune-lighting collection)
-    "white_balance": {**CHOSEN, "white_balance": "true"},
+    # chosen on the --tune-lighting collection: the regions' colours white-balanced against the table
+    "no_white_balance": {**CHOSEN, "white_balance": "false"},
     # a candidate: the class the region attention rests on also says its word (chosen, or not, on
     # the validation split; Table 5.2's novel pairs are where it should show)
     "class_words": {**CHOSEN, "class_words": "true"},
@@ -89,7 +90,8 @@ CONDITIONS = {  # Table 5.2: option, research's "All", goal
 }
 # tuning collections (other seeds than Table 5.2's) where a candidate for a condition is chosen
 TUNING = {"lighting": "lighting=random", "pairs": "pairs=held_out"}
-CANDIDATES = ("white_balance", "class_words")  # beside `both` in Table 5.2, as they fall
+# beside `both` in Table 5.2, as they fall: the light change's ablation, the novel pairs' candidate
+GENERALIZING = ("no_white_balance", "class_words")
 # a description says what the expert was asked to do: only the episodes where it did are labelled right
 SUCCESSFUL = {"expert_success": "true"}
 LENGTH_PENALTIES = (0.0, 1.0)  # the validation table's candidates (2.0 did no better than 1.0)
@@ -173,7 +175,7 @@ def main() -> None:
             report.metrics[f"tuning_{name}"] = tuning_table(report, {**runs, **candidates}, tuning, option)
     report.metrics["table_5_1"] = table_5_1(report, runs)
     if "both" in runs:
-        generalizing = {name: runs[name] for name in ("both", *CANDIDATES) if name in runs}
+        generalizing = {name: runs[name] for name in ("both", *GENERALIZING) if name in runs}
         report.metrics["table_5_2"] = table_5_2(report, generalizing, args)
         report.metrics["uncertainty"] = uncertainty(report, runs["both"], args)
     report.metrics["training_seconds"] = {name: run_seconds(run) for name, run in runs.items()}

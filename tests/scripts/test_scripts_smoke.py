@@ -129,12 +129,12 @@ def test_eval_captioner(smoke_runs):
     assert "Table 5.1" in report and "Table 5.2" in report and "good against failed picks" in report
     metrics = json.loads((out / "metrics.json").read_text())
     rows = {"both", "images", "joints", "transformer", "unpaired", "no_paraphrases", "no_hue"}
-    rows |= {"white_balance", "class_words"}  # the candidates
+    rows |= {"no_white_balance", "class_words"}
     assert set(metrics["table_5_1"]) == rows and set(metrics["training_seconds"]) == rows
     assert set(metrics["tuning_lighting"]) == set(metrics["tuning_pairs"]) == rows
     assert "Tuning collection, lighting=random" in report
-    assert set(metrics["table_5_2"]) == {"both", "white_balance", "class_words"}
-    assert 0 <= metrics["table_5_2"]["white_balance"]["lighting"]["features/all"] <= 1
+    assert set(metrics["table_5_2"]) == {"both", "no_white_balance", "class_words"}
+    assert 0 <= metrics["table_5_2"]["no_white_balance"]["lighting"]["features/all"] <= 1
     assert 0 <= metrics["table_5_1"]["both"]["features/all"] <= 1
     assert (out / "word_distributions.png").exists() and (out / "feature_spread.png").exists()
 

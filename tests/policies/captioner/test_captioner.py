@@ -287,6 +287,13 @@ def test_white_balance_undoes_a_coloured_light():
     assert (raw_blue[3:] - raw_white[3:]).norm() > 0.3  # without: the hue turned by the light
 
 
+def test_a_config_from_before_white_balance_keeps_the_raw_colours():
+    payload = CaptionerConfig().to_dict()
+    assert payload.pop("white_balance") is True  # the default now
+    assert CaptionerConfig.from_dict(payload).white_balance is False  # what it was trained on
+    assert CaptionerConfig.from_dict({**payload, "white_balance": True}).white_balance is True
+
+
 # --- end to end: the common training loop on a recorded describe dataset -------------------------
 def describe_dataset(root, frame_factory, episodes: int = 6):
     """Synthetic describe episodes (random frames, real descriptions of every task)."""
