@@ -297,8 +297,8 @@ def table_5_2(report: Report, runs: dict[str, Path], args) -> dict:
     if rows:
         report.tables.append(
             Table(
-                "Table 5.2: generalization of the both-inputs model (and of each candidate trained), "
-                "successful episodes per collection (%)",
+                "Table 5.2: generalization of the both-inputs model (and of no_white_balance and "
+                "class_words where trained), successful episodes per collection (%)",
                 ["condition", "model", *FEATURE_COLUMNS, "research All", "goal All", "episodes"],
                 rows,
             )
