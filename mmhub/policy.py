@@ -52,11 +52,14 @@ def config_field(
     above: float | None = None,
     check: Callable[[Any], str | None] | None = None,
     resumable: bool = False,
+    absent: Any = MISSING,
 ) -> Any:
     """A config field with its range: `minimum` (value >= it), `above` (value > it), or `check`
     (returns what is wrong, or None). `resumable` fields may change when a run is resumed
-    (`train --resume --set`). A family that redeclares the field with a new default keeps its range."""
-    metadata = {"minimum": minimum, "above": above, "check": check, "resumable": resumable}
+    (`train --resume --set`). `absent`: the value a config.json written before the field existed
+    stands for, where that is not the default (what its run was trained with). A family that
+    redeclares the field with a new default keeps its range."""
+    metadata = {"minimum": minimum, "above": above, "check": check, "resumable": resumable, "absent": absent}
     return field(default=default, default_factory=factory or MISSING, metadata=metadata)
 
 
@@ -123,6 +126,10 @@ class PolicyConfig:
         unknown = sorted(set(payload) - known)
         if unknown:
             raise CheckpointError(f"{cls.__name__} has no fields {unknown}")
+        for name in known - set(payload):
+            absent = _field_spec(cls, name).get("absent", MISSING)
+            if absent is not MISSING:
+                payload[name] = absent
         return cls(**payload)
 
     def with_overrides(self, overrides: dict[str, str]) -> PolicyConfig:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import ClassVar
 
 from mmhub.errors import ConfigError
 from mmhub.policy import LR_SCHEDULES, PolicyConfig, config_field, one_of
@@ -55,8 +55,9 @@ class CaptionerConfig(PolicyConfig):
     # the regions' colours as the table's white light would show them: each channel scaled by the
     # table's albedo over the table's commonest colour outside every box (von Kries), so that a
     # coloured light (`lighting=random`) does not shift every hue. On the random-light tuning
-    # collection colour 85.1% against 74.5% without it, All 77.1% against 68.8%
-    white_balance: bool = True
+    # collection colour 85.1% against 74.5% without it, All 77.1% against 68.8%. A config from
+    # before the option was trained on the colours as the light shows them: it keeps them
+    white_balance: bool = config_field(True, absent=False)
     # the research's model: each word's logit also gets a learned term of the class indicator the
     # region attention rests on at that word, one class -> word map for every task, so that an
     # object seen in one task is named in another (the held-out pairs: the glass in an exchange)
@@ -103,12 +104,6 @@ class CaptionerConfig(PolicyConfig):
     lr: float = 1e-3
     weight_decay: float = 0.0  # plain Adam, as the research
     eval_every: int = 25
-
-    @classmethod
-    def from_dict(cls, payload: dict[str, Any]) -> CaptionerConfig:
-        # a config written before white_balance existed was trained on the colours as the light
-        # shows them: it keeps them, whatever the default is now
-        return super().from_dict({"white_balance": False, **payload})
 
     def __post_init__(self) -> None:
         super().__post_init__()
