@@ -170,8 +170,7 @@ def main() -> None:
     candidates = {name: Path(run) for name, _, run in (c.partition("=") for c in args.candidates)}
     report.metrics["validation"] = validation_table(report, {**runs, **candidates})
     for name, option in TUNING.items():
-        if getattr(args, f"tune_{name}"):
-            tuning = getattr(args, f"tune_{name}")
+        if tuning := getattr(args, f"tune_{name}"):
             report.metrics[f"tuning_{name}"] = tuning_table(report, {**runs, **candidates}, tuning, option)
     report.metrics["table_5_1"] = table_5_1(report, runs)
     if "both" in runs:

@@ -379,12 +379,11 @@ class CaptionerPolicy(Policy):
         episode's first and last image."""
         from mmhub.policies.detector.processor_detector import image_batch
 
-        if self.config.detected:
-            images = image_batch(images, self.detector.image_hw)
-            c = self.config
-            return detected_regions(self.detector, images, c.regions, c.hue, c.white_balance)
-        images = image_batch(images, tuple(self.config.feature_shapes[IMAGE][1:]))
         c = self.config
+        if c.detected:
+            images = image_batch(images, self.detector.image_hw)
+            return detected_regions(self.detector, images, c.regions, c.hue, c.white_balance)
+        images = image_batch(images, tuple(c.feature_shapes[IMAGE][1:]))
         return recorded_regions(images, labels, len(DESCRIBE_OBJECTS), c.paired, c.hue, c.white_balance)
 
     def normalized_trace(self, trace: torch.Tensor) -> torch.Tensor:
